@@ -120,7 +120,7 @@ def _compiled(opts: OCPOptions, cfg_static: tuple, batched: bool):
 
 
 def _cfg_key(cfg: SolverConfig) -> tuple:
-    return (cfg.max_outer, cfg.max_inner, cfg.verbose)
+    return (cfg.verbose,)
 
 
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:

@@ -215,8 +215,13 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         xs = jax.vmap(lambda o: propagate(x[:6], v, o))(offs)
         return jnp.stack([xs[:, 0], xs[:, 1], xs[:, 2] / T, xs[:, 4] / T**2], -1)
 
-    def point_fn(z, k, prm: Params):
-        return point_rows(prm.scn, prm.scales.F, z, arms.joint_speeds_path(prm.scn, z[0], z[2]))
+    def point_feature(s, k, prm: Params):
+        """q'(s) of both arms (12,): the joint speeds are q'(s) s_dot."""
+        dql, dqr = arms.joint_path_derivative(prm.scn, s)
+        return jnp.concatenate([dql, dqr])
+
+    def point_fn(z, dq_ds, k, prm: Params):
+        return point_rows(prm.scn, prm.scales.F, z, dq_ds * z[2])
 
     def node_fn(wt, pt, k, prm: Params):
         scn, sc = prm.scn, prm.scales
@@ -253,7 +258,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
     m_in = M * (N_NOSLIP + N_JOINT) + 4 + 1
     l_eq = 6 + (12 if full else 0)
     composite = {} if full else dict(point_map=point_map, point_fn=point_fn, n_points=M,
-                                     m_pt=N_NOSLIP + N_JOINT)
+                                     m_pt=N_NOSLIP + N_JOINT, point_feature=point_feature)
     return StagewiseNLP(N=N, n=opts.n, n_p=1, m_eq=0, m_in=m_in, l_eq=l_eq, l_in=0,
                         node_fn=node_fn, link_fn=link_fn, **composite)
 

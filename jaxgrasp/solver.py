@@ -134,10 +134,12 @@ class SolverConfig:
     """Factor on the inner tolerance after each solved inner problem."""
     model_passes: float = 8.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton)."""
-    max_outer: int = _static(80)
-    """Outer (multiplier) iterations."""
-    max_inner: int = _static(100)
-    """Newton iterations per outer iteration."""
+    segment_steps: int = _static(12)
+    """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
+    max_outer: int = 80
+    """Outer (multiplier) iterations (traced: changing it does not recompile)."""
+    max_inner: int = 100
+    """Newton iterations per outer iteration (traced)."""
     verbose: int = _static(0)
     """Print one line per outer iteration (jax.debug.print; for diagnosis)."""
 
@@ -156,11 +158,17 @@ class StagewiseNLP:
 
     Composite point constraints (optional, the expensive path constraints): with
     ``point_map(w_k, p, data_k, params) -> z (n_points, d)`` (cheap, e.g. the motion state
-    at a few instants of the interval) and ``point_fn(z_j, data_k, params) -> (m_pt,)``,
-    the node's inequality vector is ``[point_fn(z_0), ..., point_fn(z_{n_points-1}),
-    node_fn's ineq]`` (so ``m_in = n_points m_pt + len(node_fn's ineq)``). Their
-    derivatives are taken by the chain rule: point_fn is differentiated over its d inputs
-    only (d is smaller than the stage width), point_map over the stage.
+    at a few instants of the interval), an optional ``point_feature(z_0, data_k, params)
+    -> phi (k,)`` of the point's first coordinate alone, and ``point_fn(z_j, phi_j,
+    data_k, params) -> (m_pt,)``, the node's inequality vector is ``[point_fn(z_0, phi_0),
+    ..., point_fn(z_{P-1}, phi_{P-1}), node_fn's ineq]`` (so ``m_in = n_points m_pt +
+    len(node_fn's ineq)``; phi is an empty vector without a feature). Their derivatives
+    are taken by the chain rule: point_fn is differentiated over its d inputs only (d is
+    smaller than the stage width), point_map over the stage. The feature (in the OCP, the
+    IK path derivative q'(s), which costs more than everything else) enters the
+    derivatives through its second-order Taylor polynomial in z_0, whose coefficients
+    come from one nested forward-mode pass: exact first and second derivatives for the
+    price of one scalar jet instead of a Hessian over d directions.
     """
 
     N: int
@@ -176,6 +184,7 @@ class StagewiseNLP:
     point_fn: Callable[..., jax.Array] | None = None
     n_points: int = 0
     m_pt: int = 0
+    point_feature: Callable[..., jax.Array] | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -246,8 +255,28 @@ def _node_full(nlp, w, p, d, params):
     if nlp.point_fn is None:
         return c, e, g
     z = nlp.point_map(w, p, d, params)
-    gp = jax.vmap(nlp.point_fn, in_axes=(0, None, None))(z, d, params)
+    phi = _features(nlp, z, d, params)
+    gp = jax.vmap(nlp.point_fn, in_axes=(0, 0, None, None))(z, phi, d, params)
     return c, e, jnp.concatenate([gp.reshape(-1), g])
+
+
+def _features(nlp, z, d, params):
+    """point_feature at each point's first coordinate, (n_points, k); (n_points, 0) without one."""
+    if nlp.point_feature is None:
+        return jnp.zeros((z.shape[0], 0), z.dtype)
+    return jax.vmap(lambda s: nlp.point_feature(s, d, params))(z[:, 0])
+
+
+def _feature_taylor(nlp, s0, d, params):
+    """(phi, phi', phi'') of point_feature at the scalar s0, by nested forward mode."""
+    def f(s):
+        return nlp.point_feature(s, d, params)
+
+    def f1(s):
+        return jax.jvp(f, (s,), (jnp.ones_like(s),))
+
+    (phi, dphi), (_, ddphi) = jax.jvp(f1, (s0,), (jnp.ones_like(s0),))
+    return phi, dphi, ddphi
 
 
 def _evaluate(nlp, w, p, data, params):
@@ -330,13 +359,26 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify):
     Hz = jax.hessian(zmap)(v)                                 # (P, d, nv, nv)
 
     def one(zj, muj):
+        if nlp.point_feature is None:
+            def rows(z_):
+                return nlp.point_fn(z_, jnp.zeros((0,), z_.dtype), d, params)
+        else:
+            # the feature through its Taylor polynomial about zj[0]: same value, first and
+            # second derivatives as the feature itself at zj
+            s0 = jax.lax.stop_gradient(zj[0])
+            phi0, dphi, ddphi = jax.lax.stop_gradient(_feature_taylor(nlp, s0, d, params))
+
+            def rows(z_):
+                ds = z_[0] - s0
+                return nlp.point_fn(z_, phi0 + ds * dphi + 0.5 * ds * ds * ddphi, d, params)
+
         def parts(z_):
-            out = nlp.point_fn(z_, d, params)
+            out = rows(z_)
             return out, out
 
         G, g = jax.jacfwd(parts, has_aux=True)(zj)            # (m_pt, d), (m_pt,)
         wdi = jax.lax.stop_gradient(theta * jnp.maximum(0.0, muj + rho * g))
-        Hzz = jax.hessian(lambda z_: jnp.sum(wdi * nlp.point_fn(z_, d, params)))(zj)
+        Hzz = jax.hessian(lambda z_: jnp.sum(wdi * rows(z_)))(zj)
         return G, g, Hzz, wdi @ G
 
     G, g, Hzz, wG = jax.vmap(one)(z, mu_pts)
@@ -536,7 +578,20 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         def reg_model(dw_, dp_):
             return model(dv, st.w, st.p, dw_, dp_) + 0.5 * reg * (jnp.sum(dw_ * dw_) + jnp.sum(dp_ * dp_))
 
-        # active-set passes on the piecewise model (same reg)
+        def segment(dw_, dp_, dw1, dp1):
+            """Best point of the regularised piecewise model on the segment from d_ to d1,
+            over the steps 1, 1/2, ..., 2^-(n-1) (the model is convex along it, and a full
+            step into rows that the linearisation switches on can raise it by orders of
+            magnitude). Returns (dw, dp, model value)."""
+            alphas = 0.5 ** jnp.arange(cfg.segment_steps)
+            ms = jax.vmap(lambda a: reg_model(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(alphas)
+            ms = jnp.where(jnp.isfinite(ms), ms, jnp.inf)
+            j = jnp.argmin(ms)
+            a = alphas[j]
+            return dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_), ms[j]
+
+        # active-set passes on the piecewise model (same reg), each followed by a search
+        # on the segment from the current point to the pass's solution
         def pcond(c):
             j, _, _, _, moved = c
             return (j < cfg.model_passes) & moved
@@ -544,12 +599,12 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         def pbody(c):
             j, dw_, dp_, m_, _ = c
             dw1, dp1, ok1 = solve(blocks(dv, st.w, st.p, dw_, dp_), reg)
-            m1 = reg_model(dw1, dp1)
+            dw1, dp1, m1 = segment(dw_, dp_, dw1, dp1)
             better = ok1 & jnp.isfinite(m1) & (m1 < m_ - 1e-14 * jnp.abs(m_))
             return (j + 1, jnp.where(better, dw1, dw_), jnp.where(better, dp1, dp_),
                     jnp.where(better, m1, m_), better)
 
-        m0 = reg_model(dw, dp)
+        dw, dp, m0 = segment(zw, zp, dw, dp)
         _, dw, dp, _, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
         dd = jnp.sum(dw * dw) + jnp.sum(dp * dp)
         pred = -model(dv, st.w, st.p, dw, dp)
@@ -571,8 +626,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         tiny = ok & (pred >= 0.0) & (pred <= 1e-15 * jnp.maximum(jnp.abs(st.value), 1.0))
         done = converged | failed | tiny
         if cfg.verbose > 1:
-            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc} |d| {d:.2e}",
-                            i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd))
+            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc} |d| {d:.2e} pred {pr:.2e} trial {tv:.6e}",
+                            i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd), pr=pred, tv=val)
         return _InnerState(w_new, p_new, v_new, gnorm, reg_next, st.it + 1, done, failed, accept, dv)
 
     v0 = merit(w, p)
