@@ -46,7 +46,9 @@ def _machine() -> dict:
 
 
 def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
-          skip_mjx1: bool = False) -> dict:
+          skip_mjx1: bool = False, on_row=None) -> dict:
+    """Time the back ends; ``on_row(out)`` after each measured row (a run stopped by a time
+    limit keeps what it measured)."""
     scn = load_scenario(bundled_path(name))
     cfg = ro.RolloutConfig(t_squeeze=max(seconds - 0.2, 0.2), t_after=0.0)
     plan = ro.static_plan(24.0, 0.2)
@@ -65,6 +67,8 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
                             "run_s": r.wall_s, "sim_s_per_wall_s": sim_s / r.wall_s,
                             "world_sim_s_per_wall_s": sim_s / r.wall_s})
         print(out["rows"][-1], flush=True)
+        if on_row is not None:
+            on_row(out)
 
     args1 = (jnp.asarray(float(scn.mu)), jnp.asarray(float(scn.mass)), jnp.asarray(scn.com_offset), plan)
     if not skip_mjx1:
@@ -79,6 +83,8 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
         out["rows"].append({"backend": "MJX", "worlds": 1, "compile_s": c_s, "run_s": r_s,
                             "sim_s_per_wall_s": sim_s / r_s, "world_sim_s_per_wall_s": sim_s / r_s})
         print(out["rows"][-1], flush=True)
+        if on_row is not None:
+            on_row(out)
 
     for B in batches:
         f = ro.batch_metrics_fn(scn, n, cfg=cfg)
@@ -95,6 +101,8 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
                             "sim_s_per_wall_s": sim_s / r_s, "world_sim_s_per_wall_s": B * sim_s / r_s,
                             "all_finite": ok})
         print(out["rows"][-1], flush=True)
+        if on_row is not None:
+            on_row(out)
     return out
 
 
@@ -120,11 +128,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "rollout_speed.json"))
     args = ap.parse_args(argv)
     batches = [int(b) for b in args.batch.split(",") if b.strip()]
-    res = bench(args.scenario, args.seconds, batches, args.skip_c, args.skip_mjx1)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(res, indent=2))
-    write_md(res, out.with_suffix(".md"))
+
+    def save(res):
+        out.write_text(json.dumps(res, indent=2))
+        write_md(res, out.with_suffix(".md"))
+
+    res = bench(args.scenario, args.seconds, batches, args.skip_c, args.skip_mjx1, on_row=save)
+    save(res)
     print(out.with_suffix(".md").read_text())
     return 0
 

@@ -36,7 +36,8 @@ def machine() -> dict:
             "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()]}
 
 
-def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float) -> list[dict]:
+def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
+        on_row=None) -> list[dict]:
     scn = load_scenario(bundled_path(scenario))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     rows = []
@@ -58,6 +59,8 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])
         print(json.dumps(row), flush=True)
         rows.append(row)
+        if on_row is not None:
+            on_row(rows)
     return rows
 
 
@@ -72,9 +75,12 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
-    rows = run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+
+    def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured
+        a.out.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+
+    save(run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi, on_row=save))
     print("written", a.out)
 
 

@@ -17,7 +17,7 @@ above the plan's mu; slip setting in below, between mu* and the static requireme
 m g / (2 f_p(0)) and below. On a GPU (>= 1024 worlds)::
 
     python experiments/robustness_mu.py --mu 0.2:0.7:32 --mass 1.5,2.022,2.5,3.0 \
-        --com-dx -0.02,0,0.02,0.04 --batch 1024 --tag gpu
+        --com-dx=-0.02,0,0.02,0.04 --batch 1024 --tag gpu
 
 ``--campaign`` runs the eight campaign plans (four scenarios, const and vary) in C MuJoCo
 at their own mu and at mu_true = 3 (the mu-independent floor), and writes the slip /
@@ -236,7 +236,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", default=None)
     ap.add_argument("--mu", default="0.2:0.7:11", help="'lo:hi:n' or 'a,b,c'")
     ap.add_argument("--mass", default=None, help="true box masses, kg ('a,b,c' or 'lo:hi:n')")
-    ap.add_argument("--com-dx", default="0", help="offsets added to the scenario's e_x, m")
+    ap.add_argument("--com-dx", default="0", help="offsets added to the scenario's e_x, m (a list that starts with a minus sign "
+                    "needs the '=' form: --com-dx=-0.02,0,0.02)")
     ap.add_argument("--batch", type=int, default=64, help="MJX worlds per compiled chunk")
     ap.add_argument("--backend", choices=("mjx", "c"), default="mjx")
     ap.add_argument("--out-dir", default=str(HERE / "results"))
