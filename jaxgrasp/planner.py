@@ -120,7 +120,8 @@ def _compiled(opts: OCPOptions, cfg_static: tuple, batched: bool):
 
 
 def _cfg_key(cfg: SolverConfig) -> tuple:
-    return (cfg.verbose,)
+    """The config's static fields (those that select a compiled program)."""
+    return tuple(getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.metadata.get("static"))
 
 
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:

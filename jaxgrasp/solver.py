@@ -136,6 +136,14 @@ class SolverConfig:
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton)."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
+    ineq_penalty: str = _static("phr")
+    """Penalty of the inequality rows: "phr" (Powell-Hestenes-Rockafellar, the quadratic
+    max(0, .)^2 term: piecewise, its inner problems have kinks) or "pbm" (Ben-Tal and
+    Zibulevsky's penalty/barrier multiplier term (mu/rho) phi(rho g), phi(t) = -log(1 - t)
+    for t <= 1/2 extended by a quadratic: C2, so the inner Newton iterations see no kinks;
+    multipliers update multiplicatively, mu phi'(rho g), from ``mu_init``)."""
+    mu_init: float = 1e-2
+    """Initial inequality multiplier of every row for "pbm" (it must be positive)."""
     max_outer: int = 80
     """Outer (multiplier) iterations (traced: changing it does not recompile)."""
     max_inner: int = 100
@@ -245,6 +253,49 @@ def _phr_in(g, mu, rho):
     return jnp.sum(0.5 * rho * t * t - 0.5 * mu * mu / rho)
 
 
+_PBM_T = 0.5  # where phi's logarithm hands over to its quadratic extension
+
+
+def _pbm_phi(t):
+    """phi(t) = -log(1 - t) for t <= 1/2, then the quadratic with the same value, slope and
+    curvature at 1/2 (phi(0) = 0, phi'(0) = 1, convex, defined everywhere)."""
+    tl = jnp.minimum(t, _PBM_T)
+    u = t - _PBM_T
+    return jnp.where(t <= _PBM_T, -jnp.log1p(-tl), 2.0 * u * u + 2.0 * u + jnp.log(2.0))
+
+
+def _pbm_d1(t):
+    tl = jnp.minimum(t, _PBM_T)
+    return jnp.where(t <= _PBM_T, 1.0 / (1.0 - tl), 4.0 * (t - _PBM_T) + 2.0)
+
+
+def _pbm_d2(t):
+    tl = jnp.minimum(t, _PBM_T)
+    return jnp.where(t <= _PBM_T, 1.0 / (1.0 - tl) ** 2, 4.0)
+
+
+def _pen(kind, g, mu, rho):
+    """Penalty of the rows g <= 0 with multipliers mu (elementwise)."""
+    if kind == "pbm":
+        return mu / rho * _pbm_phi(rho * g)
+    t = jnp.maximum(0.0, g + mu / rho)
+    return 0.5 * rho * t * t - 0.5 * mu * mu / rho
+
+
+def _pen_d1(kind, g, mu, rho):
+    """d pen / d g: the rows' multiplier estimate (the first-order update of both kinds)."""
+    if kind == "pbm":
+        return mu * _pbm_d1(rho * g)
+    return jnp.maximum(0.0, mu + rho * g)
+
+
+def _pen_d2(kind, g, mu, rho):
+    """d2 pen / d g2."""
+    if kind == "pbm":
+        return mu * rho * _pbm_d2(rho * g)
+    return rho * (mu + rho * g > 0.0).astype(g.dtype)
+
+
 def _tail(data):
     return jax.tree_util.tree_map(lambda a: a[:-1], data)
 
@@ -286,11 +337,11 @@ def _evaluate(nlp, w, p, data, params):
     return jnp.sum(nc) + jnp.sum(lc), ne, ni, le, li
 
 
-def augmented_lagrangian(nlp, w, p, data, params, mult: Multipliers, rho):
-    """L_A(w, p) for the given multipliers and penalty."""
+def augmented_lagrangian(nlp, w, p, data, params, mult: Multipliers, rho, kind: str = "phr"):
+    """L_A(w, p) for the given multipliers and penalty (``kind``: the inequality penalty)."""
     f, ne, ni, le, li = _evaluate(nlp, w, p, data, params)
-    return (f + _phr_eq(ne, mult.node_eq, rho) + _phr_in(ni, mult.node_in, rho)
-            + _phr_eq(le, mult.link_eq, rho) + _phr_in(li, mult.link_in, rho))
+    return (f + _phr_eq(ne, mult.node_eq, rho) + jnp.sum(_pen(kind, ni, mult.node_in, rho))
+            + _phr_eq(le, mult.link_eq, rho) + jnp.sum(_pen(kind, li, mult.link_in, rho)))
 
 
 def _psd_project(H):
@@ -307,7 +358,7 @@ def _psd_project(H):
     return jnp.einsum("...ij,...j,...kj->...ik", V, jnp.abs(lam), V)
 
 
-def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify):
+def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, kind="phr"):
     """Pieces of the Newton model of one stage's L_A term at v.
 
     With phi the PHR penalty of each row, the exact Hessian is
@@ -326,7 +377,7 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify):
 
     (dc, Je, Ji), (c, e, g) = jax.jacfwd(parts, has_aux=True)(v)
     de = lam + rho * e
-    di = jnp.maximum(0.0, mu + rho * g)
+    di = _pen_d1(kind, g, mu, rho)
     grad0 = dc + Je.T @ de
     wde = jax.lax.stop_gradient(theta * de)
     wdi = jax.lax.stop_gradient(theta * di)
@@ -341,7 +392,7 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify):
     return grad0, H2 + rho * Je.T @ Je, Ji, g
 
 
-def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify):
+def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, kind="phr"):
     """Chain-rule derivatives of a node's composite point rows at v = [w_k, p].
 
     With z_j = Z_j(v) and rows g_j = G(z_j): Jacobian dG/dz dZ/dv, and the weighted
@@ -377,7 +428,7 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify):
             return out, out
 
         G, g = jax.jacfwd(parts, has_aux=True)(zj)            # (m_pt, d), (m_pt,)
-        wdi = jax.lax.stop_gradient(theta * jnp.maximum(0.0, muj + rho * g))
+        wdi = jax.lax.stop_gradient(theta * _pen_d1(kind, g, muj, rho))
         Hzz = jax.hessian(lambda z_: jnp.sum(wdi * rows(z_)))(zj)
         return G, g, Hzz, wdi @ G
 
@@ -406,7 +457,7 @@ def _arrowhead(n, n_p, gn, Hn, gl, Hl):
     return g_w, g_p, D, E, B, P
 
 
-def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0):
+def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, kind="phr"):
     """Per-stage model pieces of L_A: ((node grad0, H0, Ji, g), (link grad0, H0, Ji, g))."""
     n, n_p = nlp.n, nlp.n_p
 
@@ -414,17 +465,17 @@ def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0):
 
     def node_d(v, d, lam, mu):
         out = _stage_derivatives(lambda v_: nlp.node_fn(v_[:n], v_[n:], d, params), v, lam, mu[n_pt:],
-                                 rho, theta, convexify)
+                                 rho, theta, convexify, kind)
         if nlp.point_fn is None:
             return out
         g0, H0, Ji, g = out
         Jp, gp, Hp = _point_derivatives(nlp, v, d, params, mu[:n_pt].reshape(nlp.n_points, nlp.m_pt),
-                                        rho, theta, convexify)
+                                        rho, theta, convexify, kind)
         return g0, H0 + Hp, jnp.concatenate([Jp, Ji], 0), jnp.concatenate([gp, g])
 
     def link_d(v, d, lam, mu):
         return _stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
-                                  v, lam, mu, rho, theta, convexify)
+                                  v, lam, mu, rho, theta, convexify, kind)
 
     N = nlp.N
     Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, n_p))], -1)
@@ -442,7 +493,7 @@ def _stage_steps(dw, dp):
     return vn, vl
 
 
-def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp):
+def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
     """Exact value of the Newton model at the step (dw, dp), relative to the step 0:
     quadratic cost/equality part plus the PHR penalty of the *linearised* inequalities
     (piecewise quadratic: it knows the kinks that a step switches on or off)."""
@@ -452,24 +503,29 @@ def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp):
             + jnp.sum(gl * vl) + 0.5 * jnp.einsum("ki,kij,kj->", vl, Hl, vl))
 
     def pen(c, mu):
-        return 0.5 * rho * jnp.sum(jnp.maximum(0.0, c + mu / rho) ** 2)
+        return jnp.sum(_pen(kind, c, mu, rho))
 
     lin_n = cn + jnp.einsum("kmi,ki->km", Jn, vn)
     lin_l = cl + jnp.einsum("kmi,ki->km", Jl, vl)
     return quad + pen(lin_n, mu_n) - pen(cn, mu_n) + pen(lin_l, mu_l) - pen(cl, mu_l)
 
 
-def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp):
-    """Arrowhead gradient/Hessian of the piecewise model on the active set at (dw, dp):
-    rows whose linearised PHR argument mu + rho (c + J d) is positive."""
+def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
+    """Arrowhead gradient/Hessian of the Newton system, for the total step from 0, of the
+    model linearised at (dw, dp): the penalty's slope and curvature at the linearised rows
+    l = c + J d. For PHR that is the active set at d (rows with mu + rho l > 0)."""
     (gn, Hn, Jn, cn), (gl, Hl, Jl, cl) = derivs
     vn, vl = _stage_steps(dw, dp)
 
     def add(g0, H0, J, c, mu, v):
-        lin = c + jnp.einsum("kmi,ki->km", J, v)
-        act = (mu + rho * lin > 0.0).astype(g0.dtype)
-        g = g0 + jnp.einsum("kmi,km->ki", J, act * (mu + rho * c))
-        H = H0 + rho * jnp.einsum("kmi,km,kmj->kij", J, act, J)
+        Jd = jnp.einsum("kmi,ki->km", J, v)
+        lin = c + Jd
+        w2 = _pen_d2(kind, lin, mu, rho)
+        # slope at l minus curvature times J d: the constant term of the linearisation of
+        # pen'(c + J x) at x = d (for PHR on the active set, mu + rho c)
+        w1 = _pen_d1(kind, lin, mu, rho) - w2 * Jd
+        g = g0 + jnp.einsum("kmi,km->ki", J, w1)
+        H = H0 + jnp.einsum("kmi,km,kmj->kij", J, w2, J)
         return g, H
 
     g_n, H_n = add(gn, Hn, Jn, cn, mu_n, vn)
@@ -527,13 +583,13 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
 
     def merit(w_, p_):
         prox = 0.5 * sig * (jnp.sum(free_w * (w_ - w) ** 2) + jnp.sum(free_p * (p_ - p) ** 2))
-        return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho) + prox
+        return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho, cfg.ineq_penalty) + prox
 
     def derivs(w_, p_):
-        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify)
+        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, cfg.ineq_penalty)
 
     def blocks(dv, w_, p_, dw, dp):
-        g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp)
+        g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp, cfg.ineq_penalty)
         g_w = g_w + sig * (w_ - w)
         g_p = g_p + sig * (p_ - p)
         D = D + sig * jnp.eye(n)
@@ -541,7 +597,7 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         return g_w, g_p, D, E, B, P
 
     def model(dv, w_, p_, dw, dp):
-        m = _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp)
+        m = _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, cfg.ineq_penalty)
         return m + sig * (jnp.sum(free_w * (w_ - w) * dw) + jnp.sum(free_p * (p_ - p) * dp)) + 0.5 * sig * (
             jnp.sum(dw * dw) + jnp.sum(dp * dp))
 
@@ -700,14 +756,16 @@ def _infeasibility(cons, mult, rho):
                              + [_maxabs(jnp.maximum(g, -m / rho)) for g, m in zip(ins, mins)]))
 
 
-def _update_multipliers(mult: Multipliers, cons, rho, lam_max):
-    """First-order PHR updates: lam + rho c, max(0, mu + rho g), safeguarded by lam_max."""
+def _update_multipliers(mult: Multipliers, cons, rho, lam_max, kind="phr"):
+    """First-order updates: lam + rho c for the equalities, the penalty's slope pen'(g)
+    for the inequalities (PHR: max(0, mu + rho g); PBM: mu phi'(rho g)), safeguarded by
+    lam_max."""
     ne, ni, le, li = cons
     return Multipliers(
         node_eq=jnp.clip(mult.node_eq + rho * ne, -lam_max, lam_max),
-        node_in=jnp.clip(mult.node_in + rho * ni, 0.0, lam_max),
+        node_in=jnp.clip(_pen_d1(kind, ni, mult.node_in, rho), 0.0, lam_max),
         link_eq=jnp.clip(mult.link_eq + rho * le, -lam_max, lam_max),
-        link_in=jnp.clip(mult.link_in + rho * li, 0.0, lam_max),
+        link_in=jnp.clip(_pen_d1(kind, li, mult.link_in, rho), 0.0, lam_max),
     )
 
 
@@ -735,6 +793,9 @@ def solve_nlp(
     free_p = jnp.ones((nlp.n_p,), dt)
     if mult0 is None:
         mult0 = Multipliers.zeros(nlp, dt)
+        if cfg.ineq_penalty == "pbm":  # its multipliers must start positive
+            mult0 = dataclasses.replace(mult0, node_in=mult0.node_in + cfg.mu_init,
+                                        link_in=mult0.link_in + cfg.mu_init)
     rho_init = jnp.asarray(cfg.rho0 if rho0 is None else rho0, dt)
     res0, cons0 = _kkt(nlp, w0, p0, data, params, mult0, free_w, free_p)
     infeas0 = _infeasibility(cons0, mult0, rho_init)
@@ -748,7 +809,7 @@ def solve_nlp(
         w, p = inner.w, inner.p
         _, *cons = _evaluate(nlp, w, p, data, params)
         infeas = _infeasibility(cons, st.mult, st.rho)
-        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max)
+        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, cfg.ineq_penalty)
         res, _ = _kkt(nlp, w, p, data, params, mult, free_w, free_p)
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
