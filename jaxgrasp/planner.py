@@ -50,6 +50,9 @@ class Solution:
     inner_iterations: jax.Array
     rho: jax.Array
     """final penalty."""
+    pbm: jax.Array
+    """True when the plan came from the penalty/barrier (PBM) phase, False from PHR (the
+    fallback, or the only phase with ``SolverConfig(pbm_first=0)``)."""
     params: Params
     """scenario and scales the plan was computed for."""
     static_infeasible: jax.Array
@@ -104,7 +107,7 @@ def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
         t_e=t_e, objective=res.objective * sc.J0, x=x, u=u,
         multipliers=res.mult, residuals=res.residuals, status=status,
         outer_iterations=res.outer_iterations, inner_iterations=res.inner_iterations,
-        rho=res.rho, params=prm, static_infeasible=certificate, options=opts,
+        rho=res.rho, pbm=res.pbm, params=prm, static_infeasible=certificate, options=opts,
     )
 
 

@@ -14,10 +14,23 @@ terms (the dynamics) over (w_k, w_{k+1}, p).
 
 The method
 ----------
-* Outer loop: PHR augmented Lagrangian with one penalty rho (ALGENCAN-style safeguards):
+* Outer loop: augmented Lagrangian with one penalty rho (ALGENCAN-style safeguards):
   multipliers are updated by the first-order rule and clipped to [-lam_max, lam_max]
   (inequality ones to [0, lam_max]); rho grows by ``rho_growth`` whenever the infeasibility
   did not fall by ``feas_decrease``. The inner tolerance tightens with the outer progress.
+  Equalities always carry the quadratic (PHR) term lam c + rho/2 c^2. Inequalities g <= 0
+  are treated in two phases:
+
+  1. PBM (Ben-Tal and Zibulevsky's penalty/barrier multiplier method, as in PENNON): the
+     term (mu/rho) phi(rho g) with phi(t) = -log(1 - t) up to t = 1/2 and its quadratic
+     extension beyond. It is C2, so the inner problems have no kinks and Newton converges
+     in a few steps each; multipliers update multiplicatively (mu phi'(rho g)) from
+     ``mu_init``. On the campaign problems this phase needs 60-100 Newton steps in all,
+     against 300-500 for PHR.
+  2. PHR (Powell-Hestenes-Rockafellar, rho/2 max(0, g + mu/rho)^2), the fallback: if the
+     PBM phase fails in any way (its penalty term is weak where mu is small, and a large
+     rho0 can diverge) or exceeds ``pbm_budget`` Newton steps, the solve starts again from
+     the initial point with PHR and zero multipliers. ``pbm_first=0`` runs PHR alone.
 * Inner loop: Newton's method on the augmented Lagrangian L_A. Its exact (generalised)
   Hessian is assembled from per-stage Hessians (``jax.hessian`` of each stage's L_A term,
   vmapped over stages; negative stage eigenvalues are flipped to keep the model convex)
@@ -132,18 +145,25 @@ class SolverConfig:
     stopped at max_inner (the former behaviour)."""
     inner_tol_factor: float = 0.1
     """Factor on the inner tolerance after each solved inner problem."""
+    pass_gain: float = 1e-2
+    """An active-set pass is kept (and another one made) only if it lowers the regularised
+    model by this fraction of its current value."""
     model_passes: float = 8.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton)."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
-    ineq_penalty: str = _static("phr")
-    """Penalty of the inequality rows: "phr" (Powell-Hestenes-Rockafellar, the quadratic
-    max(0, .)^2 term: piecewise, its inner problems have kinks) or "pbm" (Ben-Tal and
-    Zibulevsky's penalty/barrier multiplier term (mu/rho) phi(rho g), phi(t) = -log(1 - t)
-    for t <= 1/2 extended by a quadratic: C2, so the inner Newton iterations see no kinks;
-    multipliers update multiplicatively, mu phi'(rho g), from ``mu_init``)."""
-    mu_init: float = 1e-2
-    """Initial inequality multiplier of every row for "pbm" (it must be positive)."""
+    pbm_first: float = 1.0
+    """> 0.5: start with the penalty/barrier multiplier (PBM) term for the inequality rows
+    and fall back to PHR from the initial point if that phase fails (see the module
+    docstring); 0: PHR only."""
+    pbm_rho0: float = 100.0
+    """Initial penalty of the PBM phase."""
+    pbm_inner_tol0: float = 0.1
+    """Initial inner tolerance of the PBM phase."""
+    mu_init: float = 0.1
+    """Initial multiplier of every inequality row in the PBM phase (it must be positive)."""
+    pbm_budget: int = 400
+    """Newton iterations the PBM phase may take before the solve falls back to PHR."""
     max_outer: int = 80
     """Outer (multiplier) iterations (traced: changing it does not recompile)."""
     max_inner: int = 100
@@ -236,6 +256,8 @@ class NLPResult:
     outer_iterations: jax.Array
     inner_iterations: jax.Array
     rho: jax.Array
+    pbm: jax.Array
+    """True when the result is the PBM phase's, False when PHR's."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -274,26 +296,34 @@ def _pbm_d2(t):
     return jnp.where(t <= _PBM_T, 1.0 / (1.0 - tl) ** 2, 4.0)
 
 
-def _pen(kind, g, mu, rho):
+def _pick(pbm, f_pbm, f_phr):
+    """PBM or PHR by the flag ``pbm`` (a Python bool, or a traced one: both are computed,
+    elementwise and cheap, and selected)."""
+    if pbm is False:
+        return f_phr()
+    if pbm is True:
+        return f_pbm()
+    return jnp.where(pbm, f_pbm(), f_phr())
+
+
+def _pen(pbm, g, mu, rho):
     """Penalty of the rows g <= 0 with multipliers mu (elementwise)."""
-    if kind == "pbm":
-        return mu / rho * _pbm_phi(rho * g)
-    t = jnp.maximum(0.0, g + mu / rho)
-    return 0.5 * rho * t * t - 0.5 * mu * mu / rho
+    def phr():
+        t = jnp.maximum(0.0, g + mu / rho)
+        return 0.5 * rho * t * t - 0.5 * mu * mu / rho
+
+    return _pick(pbm, lambda: mu / rho * _pbm_phi(rho * g), phr)
 
 
-def _pen_d1(kind, g, mu, rho):
+def _pen_d1(pbm, g, mu, rho):
     """d pen / d g: the rows' multiplier estimate (the first-order update of both kinds)."""
-    if kind == "pbm":
-        return mu * _pbm_d1(rho * g)
-    return jnp.maximum(0.0, mu + rho * g)
+    return _pick(pbm, lambda: mu * _pbm_d1(rho * g), lambda: jnp.maximum(0.0, mu + rho * g))
 
 
-def _pen_d2(kind, g, mu, rho):
+def _pen_d2(pbm, g, mu, rho):
     """d2 pen / d g2."""
-    if kind == "pbm":
-        return mu * rho * _pbm_d2(rho * g)
-    return rho * (mu + rho * g > 0.0).astype(g.dtype)
+    return _pick(pbm, lambda: mu * rho * _pbm_d2(rho * g),
+                 lambda: rho * (mu + rho * g > 0.0).astype(g.dtype))
 
 
 def _tail(data):
@@ -337,11 +367,11 @@ def _evaluate(nlp, w, p, data, params):
     return jnp.sum(nc) + jnp.sum(lc), ne, ni, le, li
 
 
-def augmented_lagrangian(nlp, w, p, data, params, mult: Multipliers, rho, kind: str = "phr"):
-    """L_A(w, p) for the given multipliers and penalty (``kind``: the inequality penalty)."""
+def augmented_lagrangian(nlp, w, p, data, params, mult: Multipliers, rho, pbm=False):
+    """L_A(w, p) for the given multipliers and penalty (``pbm``: PBM inequality term, else PHR)."""
     f, ne, ni, le, li = _evaluate(nlp, w, p, data, params)
-    return (f + _phr_eq(ne, mult.node_eq, rho) + jnp.sum(_pen(kind, ni, mult.node_in, rho))
-            + _phr_eq(le, mult.link_eq, rho) + jnp.sum(_pen(kind, li, mult.link_in, rho)))
+    return (f + _phr_eq(ne, mult.node_eq, rho) + jnp.sum(_pen(pbm, ni, mult.node_in, rho))
+            + _phr_eq(le, mult.link_eq, rho) + jnp.sum(_pen(pbm, li, mult.link_in, rho)))
 
 
 def _psd_project(H):
@@ -358,7 +388,7 @@ def _psd_project(H):
     return jnp.einsum("...ij,...j,...kj->...ik", V, jnp.abs(lam), V)
 
 
-def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, kind="phr"):
+def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False):
     """Pieces of the Newton model of one stage's L_A term at v.
 
     With phi the PHR penalty of each row, the exact Hessian is
@@ -377,7 +407,7 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, kind="phr"):
 
     (dc, Je, Ji), (c, e, g) = jax.jacfwd(parts, has_aux=True)(v)
     de = lam + rho * e
-    di = _pen_d1(kind, g, mu, rho)
+    di = _pen_d1(pbm, g, mu, rho)
     grad0 = dc + Je.T @ de
     wde = jax.lax.stop_gradient(theta * de)
     wdi = jax.lax.stop_gradient(theta * di)
@@ -392,7 +422,7 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, kind="phr"):
     return grad0, H2 + rho * Je.T @ Je, Ji, g
 
 
-def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, kind="phr"):
+def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=False):
     """Chain-rule derivatives of a node's composite point rows at v = [w_k, p].
 
     With z_j = Z_j(v) and rows g_j = G(z_j): Jacobian dG/dz dZ/dv, and the weighted
@@ -428,7 +458,7 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, kind="p
             return out, out
 
         G, g = jax.jacfwd(parts, has_aux=True)(zj)            # (m_pt, d), (m_pt,)
-        wdi = jax.lax.stop_gradient(theta * _pen_d1(kind, g, muj, rho))
+        wdi = jax.lax.stop_gradient(theta * _pen_d1(pbm, g, muj, rho))
         Hzz = jax.hessian(lambda z_: jnp.sum(wdi * rows(z_)))(zj)
         return G, g, Hzz, wdi @ G
 
@@ -457,7 +487,7 @@ def _arrowhead(n, n_p, gn, Hn, gl, Hl):
     return g_w, g_p, D, E, B, P
 
 
-def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, kind="phr"):
+def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, pbm=False):
     """Per-stage model pieces of L_A: ((node grad0, H0, Ji, g), (link grad0, H0, Ji, g))."""
     n, n_p = nlp.n, nlp.n_p
 
@@ -465,17 +495,17 @@ def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, k
 
     def node_d(v, d, lam, mu):
         out = _stage_derivatives(lambda v_: nlp.node_fn(v_[:n], v_[n:], d, params), v, lam, mu[n_pt:],
-                                 rho, theta, convexify, kind)
+                                 rho, theta, convexify, pbm)
         if nlp.point_fn is None:
             return out
         g0, H0, Ji, g = out
         Jp, gp, Hp = _point_derivatives(nlp, v, d, params, mu[:n_pt].reshape(nlp.n_points, nlp.m_pt),
-                                        rho, theta, convexify, kind)
+                                        rho, theta, convexify, pbm)
         return g0, H0 + Hp, jnp.concatenate([Jp, Ji], 0), jnp.concatenate([gp, g])
 
     def link_d(v, d, lam, mu):
         return _stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
-                                  v, lam, mu, rho, theta, convexify, kind)
+                                  v, lam, mu, rho, theta, convexify, pbm)
 
     N = nlp.N
     Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, n_p))], -1)
@@ -493,7 +523,7 @@ def _stage_steps(dw, dp):
     return vn, vl
 
 
-def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
+def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     """Exact value of the Newton model at the step (dw, dp), relative to the step 0:
     quadratic cost/equality part plus the PHR penalty of the *linearised* inequalities
     (piecewise quadratic: it knows the kinks that a step switches on or off)."""
@@ -503,14 +533,14 @@ def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
             + jnp.sum(gl * vl) + 0.5 * jnp.einsum("ki,kij,kj->", vl, Hl, vl))
 
     def pen(c, mu):
-        return jnp.sum(_pen(kind, c, mu, rho))
+        return jnp.sum(_pen(pbm, c, mu, rho))
 
     lin_n = cn + jnp.einsum("kmi,ki->km", Jn, vn)
     lin_l = cl + jnp.einsum("kmi,ki->km", Jl, vl)
     return quad + pen(lin_n, mu_n) - pen(cn, mu_n) + pen(lin_l, mu_l) - pen(cl, mu_l)
 
 
-def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
+def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     """Arrowhead gradient/Hessian of the Newton system, for the total step from 0, of the
     model linearised at (dw, dp): the penalty's slope and curvature at the linearised rows
     l = c + J d. For PHR that is the active set at d (rows with mu + rho l > 0)."""
@@ -520,10 +550,10 @@ def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, kind="phr"):
     def add(g0, H0, J, c, mu, v):
         Jd = jnp.einsum("kmi,ki->km", J, v)
         lin = c + Jd
-        w2 = _pen_d2(kind, lin, mu, rho)
+        w2 = _pen_d2(pbm, lin, mu, rho)
         # slope at l minus curvature times J d: the constant term of the linearisation of
         # pen'(c + J x) at x = d (for PHR on the active set, mu + rho c)
-        w1 = _pen_d1(kind, lin, mu, rho) - w2 * Jd
+        w1 = _pen_d1(pbm, lin, mu, rho) - w2 * Jd
         g = g0 + jnp.einsum("kmi,km->ki", J, w1)
         H = H0 + jnp.einsum("kmi,km,kmj->kij", J, w2, J)
         return g, H
@@ -563,7 +593,8 @@ def _masked_system(g_w, g_p, D, E, B, P, free_w, free_p, reg):
     return g_w, g_p, D, E, B, P
 
 
-def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, cfg: SolverConfig, sig=None):
+def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, cfg: SolverConfig, sig=None,
+                 pbm=False):
     """Levenberg-Marquardt trust-region Newton on L_A with a piecewise-quadratic model.
 
     The model of L_A around the iterate is the quadratic of the cost and the equality
@@ -583,13 +614,13 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
 
     def merit(w_, p_):
         prox = 0.5 * sig * (jnp.sum(free_w * (w_ - w) ** 2) + jnp.sum(free_p * (p_ - p) ** 2))
-        return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho, cfg.ineq_penalty) + prox
+        return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho, pbm) + prox
 
     def derivs(w_, p_):
-        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, cfg.ineq_penalty)
+        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, pbm)
 
     def blocks(dv, w_, p_, dw, dp):
-        g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp, cfg.ineq_penalty)
+        g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm)
         g_w = g_w + sig * (w_ - w)
         g_p = g_p + sig * (p_ - p)
         D = D + sig * jnp.eye(n)
@@ -597,7 +628,7 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         return g_w, g_p, D, E, B, P
 
     def model(dv, w_, p_, dw, dp):
-        m = _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, cfg.ineq_penalty)
+        m = _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm)
         return m + sig * (jnp.sum(free_w * (w_ - w) * dw) + jnp.sum(free_p * (p_ - p) * dp)) + 0.5 * sig * (
             jnp.sum(dw * dw) + jnp.sum(dp * dp))
 
@@ -656,7 +687,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
             j, dw_, dp_, m_, _ = c
             dw1, dp1, ok1 = solve(blocks(dv, st.w, st.p, dw_, dp_), reg)
             dw1, dp1, m1 = segment(dw_, dp_, dw1, dp1)
-            better = ok1 & jnp.isfinite(m1) & (m1 < m_ - 1e-14 * jnp.abs(m_))
+            # another pass only while it still buys a share of the predicted decrease
+            better = ok1 & jnp.isfinite(m1) & (m1 < m_ - cfg.pass_gain * jnp.abs(m_))
             return (j + 1, jnp.where(better, dw1, dw_), jnp.where(better, dp1, dp_),
                     jnp.where(better, m1, m_), better)
 
@@ -716,6 +748,8 @@ class _OuterState:
     status: jax.Array
     done: jax.Array
     stall: jax.Array
+    pbm: jax.Array
+    it0: jax.Array
 
 
 def _blocks(ne, ni, le, li):
@@ -756,16 +790,16 @@ def _infeasibility(cons, mult, rho):
                              + [_maxabs(jnp.maximum(g, -m / rho)) for g, m in zip(ins, mins)]))
 
 
-def _update_multipliers(mult: Multipliers, cons, rho, lam_max, kind="phr"):
+def _update_multipliers(mult: Multipliers, cons, rho, lam_max, pbm=False):
     """First-order updates: lam + rho c for the equalities, the penalty's slope pen'(g)
     for the inequalities (PHR: max(0, mu + rho g); PBM: mu phi'(rho g)), safeguarded by
     lam_max."""
     ne, ni, le, li = cons
     return Multipliers(
         node_eq=jnp.clip(mult.node_eq + rho * ne, -lam_max, lam_max),
-        node_in=jnp.clip(_pen_d1(kind, ni, mult.node_in, rho), 0.0, lam_max),
+        node_in=jnp.clip(_pen_d1(pbm, ni, mult.node_in, rho), 0.0, lam_max),
         link_eq=jnp.clip(mult.link_eq + rho * le, -lam_max, lam_max),
-        link_in=jnp.clip(_pen_d1(kind, li, mult.link_in, rho), 0.0, lam_max),
+        link_in=jnp.clip(_pen_d1(pbm, li, mult.link_in, rho), 0.0, lam_max),
     )
 
 
@@ -793,23 +827,33 @@ def solve_nlp(
     free_p = jnp.ones((nlp.n_p,), dt)
     if mult0 is None:
         mult0 = Multipliers.zeros(nlp, dt)
-        if cfg.ineq_penalty == "pbm":  # its multipliers must start positive
-            mult0 = dataclasses.replace(mult0, node_in=mult0.node_in + cfg.mu_init,
-                                        link_in=mult0.link_in + cfg.mu_init)
+    # the PBM phase's multipliers must start positive
+    mult0_pbm = dataclasses.replace(mult0, node_in=jnp.maximum(mult0.node_in, cfg.mu_init),
+                                    link_in=jnp.maximum(mult0.link_in, cfg.mu_init))
     rho_init = jnp.asarray(cfg.rho0 if rho0 is None else rho0, dt)
-    res0, cons0 = _kkt(nlp, w0, p0, data, params, mult0, free_w, free_p)
-    infeas0 = _infeasibility(cons0, mult0, rho_init)
+
+    def phase_start(pbm: bool, it, inner_total) -> _OuterState:
+        mult = mult0_pbm if pbm else mult0
+        rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
+        res, cons = _kkt(nlp, w0, p0, data, params, mult, free_w, free_p)
+        return _OuterState(
+            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_infeasibility(cons, mult, rho), 1e-300),
+            residuals=res, reg=jnp.asarray(cfg.reg_min, dt),
+            inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
+            prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
+            status=jnp.int32(Status.MAX_ITERATIONS), done=jnp.array(False), stall=jnp.array(0),
+            pbm=jnp.array(pbm), it0=it)
 
     def cond(st: _OuterState):
         return ~st.done
 
     def body(st: _OuterState):
         inner = _inner_solve(nlp, st.w, st.p, data, params, st.mult, st.rho, free_w, free_p,
-                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox)
+                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox, st.pbm)
         w, p = inner.w, inner.p
         _, *cons = _evaluate(nlp, w, p, data, params)
         infeas = _infeasibility(cons, st.mult, st.rho)
-        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, cfg.ineq_penalty)
+        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm)
         res, _ = _kkt(nlp, w, p, data, params, mult, free_w, free_p)
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
@@ -833,40 +877,45 @@ def solve_nlp(
         infeasible = (stall >= 2) & ~converged
         nonfinite = ~(jnp.all(jnp.isfinite(w)) & jnp.all(jnp.isfinite(p)) & jnp.isfinite(res.dual))
         it = st.it + 1
+        inner_total = st.inner_total + inner.it
+        limit = it - st.it0 >= cfg.max_outer
         status = jnp.select(
-            [nonfinite, converged, infeasible, it >= cfg.max_outer],
+            [nonfinite, converged, infeasible, limit],
             [Status.NONFINITE, Status.CONVERGED, Status.INFEASIBLE, Status.MAX_ITERATIONS],
             default=Status.MAX_ITERATIONS,
         )
-        done = nonfinite | converged | infeasible | (it >= cfg.max_outer)
+        done = nonfinite | converged | infeasible | limit
+        # a PBM phase that fails in any way (or runs over its budget) hands over to PHR,
+        # which starts again from the initial point
+        restart = st.pbm & ~converged & (done | (inner_total >= cfg.pbm_budget))
         if cfg.verbose:
             jax.debug.print(
                 "outer {it:3d} inner {ni:3d} gnorm {g:.2e} tol {tl:.1e} reg {reg:.1e} | primal {p:.2e} dual {d:.2e} "
-                "compl {c:.2e} rho {rho:.1e} infeas {inf:.2e} p {pp}",
+                "compl {c:.2e} rho {rho:.1e} infeas {inf:.2e} p {pp} pbm {pbm} restart {rs}",
                 it=it, ni=inner.it, g=inner.grad_norm, tl=st.inner_tol, reg=inner.reg, p=res.primal,
-                d=res.dual, c=res.compl, rho=st.rho, inf=infeas, pp=p)
+                d=res.dual, c=res.compl, rho=st.rho, inf=infeas, pp=p, pbm=st.pbm, rs=restart)
         keep = ~nonfinite
         tighter = settled | (cfg.grow_unsolved > 0.5)
         inner_tol = jnp.where(tighter, jnp.maximum(st.inner_tol * cfg.inner_tol_factor, 0.1 * cfg.tol_dual),
                               st.inner_tol)
-        return _OuterState(
+        new = _OuterState(
             w=jnp.where(keep, w, st.w), p=jnp.where(keep, p, st.p), mult=mult, rho=rho,
             infeas=jnp.where(progress, infeas, st.infeas), residuals=res, reg=inner.reg,
             inner_tol=inner_tol, prox=jnp.where(settled, jnp.maximum(st.prox * cfg.prox_decay, cfg.prox_min), st.prox),
-            it=it, inner_total=st.inner_total + inner.it,
-            status=jnp.asarray(status, jnp.int32), done=done, stall=stall,
+            it=it, inner_total=inner_total,
+            status=jnp.asarray(status, jnp.int32), done=done, stall=stall, pbm=st.pbm, it0=st.it0,
         )
+        fresh = dataclasses.replace(phr0, it=it, it0=it, inner_total=inner_total)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), fresh, new)
 
-    st0 = _OuterState(
-        w=w0, p=p0, mult=mult0, rho=rho_init, infeas=jnp.maximum(infeas0, 1e-300), residuals=res0,
-        reg=jnp.asarray(cfg.reg_min, dt), inner_tol=jnp.asarray(cfg.inner_tol0, dt), prox=jnp.asarray(cfg.prox, dt),
-        it=jnp.array(0), inner_total=jnp.array(0),
-        status=jnp.where(skip, jnp.int32(Status.INFEASIBLE), jnp.int32(Status.MAX_ITERATIONS)),
-        done=jnp.asarray(skip, bool), stall=jnp.array(0),
-    )
+    zero = jnp.array(0)
+    phr0 = phase_start(False, zero, zero)
+    st0 = jax.lax.cond(cfg.pbm_first > 0.5, lambda: phase_start(True, zero, zero), lambda: phr0)
+    st0 = dataclasses.replace(
+        st0, status=jnp.where(skip, jnp.int32(Status.INFEASIBLE), st0.status), done=jnp.asarray(skip, bool))
     st = jax.lax.while_loop(cond, body, st0)
     f, *_ = _evaluate(nlp, st.w, st.p, data, params)
     return NLPResult(
         w=st.w, p=st.p, mult=st.mult, residuals=st.residuals, objective=f, status=st.status,
-        outer_iterations=st.it, inner_iterations=st.inner_total, rho=st.rho,
+        outer_iterations=st.it, inner_iterations=st.inner_total, rho=st.rho, pbm=st.pbm,
     )
