@@ -41,7 +41,8 @@ from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
 
 HERE = Path(__file__).resolve().parent
 KEYS = ("slip_max_mm", "rot_slip_max_deg", "track_err_max_mm", "eps_l_max", "eps_l_med",
-        "eps_r_max", "eps_r_med", "slip_started_s", "friction_use_max_l", "friction_use_max_r")
+        "eps_r_max", "eps_r_med", "slip_started_s", "friction_use_max_l", "friction_use_max_r",
+        "dropped", "dropped_s")
 
 
 def parse_range(text: str) -> np.ndarray:
@@ -137,6 +138,9 @@ def plot_sweep(scn, plan, mus, table, out: Path, thr_mm: float) -> Path:
     rot = np.maximum(np.asarray(table["rot_slip_max_deg"], dtype=float), 1e-4)
     a.semilogy(mus, rot, "s--", label="max rotation about the normal [deg]")
     a.axhline(thr_mm, color="gray", lw=0.8, ls=":", label=f"slip threshold {thr_mm:g} mm")
+    drop = np.array([d is not None for d in table.get("dropped_s", [None] * len(mus))], bool)
+    if drop.any():
+        a.semilogy(mus[drop], slip[drop], "kx", ms=10, mew=2, label="dropped (the slip is the fall)")
     for x, lab, c in ((float(scn.mu), r"plan $\mu$", "k"), (float(scn.mu_star), r"$\mu^*$ (constraints)", "r"),
                       (mu_static, r"$mg/(2f_p(0))$", "b")):
         a.axvline(x, color=c, ls="--", lw=1, label=f"{lab} = {x:.3f}")
@@ -214,6 +218,10 @@ def write_md(rec: dict, table: dict, path: Path) -> None:
          "|---|---|---|---|---|---|---|"]
     for i, mu in enumerate(mus):
         st = nom["slip_started_s"][i]
+        drop = nom["dropped_s"][i] if "dropped_s" in nom else None
+        if drop is not None:  # the slip figures of a dropped box measure its fall
+            L.append(f"| {mu:.3f} | dropped at {drop:.2f} s | - | - | {'-' if st is None else f'{st:.2f}'} | - | - |")
+            continue
         L.append(f"| {mu:.3f} | {nom['slip_max_mm'][i]:.3f} | {nom['rot_slip_max_deg'][i]:.3f} | "
                  f"{nom['track_err_max_mm'][i]:.3f} | {'-' if st is None else f'{st:.2f}'} | "
                  f"{nom['friction_use_max_l'][i]:.2f} / {nom['friction_use_max_r'][i]:.2f} | "

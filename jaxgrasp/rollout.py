@@ -37,6 +37,9 @@ fully released (slip) or over the motion 0 <= t <= t_e (forces):
 - ``eps_{l,r}_{max,med}``: normal-force accuracy indices (eqs. 36-38), sensed vs model;
 - ``slip_started_s``: first time the slip passes ``slip_threshold_mm`` or the rotation
   ``rot_threshold_deg`` (None if never);
+- ``dropped`` / ``dropped_s``: whether and when the box centre first came
+  ``drop_threshold_mm`` from the plan after the release (then the slip figures only
+  measure the fall);
 - force tracking: largest |f_N,sensed - f_N,model|, largest friction use
   |f_T| / (mu_true |f_N|) per pad.
 
@@ -145,6 +148,10 @@ class RolloutConfig:
     """tangential slip counted as the start of slipping (the cell's mu-independent floor
     over a ~5 s campaign motion is 0.1-0.4 mm, see ``slip_max_mm``)."""
     rot_threshold_deg: float = 1.0
+    drop_threshold_mm: float = 50.0
+    """The box counts as dropped (lost from the grasp) once its centre is this far from the
+    planned position after the support is released; nominal tracking is ~0.5 mm, and a
+    dropped box's "slip" (tens of metres of fall) means nothing."""
     """rotation about the pad normal counted as the start of slipping."""
     feedforward: bool = True
     """joint torque feed-forward M(q) q_ddot_d + bias - passive (the planned joint
@@ -366,6 +373,8 @@ def metrics(scn, ref: Reference, rec: Records, mu_true, cfg: RolloutConfig = Rol
     fN_err = jnp.max(mot * jnp.abs(f_loc[..., 2] - ref.f_model[..., 2]), 0)
     sum_err = jnp.max(mot[:, 0, None] * jnp.abs(jnp.sum(f_loc, 1) - jnp.sum(ref.f_model, 1)), 0)
     hold = (t >= t[k0]) & (t < 0.0)
+    lost = (t >= t[k0]) & (jnp.linalg.norm(c - ref.box_c, axis=-1) > cfg.drop_threshold_mm * 1e-3)
+    dropped = jnp.any(lost)
     return dict(
         slip_max_mm=1e3 * jnp.max(tang),
         slip_left_max_mm=1e3 * jnp.max(tang[:, 0]),
@@ -385,6 +394,8 @@ def metrics(scn, ref: Reference, rec: Records, mu_true, cfg: RolloutConfig = Rol
         qd_c_max=jnp.max(jnp.abs(rec.qd_c)),
         slip_started=any_started,
         slip_started_s=jnp.where(any_started, t[first], jnp.nan),
+        dropped=dropped,
+        dropped_s=jnp.where(dropped, t[jnp.argmax(lost)], jnp.nan),
     )
 
 
@@ -895,7 +906,7 @@ def main(argv: list[str] | None = None) -> int:
            "mu_plan": float(scn.mu), "mu_star": float(scn.mu_star), "t_e": float(res.plan.t_e),
            "wall_s": res.wall_s, **m}
     for k in ("slip_max_mm", "rot_slip_max_deg", "track_err_max_mm", "eps_l_max", "eps_l_med",
-              "eps_r_max", "eps_r_med", "slip_started_s"):
+              "eps_r_max", "eps_r_med", "slip_started_s", "dropped", "dropped_s"):
         print(f"  {k:<20s} {m[k]}")
     print(f"  simulated {float(res.ref.t[-1] - res.ref.t[0]):.2f} s in {res.wall_s:.2f} s ({res.backend})")
     if args.json_out:

@@ -306,6 +306,7 @@ def test_static_squeeze_holds_the_box(scn):
     assert creep < 1e-4, creep
     assert abs(m["fN_hold_l"] - fp0) < 0.5 and abs(m["fN_hold_r"] - fp0) < 0.5, m
     assert m["slip_started_s"] is None
+    assert not m["dropped"] and m["dropped_s"] is None, m
 
 
 def test_static_squeeze_below_the_required_friction_slips(scn):
@@ -317,6 +318,8 @@ def test_static_squeeze_below_the_required_friction_slips(scn):
     m = res.metrics
     assert m["slip_max_mm"] > 5.0, m
     assert m["slip_started_s"] is not None and m["slip_started_s"] < 0.0
+    # it falls out of the grasp: flagged as dropped, after the slip began
+    assert m["dropped"] and m["dropped_s"] >= m["slip_started_s"], m
 
 
 def test_mjx_matches_c_mujoco_on_a_short_rollout(scn):
