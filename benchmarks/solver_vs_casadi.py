@@ -59,6 +59,7 @@ def one_case(scn, opts: OCPOptions, repeats: int) -> dict:
         "jax_f_p_max": vj.metrics["f_p_max"], "ipopt_f_p_max": vc.metrics["f_p_max"],
         "jax_f_p_mean": vj.metrics["f_p_mean"], "ipopt_f_p_mean": vc.metrics["f_p_mean"],
         "jax_iterations": int(sol.inner_iterations), "jax_outer_iterations": int(sol.outer_iterations),
+        "jax_phase": "pbm" if bool(sol.pbm) else "phr",
         "ipopt_iterations": int(cs.iterations),
         "jax_time_s": t_jax, "ipopt_time_s": t_ipopt, "ratio": t_jax / t_ipopt,
         "jax_compile_s": t_compile, "ipopt_build_s": float(cs.build_time_s),
