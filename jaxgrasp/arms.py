@@ -188,7 +188,7 @@ def joint_velocities(
         batch = jnp.broadcast_shapes(J.shape[:-2], xi.shape[:-1])
         J = jnp.broadcast_to(J, batch + (6, 6))
         xi = jnp.broadcast_to(xi, batch + (6,))
-        out.append(jnp.linalg.solve(J, xi[..., None])[..., 0])
+        out.append(frames.solve_small(J, xi))  # no batched LAPACK call (see solve_small)
     return jnp.concatenate(out, -1)
 
 

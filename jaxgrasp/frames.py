@@ -54,6 +54,38 @@ def bmm(A, B):
     return (A[..., :, :, None] * B[..., None, :, :]).sum(-2)
 
 
+def solve_small(A, b):
+    """x = A^-1 b for small square matrices A (..., n, n) and b (..., n), by Gaussian
+    elimination with partial pivoting unrolled over the n columns.
+
+    Elementwise jnp operations only, no LAPACK call: XLA's CPU back end runs a batched
+    ``jnp.linalg.solve`` as per-element LAPACK calls on its thread pool, which is slow for
+    6x6 blocks and has wedged that pool (every thread asleep) inside large jitted solves.
+    Differentiable; the pivot choice is piecewise constant.
+    """
+    A = jnp.asarray(A)
+    b = jnp.asarray(b)
+    n = A.shape[-1]
+    batch = jnp.broadcast_shapes(A.shape[:-2], b.shape[:-1])
+    M = jnp.concatenate([jnp.broadcast_to(A, batch + (n, n)),
+                         jnp.broadcast_to(b, batch + (n,))[..., None]], -1)   # (..., n, n+1)
+    rows = jnp.arange(n)
+    for k in range(n - 1):
+        p = k + jnp.argmax(jnp.abs(M[..., k:, k]), axis=-1)                    # (...)
+        p = p[..., None]
+        perm = jnp.where(rows == k, p, jnp.where(rows == p, k, rows))          # swap k <-> p
+        M = jnp.take_along_axis(M, perm[..., :, None], axis=-2)
+        f = M[..., k + 1:, k] / M[..., k, k][..., None]
+        M = M.at[..., k + 1:, :].add(-f[..., :, None] * M[..., k, None, :])
+    x = [None] * n
+    for k in reversed(range(n)):
+        acc = M[..., k, n]
+        for j in range(k + 1, n):
+            acc = acc - M[..., k, j] * x[j]
+        x[k] = acc / M[..., k, k]
+    return jnp.stack(x, -1)
+
+
 def rotation_rpy(rpy: Float[Array, "*b 3"]) -> Float[Array, "*b 3 3"]:
     """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll), rpy = [roll, pitch, yaw]."""
     return bmm(bmm(rot_z(rpy[..., 2]), rot_y(rpy[..., 1])), rot_x(rpy[..., 0]))

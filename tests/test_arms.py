@@ -313,3 +313,25 @@ def test_scenario_copy_untouched():
     d0 = copy.deepcopy(d)
     scenario_from_dict(d)
     assert d == d0
+
+
+def test_solve_small_matches_lapack_with_pivoting():
+    """frames.solve_small (the LAPACK-free 6x6 solve behind joint_velocities) against numpy,
+    on random systems, systems whose leading pivot is zero, and its gradient by central
+    differences."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgrasp.frames import solve_small
+
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(40, 6, 6))
+    b = rng.normal(size=(40, 6))
+    A[:10, 0, 0] = 0.0                     # needs a row swap at the first column
+    ref = np.linalg.solve(A, b[..., None])[..., 0]
+    np.testing.assert_allclose(np.asarray(solve_small(A, b)), ref, rtol=1e-10, atol=1e-11)
+    g = np.asarray(jax.grad(lambda a: jnp.sum(solve_small(a, b[0]) ** 2))(jnp.asarray(A[0])))
+    E = np.zeros((6, 6))
+    E[2, 3] = 1e-6
+    fd = (np.sum(np.linalg.solve(A[0] + E, b[0]) ** 2) - np.sum(np.linalg.solve(A[0] - E, b[0]) ** 2)) / 2e-6
+    assert abs(g[2, 3] - fd) <= 1e-6 * max(1.0, abs(fd))
