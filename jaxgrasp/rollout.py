@@ -148,11 +148,11 @@ class RolloutConfig:
     """tangential slip counted as the start of slipping (the cell's mu-independent floor
     over a ~5 s campaign motion is 0.1-0.4 mm, see ``slip_max_mm``)."""
     rot_threshold_deg: float = 1.0
+    """rotation about the pad normal counted as the start of slipping."""
     drop_threshold_mm: float = 50.0
     """The box counts as dropped (lost from the grasp) once its centre is this far from the
     planned position after the support is released; nominal tracking is ~0.5 mm, and a
     dropped box's "slip" (tens of metres of fall) means nothing."""
-    """rotation about the pad normal counted as the start of slipping."""
     feedforward: bool = True
     """joint torque feed-forward M(q) q_ddot_d + bias - passive (the planned joint
     accelerations, the arms' own gravity and Coriolis terms, joint damping), as an

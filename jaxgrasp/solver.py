@@ -269,12 +269,6 @@ def _phr_eq(c, lam, rho):
     return jnp.sum(lam * c + 0.5 * rho * c * c)
 
 
-def _phr_in(g, mu, rho):
-    """PHR term of the inequalities g <= 0 (multipliers mu >= 0)."""
-    t = jnp.maximum(0.0, g + mu / rho)
-    return jnp.sum(0.5 * rho * t * t - 0.5 * mu * mu / rho)
-
-
 _PBM_T = 0.5  # where phi's logarithm hands over to its quadratic extension
 
 
@@ -525,8 +519,9 @@ def _stage_steps(dw, dp):
 
 def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     """Exact value of the Newton model at the step (dw, dp), relative to the step 0:
-    quadratic cost/equality part plus the PHR penalty of the *linearised* inequalities
-    (piecewise quadratic: it knows the kinks that a step switches on or off)."""
+    quadratic cost/equality part plus the inequality penalty (PHR or PBM) of the
+    *linearised* rows (for PHR piecewise quadratic: it knows the kinks that a step
+    switches on or off)."""
     (gn, Hn, Jn, cn), (gl, Hl, Jl, cl) = derivs
     vn, vl = _stage_steps(dw, dp)
     quad = (jnp.sum(gn * vn) + 0.5 * jnp.einsum("ki,kij,kj->", vn, Hn, vn)
