@@ -1,14 +1,22 @@
 """Batched throughput of the JAX solver on whatever device JAX finds (CPU here, GPU there).
 
     python benchmarks/solver_throughput.py [--scenario 3D1] [--variant const] [--N 20]
-        [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--out FILE.json]
+        [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--ipopt K] [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
 jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); compile time (first call
 minus a second call) and the run time of the second call are reported with solves/s and
-the count of each status. IPOPT is not run here (the CasADi wheel need not exist on the
-GPU host): compare with the looped-IPOPT rate of ``benchmarks/solver_vs_casadi.py``
-measured on the same CPU, and say which machine gave which number.
+the count of each status.
+
+``--ipopt K`` (K > 0, and only if ``casadi`` imports): before the JAX batches, K problems
+with mu evenly spaced in the same range, same scenario, variant, N and constraint points
+(the reduced formulation, as the JAX batch), are solved by IPOPT looped on this machine's
+CPU exactly as ``benchmarks/solver_vs_casadi.py``'s batch comparison does (one NLP built
+with :func:`jaxgrasp.casadi_ref.build_casadi_ocp`, then re-solved for each mu by
+:func:`jaxgrasp.casadi_ref.solve_casadi`; wall time of the loop, build excluded). The
+result goes to the JSON's ``"ipopt"`` entry and every JAX row gets ``ipopt_solves_per_s``
+and ``ratio_vs_ipopt`` = JAX-batch solves/s / IPOPT-looped solves/s, both measured on the
+same host. Without casadi the rows say ``"ipopt": null`` and the reason.
 """
 
 from __future__ import annotations
@@ -31,13 +39,41 @@ from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
 
 
+def cpu_model() -> str:
+    try:
+        return next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor()
+
+
 def machine() -> dict:
-    return {"platform": platform.platform(), "cpus": os.cpu_count(), "jax": jax.__version__,
+    return {"platform": platform.platform(), "cpu_model": cpu_model(), "cpus": os.cpu_count(), "jax": jax.__version__,
             "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()]}
 
 
+def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
+    """IPOPT looped over the problems of ``mus`` on this CPU, as solver_vs_casadi.batch_case."""
+    from jaxgrasp import casadi_ref  # needs casadi; imported only when asked for
+
+    t0 = time.perf_counter()
+    built = casadi_ref.build_casadi_ocp(scn, opts.variant, opts.formulation, opts.N, opts.constraint_points)
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sols = [casadi_ref.solve_casadi(scn.replace(mu=float(m)), opts.variant, opts.formulation, opts.N,
+                                    opts.constraint_points, built=built) for m in mus]
+    t_ipopt = time.perf_counter() - t0
+    st = collections.Counter(c.status for c in sols)
+    K = len(mus)
+    return dict(problems=K, formulation=opts.formulation, build_s=t_build, loop_s=t_ipopt,
+                solves_per_s=K / t_ipopt, statuses=dict(st),
+                mean_iterations=float(np.mean([c.iterations for c in sols])),
+                sum_solve_time_s=float(sum(c.solve_time_s for c in sols)),
+                mu=[float(mus[0]), float(mus[-1])],
+                t_e_converged=[float(c.t_e) for c in sols if c.status == "converged"][:: max(1, K // 8)])
+
+
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
-        on_row=None) -> list[dict]:
+        on_row=None, ipopt: dict | None = None) -> list[dict]:
     scn = load_scenario(bundled_path(scenario))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     rows = []
@@ -57,6 +93,12 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
                    mean_inner=float(np.mean(np.asarray(sol.inner_iterations))),
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])
+        ms = jax.devices()[0].memory_stats() or {}  # None on CPU
+        if "peak_bytes_in_use" in ms:  # the JAX allocator's peak so far in this process
+            row["device_peak_bytes_in_use"] = int(ms["peak_bytes_in_use"])
+        if ipopt:
+            row.update(ipopt_solves_per_s=ipopt["solves_per_s"],
+                       ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
         print(json.dumps(row), flush=True)
         rows.append(row)
         if on_row is not None:
@@ -72,15 +114,32 @@ def main(argv=None):
     ap.add_argument("--points", type=int, default=1)
     ap.add_argument("--batches", default="64,1024,4096")
     ap.add_argument("--mu", default="0.4:0.7")
+    ap.add_argument("--ipopt", type=int, default=0, metavar="K",
+                    help="also solve K problems with IPOPT looped on this CPU (needs casadi); 0: skip")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
     a.out.parent.mkdir(parents=True, exist_ok=True)
+    ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
+    if a.ipopt > 0:
+        try:
+            import casadi
+            ipopt_note = f"casadi {casadi.__version__}, IPOPT looped on this host's CPU"
+        except ImportError as e:
+            ipopt_note = f"casadi does not import here: {e}"
+        else:
+            scn = load_scenario(bundled_path(a.scenario))
+            opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
+            ipopt = ipopt_looped(scn, opts, np.linspace(lo, hi, a.ipopt))
+            print(json.dumps({"ipopt": ipopt}), flush=True)
 
     def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured
-        a.out.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+        a.out.write_text(json.dumps({"machine": machine(), "ipopt": ipopt, "ipopt_note": ipopt_note,
+                                     "rows": rows}, indent=1))
 
-    save(run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi, on_row=save))
+    save([])
+    save(run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi,
+             on_row=save, ipopt=ipopt))
     print("written", a.out)
 
 
