@@ -54,36 +54,77 @@ def bmm(A, B):
     return (A[..., :, :, None] * B[..., None, :, :]).sum(-2)
 
 
+def _lu_small(A):
+    """Unrolled LU factorisation with partial pivoting of small matrices A (..., n, n).
+
+    Returns (LU, perms): U on and above the diagonal, the elimination multipliers below it,
+    and the n-1 row permutations (each (..., n) int) applied before each column's step.
+    """
+    n = A.shape[-1]
+    rows = jnp.arange(n)
+    M = A
+    perms = []
+    for k in range(n - 1):
+        p = (k + jnp.argmax(jnp.abs(M[..., k:, k]), axis=-1))[..., None]
+        perm = jnp.where(rows == k, p, jnp.where(rows == p, k, rows))          # swap k <-> p
+        M = jnp.take_along_axis(M, perm[..., :, None], axis=-2)
+        f = M[..., k + 1:, k] / M[..., k, k][..., None]
+        M = M.at[..., k + 1:, k + 1:].add(-f[..., :, None] * M[..., k, None, k + 1:])
+        M = M.at[..., k + 1:, k].set(f)
+        perms.append(perm)
+    return M, perms
+
+
+def _lu_apply(LU, perms, b):
+    """x = A^-1 b from :func:`_lu_small`'s factors; linear in b (so it transposes)."""
+    n = LU.shape[-1]
+    y = b
+    for perm in perms:              # P b: the swaps also moved the stored multipliers
+        y = jnp.take_along_axis(y, perm, axis=-1)
+    for k in range(n - 1):          # L y = P b (unit lower triangle)
+        y = y.at[..., k + 1:].add(-LU[..., k + 1:, k] * y[..., k, None])
+    x = [None] * n
+    for k in reversed(range(n)):
+        acc = y[..., k]
+        for j in range(k + 1, n):
+            acc = acc - LU[..., k, j] * x[j]
+        x[k] = acc / LU[..., k, k]
+    return jnp.stack(x, -1)
+
+
+@jax.custom_jvp
 def solve_small(A, b):
-    """x = A^-1 b for small square matrices A (..., n, n) and b (..., n), by Gaussian
-    elimination with partial pivoting unrolled over the n columns.
+    """x = A^-1 b for small square matrices A (..., n, n) and b (..., n), by an LU
+    factorisation with partial pivoting unrolled over the n columns.
 
     Elementwise jnp operations only, no LAPACK call: XLA's CPU back end runs a batched
     ``jnp.linalg.solve`` as per-element LAPACK calls on its thread pool, which is slow for
     6x6 blocks and has wedged that pool (every thread asleep) inside large jitted solves.
-    Differentiable; the pivot choice is piecewise constant.
+    Differentiable through a custom JVP, dx = A^-1 (db - dA x), which reuses the factors:
+    derivatives never trace through the elimination itself (this keeps the compiled
+    second derivatives of the full formulation small). The pivot choice is piecewise
+    constant.
     """
     A = jnp.asarray(A)
     b = jnp.asarray(b)
-    n = A.shape[-1]
     batch = jnp.broadcast_shapes(A.shape[:-2], b.shape[:-1])
-    M = jnp.concatenate([jnp.broadcast_to(A, batch + (n, n)),
-                         jnp.broadcast_to(b, batch + (n,))[..., None]], -1)   # (..., n, n+1)
-    rows = jnp.arange(n)
-    for k in range(n - 1):
-        p = k + jnp.argmax(jnp.abs(M[..., k:, k]), axis=-1)                    # (...)
-        p = p[..., None]
-        perm = jnp.where(rows == k, p, jnp.where(rows == p, k, rows))          # swap k <-> p
-        M = jnp.take_along_axis(M, perm[..., :, None], axis=-2)
-        f = M[..., k + 1:, k] / M[..., k, k][..., None]
-        M = M.at[..., k + 1:, :].add(-f[..., :, None] * M[..., k, None, :])
-    x = [None] * n
-    for k in reversed(range(n)):
-        acc = M[..., k, n]
-        for j in range(k + 1, n):
-            acc = acc - M[..., k, j] * x[j]
-        x[k] = acc / M[..., k, k]
-    return jnp.stack(x, -1)
+    n = A.shape[-1]
+    A = jnp.broadcast_to(A, batch + (n, n))
+    b = jnp.broadcast_to(b, batch + (n,))
+    return _lu_apply(*_lu_small(A), b)
+
+
+@solve_small.defjvp
+def _solve_small_jvp(primals, tangents):
+    A, b = (jnp.asarray(a) for a in primals)
+    dA, db = tangents
+    batch = jnp.broadcast_shapes(A.shape[:-2], b.shape[:-1])
+    n = A.shape[-1]
+    A = jnp.broadcast_to(A, batch + (n, n))
+    LU, perms = _lu_small(A)
+    x = _lu_apply(LU, perms, jnp.broadcast_to(b, batch + (n,)))
+    rhs = jnp.broadcast_to(db, batch + (n,)) - jnp.sum(jnp.broadcast_to(dA, batch + (n, n)) * x[..., None, :], -1)
+    return x, _lu_apply(LU, perms, rhs)
 
 
 def rotation_rpy(rpy: Float[Array, "*b 3"]) -> Float[Array, "*b 3 3"]:

@@ -154,3 +154,68 @@ __all__ = [
     "object_motion",
     "motion_from_path_point",
 ]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PathGeometry:
+    """Everything the object motion needs from s alone (primes are d/ds).
+
+    The motion is then algebraic in (s_dot, s_ddot) (:func:`motion_from_geometry`):
+    r_dot = r' s_dot, r_ddot = r'' s_dot^2 + r' s_ddot, omega = w1 s_dot and
+    omega_dot = w2 s_dot^2 + w1 s_ddot, with w1 = A(theta) theta' and
+    w2 = A theta'' + A_dot(theta, theta') theta' (A_dot is linear in its rate argument).
+    """
+    r: Float[Array, "*b 3"]
+    R: Float[Array, "*b 3 3"]
+    dr: Float[Array, "*b 3"]
+    ddr: Float[Array, "*b 3"]
+    w1: Float[Array, "*b 3"]
+    """rad, omega per unit s_dot (F_0)."""
+    w2: Float[Array, "*b 3"]
+    """rad, omega_dot per unit s_dot^2 (F_0)."""
+    theta: Float[Array, "*b 3"]
+    dtheta: Float[Array, "*b 3"]
+    ddtheta: Float[Array, "*b 3"]
+
+    SIZE = 33
+
+    def flat(self) -> Float[Array, "*b 33"]:
+        """The fields as one vector (R row-major), the layout of :meth:`from_flat`."""
+        b = self.r.shape[:-1]
+        return jnp.concatenate([self.r, self.R.reshape(b + (9,)), self.dr, self.ddr, self.w1,
+                                self.w2, self.theta, self.dtheta, self.ddtheta], -1)
+
+    @classmethod
+    def from_flat(cls, v: Float[Array, "*b 33"]) -> "PathGeometry":
+        b = v.shape[:-1]
+        c = [v[..., 0:3], v[..., 3:12].reshape(b + (3, 3))] + [v[..., i:i + 3] for i in range(12, 33, 3)]
+        return cls(*c)
+
+
+def path_geometry(scn, s: Float[ArrayLike, "*b"]) -> PathGeometry:
+    """The s-only part of the object motion at s (see :class:`PathGeometry`)."""
+    pp = path_point(scn, s)
+    return PathGeometry(
+        r=pp.r, R=rotation_xyz(pp.theta), dr=pp.dr, ddr=pp.ddr,
+        w1=angular_velocity(pp.theta, pp.dtheta),
+        w2=angular_acceleration(pp.theta, pp.dtheta, pp.ddtheta),
+        theta=pp.theta, dtheta=pp.dtheta, ddtheta=pp.ddtheta)
+
+
+def motion_from_geometry(
+    geo: PathGeometry, s_dot: Float[ArrayLike, "*b"], s_ddot: Float[ArrayLike, "*b"]
+) -> ObjectMotion:
+    """ObjectMotion from the path geometry and the motion law; equals :func:`object_motion`."""
+    sd = jnp.asarray(s_dot, dtype=jnp.float64)[..., None]
+    sdd = jnp.asarray(s_ddot, dtype=jnp.float64)[..., None]
+    sd2 = sd * sd
+    r_dot = geo.dr * sd
+    shape = r_dot.shape
+    bc = lambda x: jnp.broadcast_to(x, shape)  # noqa: E731
+    return ObjectMotion(
+        r=bc(geo.r), r_dot=r_dot, r_ddot=geo.ddr * sd2 + geo.dr * sdd,
+        R=jnp.broadcast_to(geo.R, shape + (3,)),
+        omega=geo.w1 * sd, omega_dot=geo.w2 * sd2 + geo.w1 * sdd,
+        theta=bc(geo.theta), theta_dot=geo.dtheta * sd,
+        theta_ddot=geo.ddtheta * sd2 + geo.dtheta * sdd)

@@ -107,7 +107,8 @@ def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
         t_e=t_e, objective=res.objective * sc.J0, x=x, u=u,
         multipliers=res.mult, residuals=res.residuals, status=status,
         outer_iterations=res.outer_iterations, inner_iterations=res.inner_iterations,
-        rho=res.rho, pbm=res.pbm, params=prm, static_infeasible=certificate, options=opts,
+        rho=res.rho, pbm=res.pbm, params=dataclasses.replace(prm, features=None),
+        static_infeasible=certificate, options=opts,
     )
 
 

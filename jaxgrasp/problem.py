@@ -46,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import arms, friction
+from jaxgrasp import arms, friction, hermite, path
 from jaxgrasp.scenario import GRAVITY, Scenario
 from jaxgrasp.solver import StagewiseNLP
 
@@ -73,6 +73,14 @@ class OCPOptions:
     """Constraint points (and RK4 steps of the full formulation) per interval; 1 = nodes only."""
     eps: float = 1e-3
     """N, smoothing of the friction-cone norm (conservative by eps/mu*)."""
+    feature_pieces: int = 256
+    """Reduced form: pieces of the quintic Hermite table (:mod:`jaxgrasp.hermite`) of the
+    s-only point features (q'(s) of the IK, the path geometry) that the solver evaluates
+    instead of the closed-form IK; rounded up to a multiple of the path's B-spline spans so
+    that no piece straddles a span. Its error on the bundled paths is <= 4e-10 of each
+    feature's range in value, <= 1e-7 in the first and <= 1.2e-5 in the second s-derivative
+    (which only shape the Newton model); plans are re-checked with the exact IK on the fine
+    grid. 0: the exact features at every point and iteration."""
 
     def __post_init__(self):
         if self.variant not in ("const", "vary"):
@@ -83,6 +91,8 @@ class OCPOptions:
             raise ValueError(f"N = {self.N!r}: expected an integer >= 2")
         if not isinstance(self.constraint_points, int) or self.constraint_points < 1:
             raise ValueError(f"constraint_points = {self.constraint_points!r}: expected an integer >= 1")
+        if not isinstance(self.feature_pieces, int) or self.feature_pieces < 0:
+            raise ValueError(f"feature_pieces = {self.feature_pieces!r}: expected an integer >= 0")
 
     @property
     def n_x(self) -> int:
@@ -115,6 +125,8 @@ class Params:
 
     scn: Scenario
     scales: Scales
+    features: Float[Array, "K 6 45"] | None = None
+    """Hermite table of :func:`point_features` (reduced form, ``feature_pieces`` > 0)."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -216,12 +228,16 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         return jnp.stack([xs[:, 0], xs[:, 1], xs[:, 2] / T, xs[:, 4] / T**2], -1)
 
     def point_feature(s, k, prm: Params):
-        """q'(s) of both arms (12,): the joint speeds are q'(s) s_dot."""
-        dql, dqr = arms.joint_path_derivative(prm.scn, s)
-        return jnp.concatenate([dql, dqr])
+        if prm.features is None:
+            return point_features(prm.scn, s)
+        return hermite.evaluate(prm.features, s)
 
-    def point_fn(z, dq_ds, k, prm: Params):
-        return point_rows(prm.scn, prm.scales.F, z, dq_ds * z[2])
+    def point_fn(z, phi, k, prm: Params):
+        scn = prm.scn
+        fp, sd, sdd = z[1], z[2], z[3]
+        motion = path.motion_from_geometry(path.PathGeometry.from_flat(phi[12:]), sd, sdd)
+        ns = friction.no_slip_from_motion(scn, motion, fp, eps=eps)
+        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, phi[:12] * sd)])
 
     def node_fn(wt, pt, k, prm: Params):
         scn, sc = prm.scn, prm.scales
@@ -261,6 +277,23 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
                                      m_pt=N_NOSLIP + N_JOINT, point_feature=point_feature)
     return StagewiseNLP(N=N, n=opts.n, n_p=1, m_eq=0, m_in=m_in, l_eq=l_eq, l_in=0,
                         node_fn=node_fn, link_fn=link_fn, **composite)
+
+
+def point_features(scn: Scenario, s) -> Float[Array, "45"]:
+    """Everything the point rows need from s alone (45,): q'(s) of both arms (the joint
+    speeds are q'(s) s_dot), then the path geometry (:class:`path.PathGeometry`), from which
+    the object motion is algebraic in (s_dot, s_ddot)."""
+    dql, dqr = arms.joint_path_derivative(scn, s)
+    return jnp.concatenate([dql, dqr, path.path_geometry(scn, s).flat()])
+
+
+def feature_table(scn: Scenario, opts: OCPOptions) -> Float[Array, "K 6 45"] | None:
+    """The Hermite table of :func:`point_features` (None for the full form or pieces = 0)."""
+    if opts.formulation == "full" or opts.feature_pieces == 0:
+        return None
+    spans = scn.position.shape[0] - scn.degree
+    pieces = spans * -(-opts.feature_pieces // spans)
+    return hermite.tabulate(lambda s: point_features(scn, s), pieces)
 
 
 def fixed_mask(opts: OCPOptions) -> np.ndarray:
@@ -363,7 +396,7 @@ def initial_guess(scn: Scenario, opts: OCPOptions):
     w = jnp.concatenate([jnp.stack(cols, -1)] + cols_q + [jnp.stack([v_s, z], -1)], -1)
     w = w.at[-1, 2].set(0.0).at[-1, 4].set(0.0).at[-1, 0].set(1.0)
     scales = make_scales(scn, opts, T0)
-    return w / scales.w, jnp.array([0.0]), Params(scn=scn, scales=scales)
+    return w / scales.w, jnp.array([0.0]), Params(scn=scn, scales=scales, features=feature_table(scn, opts))
 
 
 def static_infeasible(scn: Scenario, eps: float = 1e-3) -> jax.Array:

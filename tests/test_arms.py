@@ -335,3 +335,34 @@ def test_solve_small_matches_lapack_with_pivoting():
     E[2, 3] = 1e-6
     fd = (np.sum(np.linalg.solve(A[0] + E, b[0]) ** 2) - np.sum(np.linalg.solve(A[0] - E, b[0]) ** 2)) / 2e-6
     assert abs(g[2, 3] - fd) <= 1e-6 * max(1.0, abs(fd))
+
+
+def test_solve_small_second_derivatives_match_lapack_solve():
+    """solve_small's custom JVP (dx = A^-1 (db - dA x), reusing the factors) gives the same
+    Jacobians and Hessians, forward and reverse, as jnp.linalg.solve's own rule."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgrasp.frames import solve_small
+
+    rng = np.random.default_rng(7)
+    A = jnp.asarray(rng.normal(size=(6, 6)))
+    A = A.at[0, 0].set(0.0)                      # a pivot swap in the first column
+    b = jnp.asarray(rng.normal(size=6))
+
+    def mine(a, bb):
+        return jnp.sum(jnp.sin(solve_small(a, bb)))
+
+    def lapack(a, bb):
+        return jnp.sum(jnp.sin(jnp.linalg.solve(a, bb)))
+
+    for arg in (0, 1):
+        np.testing.assert_allclose(jax.grad(mine, arg)(A, b), jax.grad(lapack, arg)(A, b), rtol=1e-10, atol=1e-11)
+        np.testing.assert_allclose(jax.hessian(mine, arg)(A, b), jax.hessian(lapack, arg)(A, b),
+                                   rtol=1e-9, atol=1e-10)
+    jf = jax.jacfwd(lambda a: solve_small(a, b))(A)
+    jr = jax.jacrev(lambda a: solve_small(a, b))(A)
+    np.testing.assert_allclose(jf, jr, rtol=1e-12, atol=1e-13)
+    Ab = jnp.asarray(rng.normal(size=(5, 6, 6)))
+    np.testing.assert_allclose(jax.vmap(solve_small, (0, None))(Ab, b),
+                               np.linalg.solve(np.asarray(Ab), np.asarray(b)[None, :, None])[..., 0], rtol=1e-10)
