@@ -164,6 +164,11 @@ class SolverConfig:
     """Initial multiplier of every inequality row in the PBM phase (it must be positive)."""
     pbm_budget: int = 400
     """Newton iterations the PBM phase may take before the solve falls back to PHR."""
+    pbm_mu_ratio: float = 0.2
+    """PBM multipliers shrink by at most this factor per update (0: no limit). A row far
+    inside its bound would otherwise lose a factor 1 - rho g per update (hundreds at
+    rho = 1e4) and, when a later iterate violates it, resist only with strength mu rho:
+    at N = 100 this limit took 3D1 vary from 169 to 82 Newton iterations."""
     max_outer: int = 80
     """Outer (multiplier) iterations (traced: changing it does not recompile)."""
     max_inner: int = 100
@@ -785,16 +790,22 @@ def _infeasibility(cons, mult, rho):
                              + [_maxabs(jnp.maximum(g, -m / rho)) for g, m in zip(ins, mins)]))
 
 
-def _update_multipliers(mult: Multipliers, cons, rho, lam_max, pbm=False):
+def _update_multipliers(mult: Multipliers, cons, rho, lam_max, pbm=False, mu_ratio=0.0):
     """First-order updates: lam + rho c for the equalities, the penalty's slope pen'(g)
-    for the inequalities (PHR: max(0, mu + rho g); PBM: mu phi'(rho g)), safeguarded by
-    lam_max."""
+    for the inequalities (PHR: max(0, mu + rho g); PBM: mu phi'(rho g), kept above
+    ``mu_ratio`` times its old value), safeguarded by lam_max."""
     ne, ni, le, li = cons
+
+    def ineq(g, mu):
+        new = _pen_d1(pbm, g, mu, rho)
+        new = jnp.where(pbm, jnp.maximum(new, mu_ratio * mu), new)
+        return jnp.clip(new, 0.0, lam_max)
+
     return Multipliers(
         node_eq=jnp.clip(mult.node_eq + rho * ne, -lam_max, lam_max),
-        node_in=jnp.clip(_pen_d1(pbm, ni, mult.node_in, rho), 0.0, lam_max),
+        node_in=ineq(ni, mult.node_in),
         link_eq=jnp.clip(mult.link_eq + rho * le, -lam_max, lam_max),
-        link_in=jnp.clip(_pen_d1(pbm, li, mult.link_in, rho), 0.0, lam_max),
+        link_in=ineq(li, mult.link_in),
     )
 
 
@@ -848,7 +859,7 @@ def solve_nlp(
         w, p = inner.w, inner.p
         _, *cons = _evaluate(nlp, w, p, data, params)
         infeas = _infeasibility(cons, st.mult, st.rho)
-        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm)
+        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm, cfg.pbm_mu_ratio)
         res, _ = _kkt(nlp, w, p, data, params, mult, free_w, free_p)
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
