@@ -39,7 +39,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxgrasp.grasp import ContactWrenches, contact_wrenches
-from jaxgrasp.path import ObjectMotion, object_motion
+from jaxgrasp.path import ObjectMotion, PathGeometry, motion_from_geometry, object_motion
 
 NO_SLIP_NAMES: tuple[str, ...] = (
     "normal_left",
@@ -76,11 +76,24 @@ def no_slip_from_wrenches(
     scn, cw: ContactWrenches, f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
 ) -> Float[Array, "*b 10"]:
     """The ten rows of :data:`NO_SLIP_NAMES` (N, <= 0 when satisfied) from pad wrenches."""
+    local = jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
+    return no_slip_from_local(scn, local, f_p, eps)
+
+
+LOCAL_NAMES: tuple[str, ...] = ("f_lTx", "f_lTy", "f_lN", "f_rTx", "f_rTy", "f_rN", "t_lN", "t_rN")
+"""The pad wrench components the no-slip rows read (N, N m; in F_l), in the order of
+:func:`no_slip_from_local` and :func:`local_coefficients`."""
+
+
+def no_slip_from_local(
+    scn, local: Float[Array, "*b 8"], f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
+) -> Float[Array, "*b 10"]:
+    """The ten no-slip rows from the pad wrench components of :data:`LOCAL_NAMES`."""
     f_p = jnp.asarray(f_p, dtype=jnp.float64)
     mu = scn.mu_star
     c = scn.torsion_coeff
-    fl, fr = cw.f_l_local, cw.f_r_local
-    tlN, trN = cw.t_l_local[..., 2], cw.t_r_local[..., 2]
+    fl, fr = local[..., 0:3], local[..., 3:6]
+    tlN, trN = local[..., 6], local[..., 7]
     flN, frN = fl[..., 2], fr[..., 2]
     fp = jnp.broadcast_to(f_p, flN.shape)
     rows = [
@@ -116,6 +129,24 @@ def no_slip_constraints(
     """No-slip rows (N, <= 0 when satisfied) at path parameter s, with s_dot (1/s),
     s_ddot (1/s^2) and prestress f_p (N); see the module docstring for the rows."""
     return no_slip_from_motion(scn, object_motion(scn, s, s_dot, s_ddot), f_p, eps)
+
+
+def local_coefficients(scn, geo: PathGeometry) -> Float[Array, "*b 8 4"]:
+    """Coefficients of the pad wrench components (:data:`LOCAL_NAMES`) in the basis
+    [s_dot^2, s_ddot, 1, f_p] at the path geometry ``geo``: the components are exactly
+    linear in these (eqs. 1, 10, 19-21: r_ddot = r'' s_dot^2 + r' s_ddot,
+    omega_dot = w2 s_dot^2 + w1 s_ddot, omega x Theta omega = s_dot^2 w1 x Theta w1), so
+    each column is the model's own wrench at one basis point minus the one at rest."""
+    b = geo.r.shape[:-1]
+
+    def local(sd, sdd, fp):
+        mo = motion_from_geometry(geo, jnp.full(b, sd), jnp.full(b, sdd))
+        cw = contact_wrenches(scn, mo, jnp.full(b, fp))
+        return jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
+
+    w0 = local(0.0, 0.0, 0.0)
+    cols = [local(1.0, 0.0, 0.0) - w0, local(0.0, 1.0, 0.0) - w0, w0, local(0.0, 0.0, 1.0) - w0]
+    return jnp.stack(cols, -1)
 
 
 def required_fp_from_motion(scn, motion: ObjectMotion, eps: float = 1e-3) -> Float[Array, "*b"]:

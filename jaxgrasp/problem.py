@@ -75,7 +75,7 @@ class OCPOptions:
     """N, smoothing of the friction-cone norm (conservative by eps/mu*)."""
     feature_pieces: int = 256
     """Reduced form: pieces of the quintic Hermite table (:mod:`jaxgrasp.hermite`) of the
-    s-only point features (q'(s) of the IK, the path geometry) that the solver evaluates
+    s-only point features (q'(s) of the IK, the pad wrench coefficients) that the solver evaluates
     instead of the closed-form IK; rounded up to a multiple of the path's B-spline spans so
     that no piece straddles a span. Its error on the bundled paths is <= 4e-10 of each
     feature's range in value, <= 1e-7 in the first and <= 1.2e-5 in the second s-derivative
@@ -125,7 +125,7 @@ class Params:
 
     scn: Scenario
     scales: Scales
-    features: Float[Array, "K 6 45"] | None = None
+    features: Float[Array, "K 6 44"] | None = None
     """Hermite table of :func:`point_features` (reduced form, ``feature_pieces`` > 0)."""
 
 
@@ -235,8 +235,8 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
     def point_fn(z, phi, k, prm: Params):
         scn = prm.scn
         fp, sd, sdd = z[1], z[2], z[3]
-        motion = path.motion_from_geometry(path.PathGeometry.from_flat(phi[12:]), sd, sdd)
-        ns = friction.no_slip_from_motion(scn, motion, fp, eps=eps)
+        local = phi[12:].reshape(8, 4) @ jnp.stack([sd * sd, sdd, jnp.ones_like(sd), fp])
+        ns = friction.no_slip_from_local(scn, local, fp, eps=eps)
         return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, phi[:12] * sd)])
 
     def node_fn(wt, pt, k, prm: Params):
@@ -279,15 +279,19 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
                         node_fn=node_fn, link_fn=link_fn, **composite)
 
 
-def point_features(scn: Scenario, s) -> Float[Array, "45"]:
-    """Everything the point rows need from s alone (45,): q'(s) of both arms (the joint
-    speeds are q'(s) s_dot), then the path geometry (:class:`path.PathGeometry`), from which
-    the object motion is algebraic in (s_dot, s_ddot)."""
+N_FEATURES = 12 + 32
+
+
+def point_features(scn: Scenario, s) -> Float[Array, "44"]:
+    """Everything the point rows need from s alone (44,): q'(s) of both arms (the joint
+    speeds are q'(s) s_dot), then the (8, 4) coefficients of the pad wrench components in
+    [s_dot^2, s_ddot, 1, f_p] (:func:`friction.local_coefficients`), row-major."""
     dql, dqr = arms.joint_path_derivative(scn, s)
-    return jnp.concatenate([dql, dqr, path.path_geometry(scn, s).flat()])
+    coef = friction.local_coefficients(scn, path.path_geometry(scn, s))
+    return jnp.concatenate([dql, dqr, coef.reshape(-1)])
 
 
-def feature_table(scn: Scenario, opts: OCPOptions) -> Float[Array, "K 6 45"] | None:
+def feature_table(scn: Scenario, opts: OCPOptions) -> Float[Array, "K 6 44"] | None:
     """The Hermite table of :func:`point_features` (None for the full form or pieces = 0)."""
     if opts.formulation == "full" or opts.feature_pieces == 0:
         return None

@@ -436,7 +436,9 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=Fal
 
     z = zmap(v)                                               # (P, d)
     Jz = jax.jacfwd(zmap)(v)                                  # (P, d, nv)
-    Hz = jax.hessian(zmap)(v)                                 # (P, d, nv, nv)
+    # forward over forward: zmap has few inputs and more outputs, and reverse mode over
+    # its vmapped polynomial costs ~10x more here
+    Hz = jax.jacfwd(jax.jacfwd(zmap))(v)                      # (P, d, nv, nv)
 
     def one(zj, muj):
         if nlp.point_feature is None:
@@ -540,6 +542,32 @@ def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     return quad + pen(lin_n, mu_n) - pen(cn, mu_n) + pen(lin_l, mu_l) - pen(cl, mu_l)
 
 
+def _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, alphas, pbm=False):
+    """:func:`_piecewise_model` at d0 + a (d1 - d0) for each a in ``alphas``.
+
+    The quadratic is a parabola in a and the linearised rows are affine in a, so the stage
+    products (H v, J v) are formed once for d0 and once for the direction, not per a."""
+    (gn, Hn, Jn, cn), (gl, Hl, Jl, cl) = derivs
+    an, al = _stage_steps(dw0, dp0)
+    bn, bl = _stage_steps(dw1 - dw0, dp1 - dp0)
+
+    def parabola(g, H, a, b):
+        Hb = jnp.einsum("kij,kj->ki", H, b)
+        return (jnp.sum(g * a) + 0.5 * jnp.einsum("ki,kij,kj->", a, H, a),
+                jnp.sum(g * b) + jnp.sum(a * Hb), 0.5 * jnp.sum(b * Hb))
+
+    q = [x + y for x, y in zip(parabola(gn, Hn, an, bn), parabola(gl, Hl, al, bl))]
+
+    def pen_line(c, J, mu, a, b):
+        la = c + jnp.einsum("kmi,ki->km", J, a)
+        lb = jnp.einsum("kmi,ki->km", J, b)
+        base = jnp.sum(_pen(pbm, c, mu, rho))
+        return jax.vmap(lambda t: jnp.sum(_pen(pbm, la + t * lb, mu, rho)) - base)(alphas)
+
+    return (q[0] + alphas * q[1] + alphas * alphas * q[2]
+            + pen_line(cn, Jn, mu_n, an, bn) + pen_line(cl, Jl, mu_l, al, bl))
+
+
 def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     """Arrowhead gradient/Hessian of the Newton system, for the total step from 0, of the
     model linearised at (dw, dp): the penalty's slope and curvature at the linearised rows
@@ -627,10 +655,13 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         P = P + sig * jnp.eye(n_p)
         return g_w, g_p, D, E, B, P
 
-    def model(dv, w_, p_, dw, dp):
-        m = _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm)
-        return m + sig * (jnp.sum(free_w * (w_ - w) * dw) + jnp.sum(free_p * (p_ - p) * dp)) + 0.5 * sig * (
+    def model_extra(w_, p_, dw, dp):
+        """The proximal term's part of the model (beside the piecewise model of L_A)."""
+        return sig * (jnp.sum(free_w * (w_ - w) * dw) + jnp.sum(free_p * (p_ - p) * dp)) + 0.5 * sig * (
             jnp.sum(dw * dw) + jnp.sum(dp * dp))
+
+    def model(dv, w_, p_, dw, dp):
+        return _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm) + model_extra(w_, p_, dw, dp)
 
     def solve(sys_, reg):
         s = _masked_system(*sys_, free_w, free_p, reg)
@@ -662,8 +693,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         dw = jnp.where(ok, dw, 0.0)
         dp = jnp.where(ok, dp, 0.0)
 
-        def reg_model(dw_, dp_):
-            return model(dv, st.w, st.p, dw_, dp_) + 0.5 * reg * (jnp.sum(dw_ * dw_) + jnp.sum(dp_ * dp_))
+        def reg_extra(dw_, dp_):
+            return model_extra(st.w, st.p, dw_, dp_) + 0.5 * reg * (jnp.sum(dw_ * dw_) + jnp.sum(dp_ * dp_))
 
         def segment(dw_, dp_, dw1, dp1):
             """Best point of the regularised piecewise model on the segment from d_ to d1,
@@ -671,7 +702,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
             step into rows that the linearisation switches on can raise it by orders of
             magnitude). Returns (dw, dp, model value)."""
             alphas = 0.5 ** jnp.arange(cfg.segment_steps)
-            ms = jax.vmap(lambda a: reg_model(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(alphas)
+            pw = _piecewise_model_line(n, n_p, dv, mu_n, mu_l, rho, dw_, dp_, dw1, dp1, alphas, pbm)
+            ms = pw + jax.vmap(lambda a: reg_extra(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(alphas)
             ms = jnp.where(jnp.isfinite(ms), ms, jnp.inf)
             j = jnp.argmin(ms)
             a = alphas[j]

@@ -125,3 +125,31 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
     assert np.all(np.asarray(r.status) == Status.CONVERGED)
     exact = 4 * (L / (2 * np.asarray(J))) ** (1 / 3)
     np.testing.assert_allclose(np.asarray(r.p[:, 0]), exact, rtol=1e-6)
+
+
+@pytest.mark.parametrize("pbm", [False, True])
+def test_model_along_a_segment_equals_pointwise_model(pbm):
+    """_piecewise_model_line (the segment search's parabola + affine rows) against
+    _piecewise_model evaluated at each point of the segment."""
+    from jaxgrasp.solver import _piecewise_model, _piecewise_model_line
+
+    rng = np.random.default_rng(11)
+    n, n_p, K, m = 3, 1, 5, 4
+    nv_n, nv_l = n + n_p, 2 * n + n_p
+
+    def stage(nv, k):
+        A = rng.normal(size=(k, nv, nv))
+        return (jnp.asarray(rng.normal(size=(k, nv))), jnp.asarray(A @ np.swapaxes(A, 1, 2)),
+                jnp.asarray(rng.normal(size=(k, m, nv))), jnp.asarray(rng.normal(size=(k, m)) * 0.1))
+
+    derivs = (stage(nv_n, K), stage(nv_l, K - 1))
+    mu_n = jnp.asarray(rng.uniform(0.1, 1.0, size=(K, m)))
+    mu_l = jnp.asarray(rng.uniform(0.1, 1.0, size=(K - 1, m)))
+    rho = 3.0
+    dw0, dp0 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
+    dw1, dp1 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
+    alphas = 0.5 ** jnp.arange(6.0)
+    line = _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, alphas, pbm)
+    ref = [_piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw0 + a * (dw1 - dw0), dp0 + a * (dp1 - dp0), pbm)
+           for a in np.asarray(alphas)]
+    np.testing.assert_allclose(line, np.array(ref), rtol=1e-12, atol=1e-12)
