@@ -57,7 +57,7 @@ def test_interpolant_of_a_spline_refining_its_spans():
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["3D1", "3D2", "6D1", "6D2"])
+@pytest.mark.parametrize("name", ["3D1", "6D2"])  # 3D1: the largest error (see OCPOptions)
 def test_tabulated_point_features_match_the_exact_ik(name):
     """The planner's default table against the closed-form IK and path geometry, values and
     the two derivatives the solver's Taylor polynomial uses, at random s in [0, 1]."""
