@@ -178,20 +178,6 @@ class PathGeometry:
     dtheta: Float[Array, "*b 3"]
     ddtheta: Float[Array, "*b 3"]
 
-    SIZE = 33
-
-    def flat(self) -> Float[Array, "*b 33"]:
-        """The fields as one vector (R row-major), the layout of :meth:`from_flat`."""
-        b = self.r.shape[:-1]
-        return jnp.concatenate([self.r, self.R.reshape(b + (9,)), self.dr, self.ddr, self.w1,
-                                self.w2, self.theta, self.dtheta, self.ddtheta], -1)
-
-    @classmethod
-    def from_flat(cls, v: Float[Array, "*b 33"]) -> "PathGeometry":
-        b = v.shape[:-1]
-        c = [v[..., 0:3], v[..., 3:12].reshape(b + (3, 3))] + [v[..., i:i + 3] for i in range(12, 33, 3)]
-        return cls(*c)
-
 
 def path_geometry(scn, s: Float[ArrayLike, "*b"]) -> PathGeometry:
     """The s-only part of the object motion at s (see :class:`PathGeometry`)."""

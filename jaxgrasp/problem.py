@@ -14,7 +14,10 @@ Transcription
   interval the motion is a cubic, x(tau_k + d) = Phi(d) x_k + Gamma(d) v_k. The running
   cost is integrated exactly on that cubic as well.
 * **reduced** formulation: the joints follow the path through the IK, q_j = q_j(s), so
-  q_dot = q_j'(s) s_dot with q_j' the exact derivative of the closed-form IK.
+  q_dot = q_j'(s) s_dot with q_j' the exact derivative of the closed-form IK. Its point
+  rows depend on s only through :func:`point_features` (q'(s) and the pad wrench
+  coefficients); inside the solver these come from a quintic Hermite table
+  (``OCPOptions.feature_pieces``, :mod:`jaxgrasp.hermite`) built once per solve.
 * **full** formulation (the paper's): q_l, q_r are states obeying q_dot = J(q)^-1 xi(s, s_dot),
   integrated by M classical RK4 steps per interval along the exact cubic s(t) (multiple
   shooting); the defect q_{k+1} - RK4(q_k) = 0 is an equality constraint. Only these

@@ -92,15 +92,14 @@ def test_path_rates_match_motion_over_s_dot(scenarios):
 
 
 def test_motion_from_geometry_equals_object_motion(scenarios):
-    """The s-only geometry (what the planner tabulates) rebuilds the object motion exactly,
-    also after the flat round trip, inside and slightly outside [0, 1]."""
+    """The s-only geometry (what the planner's wrench coefficients are built from) rebuilds
+    the object motion exactly, inside and slightly outside [0, 1]."""
     s = jnp.linspace(-0.01, 1.01, 41)
     sd = jnp.linspace(0.1, 0.9, 41)
     sdd = jnp.linspace(-2.0, 2.0, 41)
     for scn in scenarios.values():
         a = path.object_motion(scn, s, sd, sdd)
-        geo = path.PathGeometry.from_flat(path.path_geometry(scn, s).flat())
-        assert geo.flat().shape == (41, path.PathGeometry.SIZE)
+        geo = path.path_geometry(scn, s)
         b = path.motion_from_geometry(geo, sd, sdd)
         for f in ("r", "r_dot", "r_ddot", "R", "omega", "omega_dot", "theta", "theta_dot", "theta_ddot"):
             np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=1e-12, atol=1e-12, err_msg=f)
