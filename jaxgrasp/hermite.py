@@ -55,14 +55,19 @@ def _coefficient_map() -> np.ndarray:
 _CMAP = _coefficient_map()
 
 
-def tabulate(f: Callable[[Array], Array], pieces: int) -> Float[Array, "K 6 m"]:
+def tabulate(f: Callable[[Array], Array], pieces: int, chunk: int = 16) -> Float[Array, "K 6 m"]:
     """Monomial coefficients (in the piece's local t in [0, 1]) of the quintic on each of the
-    ``pieces`` uniform pieces of [0, 1]; see the module docstring."""
+    ``pieces`` uniform pieces of [0, 1]; see the module docstring.
+
+    The 2 ``pieces`` jets are computed ``chunk`` at a time (``lax.map``): a jet of the IK
+    keeps ~26 kB of intermediates, so all at once would hold ~13 MB per problem of a batch
+    (54 GB at 4,096 problems).
+    """
     h = 1.0 / pieces
     left = jnp.arange(pieces) * h
     data = []
     for t in _T_SAMPLE:
-        j = jax.vmap(lambda x: jet2(f, x))(left + t * h)            # (K, 3, m)
+        j = jax.lax.map(lambda x: jet2(f, x), left + t * h, batch_size=chunk)   # (K, 3, m)
         data.append(j * jnp.array([1.0, h, h * h])[None, :, None])   # d/dt = h d/ds
     data = jnp.concatenate(data, 1)                                    # (K, 6, m)
     return jnp.einsum("ij,kjm->kim", jnp.asarray(_CMAP), data)

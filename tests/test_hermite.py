@@ -92,3 +92,15 @@ def test_point_rows_from_features_equal_the_model_functions():
         qd = arms.joint_speeds_path(scn, s, sd)
         js = problem._joint_speed_ineq(scn, qd)
         np.testing.assert_allclose(rows, jnp.concatenate([ns, js]), rtol=1e-12, atol=1e-12)
+
+
+def test_feature_table_setup_memory_per_problem_stays_small():
+    """Building the table for a vmapped batch must not hold every IK jet at once (it did:
+    ~13 MB per problem, 54 GB at 4,096 problems, an out-of-memory at that batch on a CPU)."""
+    scn = load_scenario(bundled_path("3D1"))
+    opts = problem.OCPOptions(N=4, constraint_points=1)
+    B = 4
+    scns = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + jnp.shape(x)), scn)
+    c = jax.jit(jax.vmap(lambda sc: problem.feature_table(sc, opts))).lower(scns).compile()
+    per_problem = c.memory_analysis().temp_size_in_bytes / B
+    assert per_problem < 3e6, per_problem
