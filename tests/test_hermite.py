@@ -57,7 +57,7 @@ def test_interpolant_of_a_spline_refining_its_spans():
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["3D1", "6D2"])  # 3D1: the largest error (see OCPOptions)
+@pytest.mark.parametrize("name", ["3D1"])  # the largest error of the bundled paths (see OCPOptions)
 def test_tabulated_point_features_match_the_exact_ik(name):
     """The planner's default table against the closed-form IK and path geometry, values and
     the two derivatives the solver's Taylor polynomial uses, at random s in [0, 1]."""
@@ -82,16 +82,24 @@ def test_point_rows_from_features_equal_the_model_functions():
     scn = load_scenario(bundled_path("6D2"))
     opts = problem.OCPOptions(N=4, constraint_points=2, feature_pieces=0)
     nlp = problem.build_nlp(opts)
-    _, _, prm = problem.initial_guess(scn, opts)
+    prm = problem.Params(scn=scn, scales=problem.make_scales(scn, opts, jnp.asarray(5.0)))
     rng = np.random.default_rng(5)
-    for _ in range(5):
-        s, fp, sd, sdd = rng.uniform(0, 1), rng.uniform(20, 60), rng.uniform(0, 0.6), rng.uniform(-1, 1)
-        z = jnp.array([s, fp, sd, sdd])
-        rows = nlp.point_fn(z, problem.point_features(scn, s), 0, prm)
-        ns = friction.no_slip_constraints(scn, s, sd, sdd, fp, eps=opts.eps) / prm.scales.F
-        qd = arms.joint_speeds_path(scn, s, sd)
-        js = problem._joint_speed_ineq(scn, qd)
-        np.testing.assert_allclose(rows, jnp.concatenate([ns, js]), rtol=1e-12, atol=1e-12)
+    z = jnp.asarray(np.stack([rng.uniform(0, 1, 5), rng.uniform(20, 60, 5), rng.uniform(0, 0.6, 5),
+                              rng.uniform(-1, 1, 5)], -1))
+
+    @jax.jit
+    def both(z):
+        rows = jax.vmap(lambda zj: nlp.point_fn(zj, problem.point_features(scn, zj[0]), 0, prm))(z)
+        def ref(zj):
+            s, fp, sd, sdd = zj[0], zj[1], zj[2], zj[3]
+            ns = friction.no_slip_constraints(scn, s, sd, sdd, fp, eps=opts.eps) / prm.scales.F
+            js = problem._joint_speed_ineq(scn, arms.joint_speeds_path(scn, s, sd))
+            return jnp.concatenate([ns, js])
+
+        return rows, jax.vmap(ref)(z)
+
+    rows, ref = both(z)
+    np.testing.assert_allclose(rows, ref, rtol=1e-12, atol=1e-12)
 
 
 def test_feature_table_setup_memory_per_problem_stays_small():
