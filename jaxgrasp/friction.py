@@ -76,8 +76,12 @@ def no_slip_from_wrenches(
     scn, cw: ContactWrenches, f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
 ) -> Float[Array, "*b 10"]:
     """The ten rows of :data:`NO_SLIP_NAMES` (N, <= 0 when satisfied) from pad wrenches."""
-    local = jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
-    return no_slip_from_local(scn, local, f_p, eps)
+    return no_slip_from_local(scn, _local_components(cw), f_p, eps)
+
+
+def _local_components(cw: ContactWrenches) -> Float[Array, "*b 8"]:
+    """The components of :data:`LOCAL_NAMES` of the pad wrenches."""
+    return jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
 
 
 LOCAL_NAMES: tuple[str, ...] = ("f_lTx", "f_lTy", "f_lN", "f_rTx", "f_rTy", "f_rN", "t_lN", "t_rN")
@@ -141,8 +145,7 @@ def local_coefficients(scn, geo: PathGeometry) -> Float[Array, "*b 8 4"]:
 
     def local(sd, sdd, fp):
         mo = motion_from_geometry(geo, jnp.full(b, sd), jnp.full(b, sdd))
-        cw = contact_wrenches(scn, mo, jnp.full(b, fp))
-        return jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
+        return _local_components(contact_wrenches(scn, mo, jnp.full(b, fp)))
 
     w0 = local(0.0, 0.0, 0.0)
     cols = [local(1.0, 0.0, 0.0) - w0, local(0.0, 1.0, 0.0) - w0, w0, local(0.0, 0.0, 1.0) - w0]

@@ -282,9 +282,6 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
                         node_fn=node_fn, link_fn=link_fn, **composite)
 
 
-N_FEATURES = 12 + 32
-
-
 def point_features(scn: Scenario, s) -> Float[Array, "44"]:
     """Everything the point rows need from s alone (44,): q'(s) of both arms (the joint
     speeds are q'(s) s_dot), then the (8, 4) coefficients of the pad wrench components in
