@@ -105,26 +105,26 @@ def solve_small(A, b):
     second derivatives of the full formulation small). The pivot choice is piecewise
     constant.
     """
+    A, b = _broadcast_system(A, b)
+    return _lu_apply(*_lu_small(A), b)
+
+
+def _broadcast_system(A, b):
+    """A (..., n, n) and b (..., n) broadcast to one common batch shape."""
     A = jnp.asarray(A)
     b = jnp.asarray(b)
     batch = jnp.broadcast_shapes(A.shape[:-2], b.shape[:-1])
     n = A.shape[-1]
-    A = jnp.broadcast_to(A, batch + (n, n))
-    b = jnp.broadcast_to(b, batch + (n,))
-    return _lu_apply(*_lu_small(A), b)
+    return jnp.broadcast_to(A, batch + (n, n)), jnp.broadcast_to(b, batch + (n,))
 
 
 @solve_small.defjvp
 def _solve_small_jvp(primals, tangents):
-    A, b = (jnp.asarray(a) for a in primals)
-    dA, db = tangents
-    batch = jnp.broadcast_shapes(A.shape[:-2], b.shape[:-1])
-    n = A.shape[-1]
-    A = jnp.broadcast_to(A, batch + (n, n))
+    A, b = _broadcast_system(*primals)
+    dA, db = _broadcast_system(*tangents)
     LU, perms = _lu_small(A)
-    x = _lu_apply(LU, perms, jnp.broadcast_to(b, batch + (n,)))
-    rhs = jnp.broadcast_to(db, batch + (n,)) - jnp.sum(jnp.broadcast_to(dA, batch + (n, n)) * x[..., None, :], -1)
-    return x, _lu_apply(LU, perms, rhs)
+    x = _lu_apply(LU, perms, b)
+    return x, _lu_apply(LU, perms, db - jnp.sum(dA * x[..., None, :], -1))
 
 
 def rotation_rpy(rpy: Float[Array, "*b 3"]) -> Float[Array, "*b 3 3"]:
