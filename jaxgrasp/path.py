@@ -110,26 +110,7 @@ def motion_from_path_point(
     pp: PathPoint, s_dot: Float[ArrayLike, "*b"], s_ddot: Float[ArrayLike, "*b"]
 ) -> ObjectMotion:
     """ObjectMotion from precomputed path geometry and the motion law (eqs. 19-21)."""
-    sd = jnp.asarray(s_dot, dtype=jnp.float64)[..., None]
-    sdd = jnp.asarray(s_ddot, dtype=jnp.float64)[..., None]
-    r_dot = pp.dr * sd
-    r_ddot = pp.ddr * sd**2 + pp.dr * sdd
-    th_dot = pp.dtheta * sd
-    th_ddot = pp.ddtheta * sd**2 + pp.dtheta * sdd
-    shape = jnp.broadcast_shapes(r_dot.shape, pp.theta.shape)
-    bc = lambda x: jnp.broadcast_to(x, shape)  # noqa: E731
-    theta = bc(pp.theta)
-    return ObjectMotion(
-        r=bc(pp.r),
-        r_dot=bc(r_dot),
-        r_ddot=bc(r_ddot),
-        R=rotation_xyz(theta),
-        omega=angular_velocity(theta, bc(th_dot)),
-        omega_dot=angular_acceleration(theta, bc(th_dot), bc(th_ddot)),
-        theta=theta,
-        theta_dot=bc(th_dot),
-        theta_ddot=bc(th_ddot),
-    )
+    return motion_from_geometry(_geometry(pp), s_dot, s_ddot)
 
 
 def object_motion(
@@ -181,7 +162,10 @@ class PathGeometry:
 
 def path_geometry(scn, s: Float[ArrayLike, "*b"]) -> PathGeometry:
     """The s-only part of the object motion at s (see :class:`PathGeometry`)."""
-    pp = path_point(scn, s)
+    return _geometry(path_point(scn, s))
+
+
+def _geometry(pp: PathPoint) -> PathGeometry:
     return PathGeometry(
         r=pp.r, R=rotation_xyz(pp.theta), dr=pp.dr, ddr=pp.ddr,
         w1=angular_velocity(pp.theta, pp.dtheta),
@@ -192,7 +176,7 @@ def path_geometry(scn, s: Float[ArrayLike, "*b"]) -> PathGeometry:
 def motion_from_geometry(
     geo: PathGeometry, s_dot: Float[ArrayLike, "*b"], s_ddot: Float[ArrayLike, "*b"]
 ) -> ObjectMotion:
-    """ObjectMotion from the path geometry and the motion law; equals :func:`object_motion`."""
+    """ObjectMotion from the path geometry and the motion law (eqs. 19-21)."""
     sd = jnp.asarray(s_dot, dtype=jnp.float64)[..., None]
     sdd = jnp.asarray(s_ddot, dtype=jnp.float64)[..., None]
     sd2 = sd * sd

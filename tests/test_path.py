@@ -91,15 +91,25 @@ def test_path_rates_match_motion_over_s_dot(scenarios):
     np.testing.assert_allclose(0.8 * dw, m.omega, atol=1e-14)
 
 
-def test_motion_from_geometry_equals_object_motion(scenarios):
-    """The s-only geometry (what the planner's wrench coefficients are built from) rebuilds
-    the object motion exactly, inside and slightly outside [0, 1]."""
+def test_motion_from_geometry_equals_the_chain_rule(scenarios):
+    """The s-only geometry (what object_motion and the planner's wrench coefficients are
+    built from) rebuilds the motion of eqs. 19-21 written out directly with the time
+    derivatives theta_dot = theta' s_dot, theta_ddot = theta'' s_dot^2 + theta' s_ddot,
+    inside and slightly outside [0, 1]."""
+    from jaxgrasp.orientation import angular_acceleration, angular_velocity
+
     s = jnp.linspace(-0.01, 1.01, 41)
     sd = jnp.linspace(0.1, 0.9, 41)
     sdd = jnp.linspace(-2.0, 2.0, 41)
     for scn in scenarios.values():
-        a = path.object_motion(scn, s, sd, sdd)
-        geo = path.path_geometry(scn, s)
-        b = path.motion_from_geometry(geo, sd, sdd)
-        for f in ("r", "r_dot", "r_ddot", "R", "omega", "omega_dot", "theta", "theta_dot", "theta_ddot"):
-            np.testing.assert_allclose(getattr(b, f), getattr(a, f), rtol=1e-12, atol=1e-12, err_msg=f)
+        pp = path.path_point(scn, s)
+        x, xx = sd[:, None], sdd[:, None]
+        th_dot = pp.dtheta * x
+        th_ddot = pp.ddtheta * x**2 + pp.dtheta * xx
+        ref = dict(r=pp.r, r_dot=pp.dr * x, r_ddot=pp.ddr * x**2 + pp.dr * xx, R=rotation_xyz(pp.theta),
+                   omega=angular_velocity(pp.theta, th_dot),
+                   omega_dot=angular_acceleration(pp.theta, th_dot, th_ddot),
+                   theta=pp.theta, theta_dot=th_dot, theta_ddot=th_ddot)
+        b = path.motion_from_geometry(path.path_geometry(scn, s), sd, sdd)
+        for f, v in ref.items():
+            np.testing.assert_allclose(getattr(b, f), v, rtol=1e-12, atol=1e-12, err_msg=f)
