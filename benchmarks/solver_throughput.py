@@ -11,9 +11,9 @@ the count of each status.
 ``--ipopt K`` (K > 0, and only if ``casadi`` imports): before the JAX batches, K problems
 with mu evenly spaced in the same range, same scenario, variant, N and constraint points
 (the reduced formulation, as the JAX batch), are solved by IPOPT looped on this machine's
-CPU exactly as ``benchmarks/solver_vs_casadi.py``'s batch comparison does (one NLP built
-with :func:`jaxgrasp.casadi_ref.build_casadi_ocp`, then re-solved for each mu by
-:func:`jaxgrasp.casadi_ref.solve_casadi`; wall time of the loop, build excluded). The
+CPU exactly as ``benchmarks/solver_vs_casadi.py``'s batch comparison does
+(:func:`jaxgrasp.casadi_ref.mu_sweep`: one NLP built, then re-solved for each mu; wall time
+of the loop, build excluded). The
 result goes to the JSON's ``"ipopt"`` entry and every JAX row gets ``ipopt_solves_per_s``
 and ``ratio_vs_ipopt`` = JAX-batch solves/s / IPOPT-looped solves/s, both measured on the
 same host. Without casadi the rows say ``"ipopt": null`` and the reason.
@@ -52,24 +52,19 @@ def machine() -> dict:
 
 
 def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
-    """IPOPT looped over the problems of ``mus`` on this CPU, as solver_vs_casadi.batch_case."""
+    """IPOPT looped over the problems of ``mus`` on this CPU (:func:`jaxgrasp.casadi_ref.mu_sweep`:
+    one NLP built, cold starts; build time excluded from the loop's)."""
     from jaxgrasp import casadi_ref  # needs casadi; imported only when asked for
 
-    t0 = time.perf_counter()
-    built = casadi_ref.build_casadi_ocp(scn, opts.variant, opts.formulation, opts.N, opts.constraint_points)
-    t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sols = [casadi_ref.solve_casadi(scn.replace(mu=float(m)), opts.variant, opts.formulation, opts.N,
-                                    opts.constraint_points, built=built) for m in mus]
-    t_ipopt = time.perf_counter() - t0
-    st = collections.Counter(c.status for c in sols)
-    K = len(mus)
-    return dict(problems=K, formulation=opts.formulation, build_s=t_build, loop_s=t_ipopt,
-                solves_per_s=K / t_ipopt, statuses=dict(st),
-                mean_iterations=float(np.mean([c.iterations for c in sols])),
-                sum_solve_time_s=float(sum(c.solve_time_s for c in sols)),
+    sw = casadi_ref.mu_sweep(scn, mus, opts.variant, opts.formulation, opts.N, opts.constraint_points)
+    rows = sw["rows"]
+    K = len(rows)
+    return dict(problems=K, formulation=opts.formulation, build_s=sw["build_time_s"], loop_s=sw["total_time_s"],
+                solves_per_s=K / sw["total_time_s"], statuses=dict(collections.Counter(r["status"] for r in rows)),
+                mean_iterations=float(np.mean([r["iterations"] for r in rows])),
+                sum_solve_time_s=float(sum(r["solve_time_s"] for r in rows)),
                 mu=[float(mus[0]), float(mus[-1])],
-                t_e_converged=[float(c.t_e) for c in sols if c.status == "converged"][:: max(1, K // 8)])
+                t_e_converged=[float(r["t_e"]) for r in rows if r["status"] == "converged"][:: max(1, K // 8)])
 
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,

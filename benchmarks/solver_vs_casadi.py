@@ -77,11 +77,9 @@ def batch_case(scn, opts: OCPOptions, B: int) -> dict:
     t0 = time.perf_counter()
     sol = jax.block_until_ready(compiled(batch, planner.SolverConfig()))
     t_jax = time.perf_counter() - t0
-    built = casadi_ref.build_casadi_ocp(scn, opts.variant, opts.formulation, opts.N, opts.constraint_points)
-    t0 = time.perf_counter()
-    st = [casadi_ref.solve_casadi(scn.replace(mu=float(m)), opts.variant, opts.formulation, opts.N,
-                                  opts.constraint_points, built=built).status for m in mus]
-    t_ipopt = time.perf_counter() - t0
+    sw = casadi_ref.mu_sweep(scn, mus, opts.variant, opts.formulation, opts.N, opts.constraint_points)
+    t_ipopt = sw["total_time_s"]
+    st = [r["status"] for r in sw["rows"]]
     return {"scenario": scn.name, "variant": opts.variant, "formulation": opts.formulation, "N": opts.N,
             "batch": B, "jax_compile_s": t_compile, "jax_time_s": t_jax, "ipopt_time_s": t_ipopt,
             "jax_solves_per_s": B / t_jax, "ipopt_solves_per_s": B / t_ipopt, "speedup": t_ipopt / t_jax,
