@@ -136,6 +136,12 @@ class SolverConfig:
     """Smallest ratio of actual to predicted decrease for a Newton step to be accepted."""
     curvature: float = 1.0
     """Weight of the constraint-curvature term of the Newton model (1 exact, 0 Gauss-Newton)."""
+    second_order: bool | None = _static(None)
+    """False: the Newton model carries no constraint curvature at all and only the cost's
+    Hessian is formed (Gauss-Newton in the constraints). Static: it removes the
+    second-order pass over the stage functions from the compiled program, which for the
+    full formulation (joint angles through RK4 of J^-1 xi) is what makes it compile slowly.
+    None: True in :func:`solve_nlp`; the planner picks False for the full formulation."""
     convexify: float = 0.0
     """> 0.5: absolute-eigenvalue projection of each stage's non-Gauss-Newton Hessian part."""
     reg_reset: float = 1.0
@@ -148,8 +154,10 @@ class SolverConfig:
     pass_gain: float = 1e-2
     """An active-set pass is kept (and another one made) only if it lowers the regularised
     model by this fraction of its current value."""
-    model_passes: float = 8.0
-    """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton)."""
+    model_passes: float = 2.0
+    """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton).
+    2 was the fastest of 2, 3 and 8 on the eight campaign cases at N = 100, M = 4 (8 takes
+    10-25 % fewer Newton steps, each with more factorisations)."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
     pbm_first: float = 1.0
@@ -368,7 +376,13 @@ def _evaluate(nlp, w, p, data, params):
 
 def augmented_lagrangian(nlp, w, p, data, params, mult: Multipliers, rho, pbm=False):
     """L_A(w, p) for the given multipliers and penalty (``pbm``: PBM inequality term, else PHR)."""
-    f, ne, ni, le, li = _evaluate(nlp, w, p, data, params)
+    f, *cons = _evaluate(nlp, w, p, data, params)
+    return _al_value(f, cons, mult, rho, pbm)
+
+
+def _al_value(f, cons, mult: Multipliers, rho, pbm=False):
+    """L_A from the cost and the constraint blocks (ne, ni, le, li)."""
+    ne, ni, le, li = cons
     return (f + _phr_eq(ne, mult.node_eq, rho) + jnp.sum(_pen(pbm, ni, mult.node_in, rho))
             + _phr_eq(le, mult.link_eq, rho) + jnp.sum(_pen(pbm, li, mult.link_in, rho)))
 
@@ -387,7 +401,7 @@ def _psd_project(H):
     return jnp.einsum("...ij,...j,...kj->...ik", V, jnp.abs(lam), V)
 
 
-def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False):
+def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False, second_order=True):
     """Pieces of the Newton model of one stage's L_A term at v.
 
     With phi the PHR penalty of each row, the exact Hessian is
@@ -415,13 +429,16 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False):
         c_, e_, g_ = fn(v_)
         return c_ + jnp.sum(wde * e_) + jnp.sum(wdi * g_)
 
-    H2 = jax.hessian(second)(v)
+    if second_order:
+        H2 = jax.hessian(second)(v)
+    else:
+        H2 = jax.hessian(lambda v_: fn(v_)[0])(v)
     # a cond, not a where: the eigendecomposition is paid only when asked for
     H2 = jax.lax.cond(convexify > 0.5, _psd_project, lambda H: 0.5 * (H + H.T), H2)
     return grad0, H2 + rho * Je.T @ Je, Ji, g
 
 
-def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=False):
+def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=False, second_order=True):
     """Chain-rule derivatives of a node's composite point rows at v = [w_k, p].
 
     With z_j = Z_j(v) and rows g_j = G(z_j): Jacobian dG/dz dZ/dv, and the weighted
@@ -438,7 +455,7 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=Fal
     Jz = jax.jacfwd(zmap)(v)                                  # (P, d, nv)
     # forward over forward: zmap has few inputs and more outputs, and reverse mode over
     # its vmapped polynomial costs ~10x more here
-    Hz = jax.jacfwd(jax.jacfwd(zmap))(v)                      # (P, d, nv, nv)
+    Hz = jax.jacfwd(jax.jacfwd(zmap))(v) if second_order else None  # (P, d, nv, nv)
 
     def one(zj, muj):
         if nlp.point_feature is None:
@@ -459,10 +476,16 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=Fal
             return out, out
 
         G, g = jax.jacfwd(parts, has_aux=True)(zj)            # (m_pt, d), (m_pt,)
+        if not second_order:
+            return G, g
         wdi = jax.lax.stop_gradient(theta * _pen_d1(pbm, g, muj, rho))
         Hzz = jax.hessian(lambda z_: jnp.sum(wdi * rows(z_)))(zj)
         return G, g, Hzz, wdi @ G
 
+    if not second_order:
+        G, g = jax.vmap(one)(z, mu_pts)
+        Ji = jnp.einsum("pma,pav->pmv", G, Jz).reshape(-1, v.shape[0])
+        return Ji, g.reshape(-1), jnp.zeros((v.shape[0], v.shape[0]), v.dtype)
     G, g, Hzz, wG = jax.vmap(one)(z, mu_pts)
     Ji = jnp.einsum("pma,pav->pmv", G, Jz).reshape(-1, v.shape[0])
     H = jnp.einsum("pav,pab,pbw->vw", Jz, Hzz, Jz) + jnp.einsum("pa,pavw->vw", wG, Hz)
@@ -488,7 +511,8 @@ def _arrowhead(n, n_p, gn, Hn, gl, Hl):
     return g_w, g_p, D, E, B, P
 
 
-def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, pbm=False):
+def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, pbm=False,
+                 second_order=True):
     """Per-stage model pieces of L_A: ((node grad0, H0, Ji, g), (link grad0, H0, Ji, g))."""
     n, n_p = nlp.n, nlp.n_p
 
@@ -496,17 +520,17 @@ def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, p
 
     def node_d(v, d, lam, mu):
         out = _stage_derivatives(lambda v_: nlp.node_fn(v_[:n], v_[n:], d, params), v, lam, mu[n_pt:],
-                                 rho, theta, convexify, pbm)
+                                 rho, theta, convexify, pbm, second_order)
         if nlp.point_fn is None:
             return out
         g0, H0, Ji, g = out
         Jp, gp, Hp = _point_derivatives(nlp, v, d, params, mu[:n_pt].reshape(nlp.n_points, nlp.m_pt),
-                                        rho, theta, convexify, pbm)
+                                        rho, theta, convexify, pbm, second_order)
         return g0, H0 + Hp, jnp.concatenate([Jp, Ji], 0), jnp.concatenate([gp, g])
 
     def link_d(v, d, lam, mu):
         return _stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
-                                  v, lam, mu, rho, theta, convexify, pbm)
+                                  v, lam, mu, rho, theta, convexify, pbm, second_order)
 
     N = nlp.N
     Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, n_p))], -1)
@@ -622,7 +646,7 @@ def _masked_system(g_w, g_p, D, E, B, P, free_w, free_p, reg):
 
 
 def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, cfg: SolverConfig, sig=None,
-                 pbm=False):
+                 pbm=False, v0=None):
     """Levenberg-Marquardt trust-region Newton on L_A with a piecewise-quadratic model.
 
     The model of L_A around the iterate is the quadratic of the cost and the equality
@@ -645,7 +669,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho, pbm) + prox
 
     def derivs(w_, p_):
-        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, pbm)
+        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, pbm,
+                            cfg.second_order is not False)
 
     def blocks(dv, w_, p_, dw, dp):
         g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm)
@@ -750,7 +775,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
                             i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd), pr=pred, tv=val)
         return _InnerState(w_new, p_new, v_new, gnorm, reg_next, st.it + 1, done, failed, accept, dv)
 
-    v0 = merit(w, p)
+    # L_A at the start point (the proximal term is 0 there), unless the caller has it
+    v0 = merit(w, p) if v0 is None else v0
     dv0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(derivs, w, p))
     st0 = _InnerState(w, p, v0, jnp.array(jnp.inf), jnp.asarray(reg0, w.dtype), jnp.array(0),
                       jnp.array(False), jnp.array(False), jnp.array(True), dv0)
@@ -782,6 +808,10 @@ class _OuterState:
     stall: jax.Array
     pbm: jax.Array
     it0: jax.Array
+    f: jax.Array
+    """Cost at (w, p)."""
+    cons: tuple
+    """Constraint blocks (ne, ni, le, li) at (w, p)."""
 
 
 def _blocks(ne, ni, le, li):
@@ -796,22 +826,28 @@ def _maxabs(a):
     return jnp.max(jnp.abs(a), initial=0.0)
 
 
-def _kkt(nlp, w, p, data, params, mult, free_w, free_p):
-    """Residuals of the original problem at (w, p) with multipliers ``mult``."""
-    _, ne, ni, le, li = _evaluate(nlp, w, p, data, params)
-    eqs, ins = _blocks(ne, ni, le, li)
+def _primal_compl(cons, mult):
+    """Primal infeasibility and complementarity of the constraint blocks ``cons``."""
+    eqs, ins = _blocks(*cons)
     _, mins = _mult_blocks(mult)
     primal = jnp.max(jnp.stack([_maxabs(e) for e in eqs] + [jnp.max(jnp.maximum(g, 0.0), initial=0.0) for g in ins]))
     compl = jnp.max(jnp.stack([_maxabs(jnp.minimum(-g, m)) for g, m in zip(ins, mins)]))
+    return primal, compl
 
-    def lagrangian(w_, p_):
-        f, ne_, ni_, le_, li_ = _evaluate(nlp, w_, p_, data, params)
-        return (f + jnp.sum(mult.node_eq * ne_) + jnp.sum(mult.node_in * ni_)
-                + jnp.sum(mult.link_eq * le_) + jnp.sum(mult.link_in * li_))
 
-    gw, gp = jax.grad(lagrangian, argnums=(0, 1))(w, p)
-    dual = jnp.maximum(jnp.max(jnp.abs(gw * free_w)), jnp.max(jnp.abs(gp * free_p)))
-    return Residuals(primal, dual, compl), (ne, ni, le, li)
+def _evaluate_vjp(nlp, w, p, data, params):
+    """(cost, constraint blocks) at (w, p) and the pullback that turns weights on them into
+    the gradient over (w, p): one forward and one reverse pass serve the multiplier update
+    (which needs the constraints) and the stationarity residual (which needs the updated
+    multipliers)."""
+    out, pull = jax.vjp(lambda w_, p_: _evaluate(nlp, w_, p_, data, params), w, p)
+    return out[0], tuple(out[1:]), pull
+
+
+def _stationarity(pull, f, mult, free_w, free_p):
+    """Max |grad of the Lagrangian| over the free variables, from ``_evaluate_vjp``'s pullback."""
+    gw, gp = pull((jnp.ones_like(f), mult.node_eq, mult.node_in, mult.link_eq, mult.link_in))
+    return jnp.maximum(jnp.max(jnp.abs(gw * free_w)), jnp.max(jnp.abs(gp * free_p)))
 
 
 def _infeasibility(cons, mult, rho):
@@ -870,29 +906,39 @@ def solve_nlp(
                                     link_in=jnp.maximum(mult0.link_in, cfg.mu_init))
     rho_init = jnp.asarray(cfg.rho0 if rho0 is None else rho0, dt)
 
+    # the start point's cost and constraints, shared by both phases (their residuals before
+    # any iteration report no stationarity: it is measured after each inner solve)
+    f_start, *cons_start = _evaluate(nlp, w0, p0, data, params)
+    cons_start = tuple(cons_start)
+
     def phase_start(pbm: bool, it, inner_total) -> _OuterState:
         mult = mult0_pbm if pbm else mult0
         rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
-        res, cons = _kkt(nlp, w0, p0, data, params, mult, free_w, free_p)
+        primal, compl = _primal_compl(cons_start, mult)
+        res = Residuals(primal, jnp.asarray(jnp.inf, dt), compl)
         return _OuterState(
-            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_infeasibility(cons, mult, rho), 1e-300),
+            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_infeasibility(cons_start, mult, rho), 1e-300),
             residuals=res, reg=jnp.asarray(cfg.reg_min, dt),
             inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
             prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
             status=jnp.int32(Status.MAX_ITERATIONS), done=jnp.array(False), stall=jnp.array(0),
-            pbm=jnp.array(pbm), it0=it)
+            pbm=jnp.array(pbm), it0=it, f=f_start, cons=cons_start)
 
     def cond(st: _OuterState):
         return ~st.done
 
     def body(st: _OuterState):
+        v_start = _al_value(st.f, st.cons, st.mult, st.rho, st.pbm)
         inner = _inner_solve(nlp, st.w, st.p, data, params, st.mult, st.rho, free_w, free_p,
-                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox, st.pbm)
+                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox, st.pbm, v_start)
         w, p = inner.w, inner.p
-        _, *cons = _evaluate(nlp, w, p, data, params)
+        # one forward and one reverse pass: the constraints for the multiplier update, then
+        # the stationarity of the Lagrangian with the updated multipliers
+        f, cons, pull = _evaluate_vjp(nlp, w, p, data, params)
         infeas = _infeasibility(cons, st.mult, st.rho)
         mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm, cfg.pbm_mu_ratio)
-        res, _ = _kkt(nlp, w, p, data, params, mult, free_w, free_p)
+        primal, compl = _primal_compl(cons, mult)
+        res = Residuals(primal, _stationarity(pull, f, mult, free_w, free_p), compl)
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
         # not at max_inner
@@ -942,6 +988,7 @@ def solve_nlp(
             inner_tol=inner_tol, prox=jnp.where(settled, jnp.maximum(st.prox * cfg.prox_decay, cfg.prox_min), st.prox),
             it=it, inner_total=inner_total,
             status=jnp.asarray(status, jnp.int32), done=done, stall=stall, pbm=st.pbm, it0=st.it0,
+            f=jnp.where(keep, f, st.f), cons=jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), cons, st.cons),
         )
         fresh = dataclasses.replace(phr0, it=it, it0=it, inner_total=inner_total)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), fresh, new)
@@ -952,8 +999,7 @@ def solve_nlp(
     st0 = dataclasses.replace(
         st0, status=jnp.where(skip, jnp.int32(Status.INFEASIBLE), st0.status), done=jnp.asarray(skip, bool))
     st = jax.lax.while_loop(cond, body, st0)
-    f, *_ = _evaluate(nlp, st.w, st.p, data, params)
     return NLPResult(
-        w=st.w, p=st.p, mult=st.mult, residuals=st.residuals, objective=f, status=st.status,
+        w=st.w, p=st.p, mult=st.mult, residuals=st.residuals, objective=st.f, status=st.status,
         outer_iterations=st.it, inner_iterations=st.inner_total, rho=st.rho, pbm=st.pbm,
     )
