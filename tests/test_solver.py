@@ -64,6 +64,30 @@ def test_small_nlp_equality_kkt():
     np.testing.assert_allclose(np.ravel(r.mult.link_eq), [-1.0], atol=1e-6)
 
 
+@pytest.mark.parametrize("second_order", [True, False])
+@pytest.mark.parametrize("kind", ["ineq", "eq"])
+def test_curved_constraint_kkt_with_and_without_constraint_curvature(kind, second_order):
+    # min x + y + p^2 s.t. x^2 + y^2 <= 1 (or = 1)  ->  x = y = -1/sqrt(2), multiplier 1/sqrt(2).
+    # The constraint's curvature is all the curvature there is in x, y: Gauss-Newton
+    # (second_order=False) must still reach the KKT point, only by more iterations.
+    def link(w, w1, p, d, prm):
+        c = jnp.array([w[0] ** 2 + w1[0] ** 2 - 1.0])
+        return w[0] + w1[0] + p[0] ** 2, (c if kind == "eq" else jnp.zeros(0)), (c if kind == "ineq" else jnp.zeros(0))
+
+    l_eq, l_in = (1, 0) if kind == "eq" else (0, 1)
+    nlp = StagewiseNLP(N=1, n=1, n_p=1, m_eq=0, m_in=0, l_eq=l_eq, l_in=l_in,
+                       node_fn=lambda w, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)), link_fn=link)
+    cfg = SolverConfig(second_order=second_order)
+    r = jax.jit(functools.partial(solve_nlp, nlp, cfg=cfg))(
+        jnp.array([[0.3], [-0.2]]), jnp.zeros(1), jnp.zeros((2, 1), bool), jnp.zeros(2), 0.0)
+    assert int(r.status) == Status.CONVERGED
+    # stationarity within tol_dual = 1e-6 leaves the point free along the circle to about
+    # tol_dual / (2 lam) = 7e-7 (the Lagrangian's curvature there is 2 lam)
+    np.testing.assert_allclose(np.ravel(r.w), [-0.5 ** 0.5] * 2, atol=1e-6)
+    lam = r.mult.link_eq if kind == "eq" else r.mult.link_in
+    np.testing.assert_allclose(np.ravel(lam), [0.5 ** 0.5], atol=1e-6)
+
+
 def test_infeasible_nlp_is_reported():
     # x + y <= 1 and x + y >= 2 cannot both hold
     r = _two_var(lambda w, w1, p, d, prm: (w[0] ** 2 + w1[0] ** 2 + p[0] ** 2, jnp.zeros(0),
