@@ -156,8 +156,8 @@ class SolverConfig:
     model by this fraction of its current value."""
     model_passes: float = 2.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton).
-    2 was the fastest of 2, 3 and 8 on the eight campaign cases at N = 100, M = 4 (8 takes
-    10-25 % fewer Newton steps, each with more factorisations)."""
+    2 beat 8 on six of the eight campaign cases at N = 100, M = 4 and tied on two (8 takes
+    10-25 % fewer Newton steps, each with more factorisations); 3 was about as fast as 2."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
     pbm_first: float = 1.0
