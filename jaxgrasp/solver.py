@@ -33,12 +33,16 @@ The method
      the initial point with PHR and zero multipliers. ``pbm_first=0`` runs PHR alone.
 * Inner loop: Newton's method on the augmented Lagrangian L_A. Its exact (generalised)
   Hessian is assembled from per-stage Hessians (``jax.hessian`` of each stage's L_A term,
-  vmapped over stages; negative stage eigenvalues are flipped to keep the model convex)
-  into the arrowhead block-tridiagonal form of :mod:`jaxgrasp.blocktri` and factorised by
-  a block Cholesky sweep; a Levenberg-Marquardt trust region (ratio test on L_A)
-  globalises the step.
+  vmapped over stages; with ``convexify`` negative stage eigenvalues are flipped; with
+  ``second_order=False`` only the cost's Hessian is formed, Gauss-Newton in the
+  constraints) into the arrowhead block-tridiagonal form of :mod:`jaxgrasp.blocktri` and
+  factorised by a block Cholesky sweep; a Levenberg-Marquardt trust region (ratio test on
+  L_A) globalises the step.
 * Termination on the KKT residuals of the original problem: primal feasibility,
-  stationarity of the Lagrangian over the free variables, complementarity.
+  stationarity of the Lagrangian over the free variables, complementarity. After each
+  inner solve one ``jax.vjp`` of the stage functions gives the constraints (for the
+  multiplier update) and the pullback that turns the updated multipliers into the
+  Lagrangian's gradient.
 * One ``lax.while_loop`` over a named outer state containing one inner ``lax.while_loop``;
   everything jit-compiles once and vmaps over any batch of parameters.
 
