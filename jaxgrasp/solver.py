@@ -486,12 +486,11 @@ def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=Fal
         Hzz = jax.hessian(lambda z_: jnp.sum(wdi * rows(z_)))(zj)
         return G, g, Hzz, wdi @ G
 
-    if not second_order:
-        G, g = jax.vmap(one)(z, mu_pts)
-        Ji = jnp.einsum("pma,pav->pmv", G, Jz).reshape(-1, v.shape[0])
-        return Ji, g.reshape(-1), jnp.zeros((v.shape[0], v.shape[0]), v.dtype)
-    G, g, Hzz, wG = jax.vmap(one)(z, mu_pts)
+    G, g, *second = jax.vmap(one)(z, mu_pts)
     Ji = jnp.einsum("pma,pav->pmv", G, Jz).reshape(-1, v.shape[0])
+    if not second_order:
+        return Ji, g.reshape(-1), jnp.zeros((v.shape[0], v.shape[0]), v.dtype)
+    Hzz, wG = second
     H = jnp.einsum("pav,pab,pbw->vw", Jz, Hzz, Jz) + jnp.einsum("pa,pavw->vw", wG, Hz)
     H = 0.5 * (H + H.T)
     H = jax.lax.cond(convexify > 0.5, _psd_project, lambda h: h, H)
