@@ -909,16 +909,17 @@ def solve_nlp(
                                     link_in=jnp.maximum(mult0.link_in, cfg.mu_init))
     rho_init = jnp.asarray(cfg.rho0 if rho0 is None else rho0, dt)
 
-    # the start point's cost and constraints, shared by both phases (their residuals before
-    # any iteration report no stationarity: it is measured after each inner solve)
-    f_start, *cons_start = _evaluate(nlp, w0, p0, data, params)
-    cons_start = tuple(cons_start)
+    # the start point's cost, constraints and pullback, shared by both phases; the
+    # stationarity under each phase's starting multipliers in one batched reverse pass
+    f_start, cons_start, pull_start = _evaluate_vjp(nlp, w0, p0, data, params)
+    dual_pbm, dual_phr = jax.vmap(lambda m: _stationarity(pull_start, f_start, m, free_w, free_p))(
+        jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mult0_pbm, mult0))
 
     def phase_start(pbm: bool, it, inner_total) -> _OuterState:
         mult = mult0_pbm if pbm else mult0
         rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
         primal, compl = _primal_compl(cons_start, mult)
-        res = Residuals(primal, jnp.asarray(jnp.inf, dt), compl)
+        res = Residuals(primal, dual_pbm if pbm else dual_phr, compl)
         return _OuterState(
             w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_infeasibility(cons_start, mult, rho), 1e-300),
             residuals=res, reg=jnp.asarray(cfg.reg_min, dt),
