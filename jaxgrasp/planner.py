@@ -91,10 +91,10 @@ class Solution:
 
 def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
     if cfg.second_order is None:
-        # exact curvature where it is cheap (the reduced form's composite point rows);
-        # Gauss-Newton in the full form's joint-angle dynamics, whose second derivatives
-        # through RK4 of J^-1 xi take most of its compile time
-        cfg = dataclasses.replace(cfg, second_order=opts.formulation != "full")
+        # Gauss-Newton curvature in the constraints (see SolverConfig.second_order): fewer
+        # Newton steps than the exact curvature on the reduced form, and the only one that
+        # compiles in reasonable time on the full form (RK4 of J^-1 xi)
+        cfg = dataclasses.replace(cfg, second_order=False)
     nlp = problem.build_nlp(opts)
     w0, p0, prm = problem.initial_guess(scn, opts)
     fixed = jnp.asarray(problem.fixed_mask(opts))

@@ -25,7 +25,7 @@ The method
      term (mu/rho) phi(rho g) with phi(t) = -log(1 - t) up to t = 1/2 and its quadratic
      extension beyond. It is C2, so the inner problems have no kinks and Newton converges
      in a few steps each; multipliers update multiplicatively (mu phi'(rho g)) from
-     ``mu_init``. On the campaign problems this phase needs 60-100 Newton steps in all,
+     ``mu_init``. On the campaign problems this phase needs 50-70 Newton steps in all,
      against 300-500 for PHR.
   2. PHR (Powell-Hestenes-Rockafellar, rho/2 max(0, g + mu/rho)^2), the fallback: if the
      PBM phase fails in any way (its penalty term is weak where mu is small, and a large
@@ -39,7 +39,9 @@ The method
   factorised by a block Cholesky sweep; a Levenberg-Marquardt trust region (ratio test on
   L_A) globalises the step.
 * Termination on the KKT residuals of the original problem: primal feasibility,
-  stationarity of the Lagrangian over the free variables, complementarity. After each
+  stationarity of the Lagrangian over the free variables, complementarity, for the
+  updated multipliers or for their copy with the multipliers of slack rows zeroed
+  (``clean_kkt``), whichever passes. After each
   inner solve one ``jax.vjp`` of the stage functions gives the constraints (for the
   multiplier update) and the pullback that turns the updated multipliers into the
   Lagrangian's gradient.
@@ -118,13 +120,17 @@ class SolverConfig:
     """Penalty growth factor."""
     feas_decrease: float = 0.25
     """Required relative decrease of the infeasibility per outer iteration."""
+    feas_primal: float = 0.0
+    """> 0.5: the penalty's progress test measures the constraint violation alone, instead
+    of ALGENCAN's max(|c|, |max(g, -mu/rho)|), whose complementarity part falls only as
+    fast as the multipliers of inactive rows shrink."""
     lam_max: float = 1e12
     """Multiplier safeguard bound."""
     inner_tol0: float = 1e-2
     """Inner gradient tolerance at the first outer iteration."""
     reg_min: float = 1e-10
     """Smallest Levenberg shift."""
-    prox: float = 1e-3
+    prox: float = 1e-4
     """Proximal weight: each inner problem adds prox/2 |z - z_outer|^2 (proximal method of
     multipliers), which gives curvature to the directions the cost and the active
     constraints leave flat; it vanishes as the outer iterates converge."""
@@ -136,6 +142,8 @@ class SolverConfig:
     """Smallest proximal weight."""
     reg_max: float = 1e8
     """Largest Levenberg shift before the inner solve gives up."""
+    reg_shrink: float = 5.0
+    """Factor by which the Levenberg shift shrinks after a step whose ratio exceeds 0.75."""
     tr_accept: float = 1e-4
     """Smallest ratio of actual to predicted decrease for a Newton step to be accepted."""
     curvature: float = 1.0
@@ -143,9 +151,13 @@ class SolverConfig:
     second_order: bool | None = _static(None)
     """False: the Newton model carries no constraint curvature at all and only the cost's
     Hessian is formed (Gauss-Newton in the constraints). Static: it removes the
-    second-order pass over the stage functions from the compiled program, which for the
-    full formulation (joint angles through RK4 of J^-1 xi) is what makes it compile slowly.
-    None: True in :func:`solve_nlp`; the planner picks False for the full formulation."""
+    second-order pass over the stage functions from the compiled program. None: True in
+    :func:`solve_nlp`; the planner picks False for both formulations. For the full one
+    (joint angles through RK4 of J^-1 xi) the exact second derivatives are what made it
+    compile slowly; for the reduced one Gauss-Newton took the eight campaign cases 8 %
+    fewer Newton steps than the exact curvature (524 against 568 in all, N = 100, M = 4,
+    2 passes; the exact stage Hessians are indefinite and needed Levenberg shifts), each
+    step ~1.6 ms cheaper."""
     convexify: float = 0.0
     """> 0.5: absolute-eigenvalue projection of each stage's non-Gauss-Newton Hessian part."""
     reg_reset: float = 1.0
@@ -153,26 +165,27 @@ class SolverConfig:
     grow_unsolved: float = 0.0
     """> 0.5: grow the penalty and tighten the inner tolerance even after an inner solve that
     stopped at max_inner (the former behaviour)."""
-    inner_tol_factor: float = 0.1
+    inner_tol_factor: float = 0.3
     """Factor on the inner tolerance after each solved inner problem."""
-    pass_gain: float = 1e-2
+    pass_gain: float = 1e-3
     """An active-set pass is kept (and another one made) only if it lowers the regularised
     model by this fraction of its current value."""
-    model_passes: float = 2.0
+    model_passes: float = 3.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton).
-    2 beat 8 on six of the eight campaign cases at N = 100, M = 4 and tied on two (8 takes
-    10-25 % fewer Newton steps, each with more factorisations); 3 was about as fast as 2."""
+    With Gauss-Newton curvature and the PBM settings below, 3 took the eight campaign cases
+    (N = 100, M = 4) 15 % fewer Newton steps than 2 at about the same cost per step; 4 and
+    6 cut the steps by only 1-2 % more, each step paying for the extra factorisations."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
     pbm_first: float = 1.0
     """> 0.5: start with the penalty/barrier multiplier (PBM) term for the inequality rows
     and fall back to PHR from the initial point if that phase fails (see the module
     docstring); 0: PHR only."""
-    pbm_rho0: float = 100.0
+    pbm_rho0: float = 1000.0
     """Initial penalty of the PBM phase."""
     pbm_inner_tol0: float = 0.1
     """Initial inner tolerance of the PBM phase."""
-    mu_init: float = 0.1
+    mu_init: float = 1.0
     """Initial multiplier of every inequality row in the PBM phase (it must be positive)."""
     pbm_budget: int = 400
     """Newton iterations the PBM phase may take before the solve falls back to PHR."""
@@ -181,6 +194,12 @@ class SolverConfig:
     inside its bound would otherwise lose a factor 1 - rho g per update (hundreds at
     rho = 1e4) and, when a later iterate violates it, resist only with strength mu rho:
     at N = 100 this limit took 3D1 vary from 169 to 82 Newton iterations."""
+    clean_kkt: float = 1.0
+    """> 0.5: the convergence test also tries the multipliers with the inequality ones of
+    rows slacker than their multiplier (-g > mu) set to zero, and accepts the pair that
+    passes (a KKT pair like any other: its stationarity is measured with those zeros).
+    The PBM multipliers of inactive rows only shrink by ``pbm_mu_ratio`` per update, and
+    otherwise the last outer iterations are spent driving min(-g, mu) below ``tol_compl``."""
     max_outer: int = 80
     """Outer (multiplier) iterations (traced: changing it does not recompile)."""
     max_inner: int = 100
@@ -752,8 +771,10 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
             return (j + 1, jnp.where(better, dw1, dw_), jnp.where(better, dp1, dp_),
                     jnp.where(better, m1, m_), better)
 
+        dn0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp))
         dw, dp, m0 = segment(zw, zp, dw, dp)
-        _, dw, dp, _, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
+        alpha0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp)) / jnp.maximum(dn0, 1e-300)
+        passes, dw, dp, _, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
         dd = jnp.sum(dw * dw) + jnp.sum(dp * dp)
         pred = -model(dv, st.w, st.p, dw, dp)
         val = merit(st.w + dw, st.p + dp)
@@ -763,7 +784,7 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         ratio = jnp.where(jnp.isfinite(val) & (pred > 0), (st.value - val) / jnp.maximum(pred, 1e-300),
                           -jnp.inf)
         accept = ok & jnp.isfinite(val) & (ratio >= cfg.tr_accept) & ~converged & (pred > 0)
-        reg_next = jnp.where(ratio > 0.75, reg / 5.0, jnp.where(ratio < 0.25, reg * 5.0, reg))
+        reg_next = jnp.where(ratio > 0.75, reg / cfg.reg_shrink, jnp.where(ratio < 0.25, reg * 5.0, reg))
         reg_next = jnp.where(ok, reg_next, reg * 10.0)
         reg_next = jnp.maximum(reg_next, cfg.reg_min)
         w_new = jnp.where(accept, st.w + dw, st.w)
@@ -774,8 +795,8 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         tiny = ok & (pred >= 0.0) & (pred <= 1e-15 * jnp.maximum(jnp.abs(st.value), 1.0))
         done = converged | failed | tiny
         if cfg.verbose > 1:
-            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc} |d| {d:.2e} pred {pr:.2e} trial {tv:.6e}",
-                            i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd), pr=pred, tv=val)
+            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc} |d| {d:.2e} pred {pr:.2e} trial {tv:.6e} a0 {a0:.2e} passes {np}",
+                            a0=alpha0, np=passes, i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd), pr=pred, tv=val)
         return _InnerState(w_new, p_new, v_new, gnorm, reg_next, st.it + 1, done, failed, accept, dv)
 
     # L_A at the start point (the proximal term is 0 there), unless the caller has it
@@ -861,6 +882,21 @@ def _infeasibility(cons, mult, rho):
                              + [_maxabs(jnp.maximum(g, -m / rho)) for g, m in zip(ins, mins)]))
 
 
+def _clean_multipliers(mult: Multipliers, cons) -> Multipliers:
+    """The multipliers with those of inequality rows slacker than their multiplier
+    (-g > mu) set to zero: a candidate KKT pair with exact complementarity on those rows."""
+    _, ni, _, li = cons
+    return dataclasses.replace(mult, node_in=jnp.where(-ni > mult.node_in, 0.0, mult.node_in),
+                               link_in=jnp.where(-li > mult.link_in, 0.0, mult.link_in))
+
+
+def _progress_measure(cons, mult, rho, cfg):
+    """What the penalty update asks to fall: ALGENCAN's infeasibility, or (``feas_primal``)
+    the constraint violation alone."""
+    primal, _ = _primal_compl(cons, mult)
+    return jnp.where(cfg.feas_primal > 0.5, primal, _infeasibility(cons, mult, rho))
+
+
 def _update_multipliers(mult: Multipliers, cons, rho, lam_max, pbm=False, mu_ratio=0.0):
     """First-order updates: lam + rho c for the equalities, the penalty's slope pen'(g)
     for the inequalities (PHR: max(0, mu + rho g); PBM: mu phi'(rho g), kept above
@@ -921,7 +957,7 @@ def solve_nlp(
         primal, compl = _primal_compl(cons_start, mult)
         res = Residuals(primal, dual_pbm if pbm else dual_phr, compl)
         return _OuterState(
-            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_infeasibility(cons_start, mult, rho), 1e-300),
+            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_progress_measure(cons_start, mult, rho, cfg), 1e-300),
             residuals=res, reg=jnp.asarray(cfg.reg_min, dt),
             inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
             prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
@@ -939,10 +975,27 @@ def solve_nlp(
         # one forward and one reverse pass: the constraints for the multiplier update, then
         # the stationarity of the Lagrangian with the updated multipliers
         f, cons, pull = _evaluate_vjp(nlp, w, p, data, params)
-        infeas = _infeasibility(cons, st.mult, st.rho)
-        mult = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm, cfg.pbm_mu_ratio)
-        primal, compl = _primal_compl(cons, mult)
-        res = Residuals(primal, _stationarity(pull, f, mult, free_w, free_p), compl)
+        infeas = _progress_measure(cons, st.mult, st.rho, cfg)
+        mult_raw = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm, cfg.pbm_mu_ratio)
+        # the updated multipliers and their cleaned copy (see ``clean_kkt``), both measured
+        # by one batched reverse pass
+        mult_c = _clean_multipliers(mult_raw, cons)
+        duals = jax.vmap(lambda m: _stationarity(pull, f, m, free_w, free_p))(
+            jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mult_raw, mult_c))
+        primal, compl = _primal_compl(cons, mult_raw)
+        _, compl_c = _primal_compl(cons, mult_c)
+
+        def kkt_ok(m, dual, compl_):
+            # stationarity scaled as IPOPT's s_d: by the mean multiplier size once it exceeds 100
+            leaves = jax.tree_util.tree_leaves(m)
+            m_mean = sum(jnp.sum(jnp.abs(x)) for x in leaves) / max(sum(x.size for x in leaves), 1)
+            s_d = jnp.maximum(cfg.s_max, m_mean) / cfg.s_max
+            return (primal <= cfg.tol_primal) & (dual <= cfg.tol_dual * s_d) & (compl_ <= cfg.tol_compl)
+
+        ok_raw = kkt_ok(mult_raw, duals[0], compl)
+        use_c = (cfg.clean_kkt > 0.5) & ~ok_raw & kkt_ok(mult_c, duals[1], compl_c)
+        mult = jax.tree_util.tree_map(lambda a, b: jnp.where(use_c, b, a), mult_raw, mult_c)
+        res = Residuals(primal, jnp.where(use_c, duals[1], duals[0]), jnp.where(use_c, compl_c, compl))
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
         # not at max_inner
@@ -952,12 +1005,7 @@ def solve_nlp(
         # unsolved one says nothing about whether the multipliers or the penalty are to blame
         grow = ~progress & (infeas > cfg.tol_primal) & (settled | (cfg.grow_unsolved > 0.5))
         rho = jnp.where(grow, jnp.minimum(st.rho * cfg.rho_growth, cfg.rho_max), st.rho)
-        # stationarity scaled as IPOPT's s_d: by the mean multiplier size once it exceeds 100
-        leaves = jax.tree_util.tree_leaves(mult)
-        m_count = sum(x.size for x in leaves)
-        m_mean = sum(jnp.sum(jnp.abs(x)) for x in leaves) / max(m_count, 1)
-        s_d = jnp.maximum(cfg.s_max, m_mean) / cfg.s_max
-        converged = (res.primal <= cfg.tol_primal) & (res.dual <= cfg.tol_dual * s_d) & (res.compl <= cfg.tol_compl)
+        converged = ok_raw | use_c
         # infeasible: penalty already maximal, inner problem solved, violation no longer
         # decreasing: a stationary point of the infeasibility
         stall = jnp.where((st.rho >= cfg.rho_max) & ~progress & (res.primal > cfg.tol_primal) & settled,
