@@ -1,12 +1,16 @@
 """Batched throughput of the JAX solver on whatever device JAX finds (CPU here, GPU there).
 
     python benchmarks/solver_throughput.py [--scenario 3D1] [--variant const] [--N 20]
-        [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--ipopt K] [--out FILE.json]
+        [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--ipopt K] [--devices D]
+        [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
 jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); compile time (first call
 minus a second call) and the run time of the second call are reported with solves/s and
-the count of each status.
+the count of each status. ``--devices D`` (D >= 1) splits each batch over the first D local
+devices instead (:func:`jaxgrasp.planner.solve_ocp_sharded`, ``shard_map``), and reports
+the allocator's peak memory of each of them: run it with D = 1, 2, 4, 8 for a scaling study
+on a multi-GPU host.
 
 ``--ipopt K`` (K > 0, and only if ``casadi`` imports): before the JAX batches, K problems
 with mu evenly spaced in the same range, same scenario, variant, N and constraint points
@@ -68,29 +72,38 @@ def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
 
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
-        on_row=None, ipopt: dict | None = None) -> list[dict]:
+        on_row=None, ipopt: dict | None = None, devices: int = 0) -> list[dict]:
     scn = load_scenario(bundled_path(scenario))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
+    if devices > len(jax.devices()):
+        raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
+    devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
+    if devices > 0:
+        solve = lambda scns: planner.solve_ocp_sharded(scns, opts, devices=devs)  # noqa: E731
+    else:
+        solve = lambda scns: planner.solve_ocp_batch(scns, opts)  # noqa: E731
     rows = []
     for B in batches:
         mus = np.linspace(mu_lo, mu_hi, B)
         scns = planner.broadcast_scenario(scn, B, mu=mus)
         t0 = time.perf_counter()
-        sol = jax.block_until_ready(planner.solve_ocp_batch(scns, opts))
+        sol = jax.block_until_ready(solve(scns))
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sol = jax.block_until_ready(planner.solve_ocp_batch(scns, opts))
+        sol = jax.block_until_ready(solve(scns))
         t_run = time.perf_counter() - t0
         st = collections.Counter(Status(int(c)).label for c in np.asarray(sol.status))
         conv = np.asarray(sol.status) == Status.CONVERGED
         row = dict(scenario=scenario, variant=variant, N=N, points=points, batch=B,
+                   devices=len(devs), sharded=devices > 0,
                    compile_s=max(t_first - t_run, 0.0), run_s=t_run, solves_per_s=B / t_run,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
                    mean_inner=float(np.mean(np.asarray(sol.inner_iterations))),
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])
-        ms = jax.devices()[0].memory_stats() or {}  # None on CPU
-        if "peak_bytes_in_use" in ms:  # the JAX allocator's peak so far in this process
-            row["device_peak_bytes_in_use"] = int(ms["peak_bytes_in_use"])
+        peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]  # None on CPU
+        if all(pk is not None for pk in peaks):  # the JAX allocator's peak so far in this process
+            row["device_peak_bytes_in_use"] = int(peaks[0])
+            row["peak_bytes_per_device"] = [int(pk) for pk in peaks]
         if ipopt:
             row.update(ipopt_solves_per_s=ipopt["solves_per_s"],
                        ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
@@ -111,6 +124,8 @@ def main(argv=None):
     ap.add_argument("--mu", default="0.4:0.7")
     ap.add_argument("--ipopt", type=int, default=0, metavar="K",
                     help="also solve K problems with IPOPT looped on this CPU (needs casadi); 0: skip")
+    ap.add_argument("--devices", type=int, default=0, metavar="D",
+                    help="split each batch over the first D local devices (shard_map); 0: vmap on one device")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
@@ -134,7 +149,7 @@ def main(argv=None):
 
     save([])
     save(run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi,
-             on_row=save, ipopt=ipopt))
+             on_row=save, ipopt=ipopt, devices=a.devices))
     print("written", a.out)
 
 
