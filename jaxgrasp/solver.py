@@ -25,7 +25,7 @@ The method
      term (mu/rho) phi(rho g) with phi(t) = -log(1 - t) up to t = 1/2 and its quadratic
      extension beyond. It is C2, so the inner problems have no kinks and Newton converges
      in a few steps each; multipliers update multiplicatively (mu phi'(rho g)) from
-     ``mu_init``. On the campaign problems this phase needs 50-70 Newton steps in all,
+     ``mu_init``. On the campaign problems this phase needs 45-65 Newton steps in all,
      against 300-500 for PHR.
   2. PHR (Powell-Hestenes-Rockafellar, rho/2 max(0, g + mu/rho)^2), the fallback: if the
      PBM phase fails in any way (its penalty term is weak where mu is small, and a large
@@ -156,7 +156,7 @@ class SolverConfig:
     (joint angles through RK4 of J^-1 xi) the exact second derivatives are what made it
     compile slowly; for the reduced one Gauss-Newton took the eight campaign cases 8 %
     fewer Newton steps than the exact curvature (524 against 568 in all, N = 100, M = 4,
-    2 passes; the exact stage Hessians are indefinite and needed Levenberg shifts), each
+    2 passes, mu_init 1.0; the exact stage Hessians are indefinite and needed Levenberg shifts), each
     step ~1.6 ms cheaper."""
     convexify: float = 0.0
     """> 0.5: absolute-eigenvalue projection of each stage's non-Gauss-Newton Hessian part."""
@@ -173,8 +173,9 @@ class SolverConfig:
     model_passes: float = 3.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton).
     With Gauss-Newton curvature and the PBM settings below, 3 took the eight campaign cases
-    (N = 100, M = 4) 15 % fewer Newton steps than 2 at about the same cost per step; 4 and
-    6 cut the steps by only 1-2 % more, each step paying for the extra factorisations."""
+    (N = 100, M = 4) 12 % fewer Newton steps than 2 (462 against 524, with mu_init 1.0) at
+    a little more cost per step; 4 and 6 cut them by only a few % more (433, 431), each
+    step paying for the extra factorisations."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
     pbm_first: float = 1.0
