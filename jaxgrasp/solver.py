@@ -186,12 +186,13 @@ class SolverConfig:
     """Initial penalty of the PBM phase."""
     pbm_inner_tol0: float = 0.1
     """Initial inner tolerance of the PBM phase."""
-    mu_init: float = 0.1
+    mu_init: float = 0.5
     """Initial multiplier of every inequality row in the PBM phase (it must be positive).
-    1.0 saved ~6 % of the Newton steps on the eight campaign cases, but in a scan of 64 mu
-    over 0.4-0.7 (3D1 vary, N = 100, M = 4) its PBM phase failed at mu = 0.695 and the PHR
-    fallback took 6,869 steps; with 0.1 the same scan's worst problem takes 97 (3D1 const
-    94, 6D2 vary 82)."""
+    With the other defaults: 1.0 failed its PBM phase at mu = 0.695 in a scan of 64 mu over
+    0.4-0.7 (3D1 vary, N = 100, M = 4; the PHR fallback then took 6,869 Newton steps),
+    while 0.1 and 0.2 lead the node-only N = 20 3D1 const problem to a worse local optimum
+    (J 1209.56 against 1184.84; IPOPT 1187.95). 0.3 and 0.5 avoid both: the scan's worst
+    problem takes 81 and 94 steps."""
     pbm_budget: int = 400
     """Newton iterations the PBM phase may take before the solve falls back to PHR."""
     pbm_mu_ratio: float = 0.2
