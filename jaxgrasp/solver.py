@@ -156,8 +156,8 @@ class SolverConfig:
     (joint angles through RK4 of J^-1 xi) the exact second derivatives are what made it
     compile slowly; for the reduced one Gauss-Newton took the eight campaign cases 8 %
     fewer Newton steps than the exact curvature (524 against 568 in all, N = 100, M = 4,
-    2 passes, mu_init 1.0; the exact stage Hessians are indefinite and needed Levenberg shifts), each
-    step ~1.6 ms cheaper."""
+    2 passes, mu_init 1.0; the exact stage Hessians are indefinite and needed Levenberg
+    shifts), each step ~1.6 ms cheaper."""
     convexify: float = 0.0
     """> 0.5: absolute-eigenvalue projection of each stage's non-Gauss-Newton Hessian part."""
     reg_reset: float = 1.0
@@ -856,13 +856,17 @@ def _maxabs(a):
     return jnp.max(jnp.abs(a), initial=0.0)
 
 
-def _primal_compl(cons, mult):
-    """Primal infeasibility and complementarity of the constraint blocks ``cons``."""
+def _primal(cons):
+    """Primal infeasibility of the constraint blocks ``cons``: max |eq| and max(ineq, 0)."""
     eqs, ins = _blocks(*cons)
+    return jnp.max(jnp.stack([_maxabs(e) for e in eqs] + [jnp.max(jnp.maximum(g, 0.0), initial=0.0) for g in ins]))
+
+
+def _compl(cons, mult):
+    """Complementarity of the inequality blocks of ``cons`` with ``mult``: max |min(-g, mu)|."""
+    _, ins = _blocks(*cons)
     _, mins = _mult_blocks(mult)
-    primal = jnp.max(jnp.stack([_maxabs(e) for e in eqs] + [jnp.max(jnp.maximum(g, 0.0), initial=0.0) for g in ins]))
-    compl = jnp.max(jnp.stack([_maxabs(jnp.minimum(-g, m)) for g, m in zip(ins, mins)]))
-    return primal, compl
+    return jnp.max(jnp.stack([_maxabs(jnp.minimum(-g, m)) for g, m in zip(ins, mins)]))
 
 
 def _evaluate_vjp(nlp, w, p, data, params):
@@ -878,6 +882,13 @@ def _stationarity(pull, f, mult, free_w, free_p):
     """Max |grad of the Lagrangian| over the free variables, from ``_evaluate_vjp``'s pullback."""
     gw, gp = pull((jnp.ones_like(f), mult.node_eq, mult.node_in, mult.link_eq, mult.link_in))
     return jnp.maximum(jnp.max(jnp.abs(gw * free_w)), jnp.max(jnp.abs(gp * free_p)))
+
+
+def _stationarity_pair(pull, f, mult_a, mult_b, free_w, free_p):
+    """:func:`_stationarity` for two multiplier sets at one point, in one batched reverse pass."""
+    both = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mult_a, mult_b)
+    d = jax.vmap(lambda m: _stationarity(pull, f, m, free_w, free_p))(both)
+    return d[0], d[1]
 
 
 def _infeasibility(cons, mult, rho):
@@ -896,10 +907,9 @@ def _clean_multipliers(mult: Multipliers, cons) -> Multipliers:
                                link_in=jnp.where(-li > mult.link_in, 0.0, mult.link_in))
 
 
-def _progress_measure(cons, mult, rho, cfg):
+def _progress_measure(primal, cons, mult, rho, cfg):
     """What the penalty update asks to fall: ALGENCAN's infeasibility, or (``feas_primal``)
-    the constraint violation alone."""
-    primal, _ = _primal_compl(cons, mult)
+    the constraint violation ``primal`` (= ``_primal(cons)``) alone."""
     return jnp.where(cfg.feas_primal > 0.5, primal, _infeasibility(cons, mult, rho))
 
 
@@ -954,16 +964,15 @@ def solve_nlp(
     # the start point's cost, constraints and pullback, shared by both phases; the
     # stationarity under each phase's starting multipliers in one batched reverse pass
     f_start, cons_start, pull_start = _evaluate_vjp(nlp, w0, p0, data, params)
-    dual_pbm, dual_phr = jax.vmap(lambda m: _stationarity(pull_start, f_start, m, free_w, free_p))(
-        jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mult0_pbm, mult0))
+    dual_pbm, dual_phr = _stationarity_pair(pull_start, f_start, mult0_pbm, mult0, free_w, free_p)
+    primal_start = _primal(cons_start)
 
     def phase_start(pbm: bool, it, inner_total) -> _OuterState:
         mult = mult0_pbm if pbm else mult0
         rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
-        primal, compl = _primal_compl(cons_start, mult)
-        res = Residuals(primal, dual_pbm if pbm else dual_phr, compl)
+        res = Residuals(primal_start, dual_pbm if pbm else dual_phr, _compl(cons_start, mult))
         return _OuterState(
-            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_progress_measure(cons_start, mult, rho, cfg), 1e-300),
+            w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_progress_measure(primal_start, cons_start, mult, rho, cfg), 1e-300),
             residuals=res, reg=jnp.asarray(cfg.reg_min, dt),
             inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
             prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
@@ -981,27 +990,26 @@ def solve_nlp(
         # one forward and one reverse pass: the constraints for the multiplier update, then
         # the stationarity of the Lagrangian with the updated multipliers
         f, cons, pull = _evaluate_vjp(nlp, w, p, data, params)
-        infeas = _progress_measure(cons, st.mult, st.rho, cfg)
+        primal = _primal(cons)
+        infeas = _progress_measure(primal, cons, st.mult, st.rho, cfg)
         mult_raw = _update_multipliers(st.mult, cons, st.rho, cfg.lam_max, st.pbm, cfg.pbm_mu_ratio)
         # the updated multipliers and their cleaned copy (see ``clean_kkt``), both measured
         # by one batched reverse pass
         mult_c = _clean_multipliers(mult_raw, cons)
-        duals = jax.vmap(lambda m: _stationarity(pull, f, m, free_w, free_p))(
-            jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), mult_raw, mult_c))
-        primal, compl = _primal_compl(cons, mult_raw)
-        _, compl_c = _primal_compl(cons, mult_c)
+        dual, dual_c = _stationarity_pair(pull, f, mult_raw, mult_c, free_w, free_p)
+        compl, compl_c = _compl(cons, mult_raw), _compl(cons, mult_c)
 
-        def kkt_ok(m, dual, compl_):
+        def kkt_ok(m, dual_, compl_):
             # stationarity scaled as IPOPT's s_d: by the mean multiplier size once it exceeds 100
             leaves = jax.tree_util.tree_leaves(m)
             m_mean = sum(jnp.sum(jnp.abs(x)) for x in leaves) / max(sum(x.size for x in leaves), 1)
             s_d = jnp.maximum(cfg.s_max, m_mean) / cfg.s_max
-            return (primal <= cfg.tol_primal) & (dual <= cfg.tol_dual * s_d) & (compl_ <= cfg.tol_compl)
+            return (primal <= cfg.tol_primal) & (dual_ <= cfg.tol_dual * s_d) & (compl_ <= cfg.tol_compl)
 
-        ok_raw = kkt_ok(mult_raw, duals[0], compl)
-        use_c = (cfg.clean_kkt > 0.5) & ~ok_raw & kkt_ok(mult_c, duals[1], compl_c)
+        ok_raw = kkt_ok(mult_raw, dual, compl)
+        use_c = (cfg.clean_kkt > 0.5) & ~ok_raw & kkt_ok(mult_c, dual_c, compl_c)
         mult = jax.tree_util.tree_map(lambda a, b: jnp.where(use_c, b, a), mult_raw, mult_c)
-        res = Residuals(primal, jnp.where(use_c, duals[1], duals[0]), jnp.where(use_c, compl_c, compl))
+        res = Residuals(primal, jnp.where(use_c, dual_c, dual), jnp.where(use_c, compl_c, compl))
         inner_ok = inner.grad_norm <= st.inner_tol
         # settled: the inner solve stopped by itself (solved, or no further decrease possible),
         # not at max_inner
