@@ -178,6 +178,10 @@ class SolverConfig:
     step paying for the extra factorisations."""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
+    segment_first: int = _static(3)
+    """The segment search evaluates the first this many step lengths, and the rest only when
+    the shortest of those is the best (static). ``segment_first`` >= ``segment_steps``
+    evaluates all at once, as before."""
     pbm_first: float = 1.0
     """> 0.5: start with the penalty/barrier multiplier (PBM) term for the inequality rows
     and fall back to PHR from the initial point if that phase fails (see the module
@@ -595,10 +599,16 @@ def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
 
 
 def _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, alphas, pbm=False):
-    """:func:`_piecewise_model` at d0 + a (d1 - d0) for each a in ``alphas``.
+    """:func:`_piecewise_model` at d0 + a (d1 - d0) for each a in ``alphas``."""
+    return _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm)(alphas)
+
+
+def _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm=False):
+    """The function a -> :func:`_piecewise_model` at d0 + a (d1 - d0), over a vector of a.
 
     The quadratic is a parabola in a and the linearised rows are affine in a, so the stage
-    products (H v, J v) are formed once for d0 and once for the direction, not per a."""
+    products (H v, J v) are formed once for d0 and once for the direction, here, and each
+    call only evaluates the penalty of the rows at its steps."""
     (gn, Hn, Jn, cn), (gl, Hl, Jl, cl) = derivs
     an, al = _stage_steps(dw0, dp0)
     bn, bl = _stage_steps(dw1 - dw0, dp1 - dp0)
@@ -614,10 +624,15 @@ def _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, a
         la = c + jnp.einsum("kmi,ki->km", J, a)
         lb = jnp.einsum("kmi,ki->km", J, b)
         base = jnp.sum(_pen(pbm, c, mu, rho))
-        return jax.vmap(lambda t: jnp.sum(_pen(pbm, la + t * lb, mu, rho)) - base)(alphas)
+        return lambda alphas: jax.vmap(lambda t: jnp.sum(_pen(pbm, la + t * lb, mu, rho)) - base)(alphas)
 
-    return (q[0] + alphas * q[1] + alphas * alphas * q[2]
-            + pen_line(cn, Jn, mu_n, an, bn) + pen_line(cl, Jl, mu_l, al, bl))
+    pen_n = pen_line(cn, Jn, mu_n, an, bn)
+    pen_l = pen_line(cl, Jl, mu_l, al, bl)
+
+    def at(alphas):
+        return q[0] + alphas * q[1] + alphas * alphas * q[2] + pen_n(alphas) + pen_l(alphas)
+
+    return at
 
 
 def _active_blocks(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
@@ -713,9 +728,6 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         return sig * (jnp.sum(free_w * (w_ - w) * dw) + jnp.sum(free_p * (p_ - p) * dp)) + 0.5 * sig * (
             jnp.sum(dw * dw) + jnp.sum(dp * dp))
 
-    def model(dv, w_, p_, dw, dp):
-        return _piecewise_model(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm) + model_extra(w_, p_, dw, dp)
-
     def solve(sys_, reg):
         s = _masked_system(*sys_, free_w, free_p, reg)
         dw, dp, ok = bordered_solve(*s[2:], s[0], s[1])
@@ -755,9 +767,24 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
             step into rows that the linearisation switches on can raise it by orders of
             magnitude). Returns (dw, dp, model value)."""
             alphas = 0.5 ** jnp.arange(cfg.segment_steps)
-            pw = _piecewise_model_line(n, n_p, dv, mu_n, mu_l, rho, dw_, dp_, dw1, dp1, alphas, pbm)
-            ms = pw + jax.vmap(lambda a: reg_extra(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(alphas)
-            ms = jnp.where(jnp.isfinite(ms), ms, jnp.inf)
+            line = _model_line(n, n_p, dv, mu_n, mu_l, rho, dw_, dp_, dw1, dp1, pbm)
+
+            def values(al):
+                ms_ = line(al) + jax.vmap(lambda a: reg_extra(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(al)
+                return jnp.where(jnp.isfinite(ms_), ms_, jnp.inf)
+
+            # the long steps first; the short ones only when the best of those is the
+            # shortest (along a convex line the later ones cannot then be better: most
+            # steps end at a = 1, and the penalty of every row at 12 steps is the costliest
+            # part of a pass)
+            k0 = min(cfg.segment_first, cfg.segment_steps)
+            m_a = values(alphas[:k0])
+            if k0 < cfg.segment_steps:
+                m_b = jax.lax.cond(jnp.argmin(m_a) == k0 - 1, lambda: values(alphas[k0:]),
+                                   lambda: jnp.full((cfg.segment_steps - k0,), jnp.inf, m_a.dtype))
+                ms = jnp.concatenate([m_a, m_b])
+            else:
+                ms = m_a
             j = jnp.argmin(ms)
             a = alphas[j]
             return dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_), ms[j]
@@ -780,9 +807,11 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         dn0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp))
         dw, dp, m0 = segment(zw, zp, dw, dp)
         alpha0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp)) / jnp.maximum(dn0, 1e-300)
-        passes, dw, dp, _, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
+        passes, dw, dp, m_reg, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
         dd = jnp.sum(dw * dw) + jnp.sum(dp * dp)
-        pred = -model(dv, st.w, st.p, dw, dp)
+        # the segment search's value is the regularised model at the kept step: without the
+        # Levenberg term it is the model's (no second evaluation of every row's penalty)
+        pred = -(m_reg - 0.5 * reg * dd)
         val = merit(st.w + dw, st.p + dp)
         # a trial point with a non-finite merit, or a step the model itself does not find
         # better than staying, counts as a failed step: the shift grows and the step shrinks
