@@ -37,7 +37,10 @@ The method
   ``second_order=False`` only the cost's Hessian is formed, Gauss-Newton in the
   constraints) into the arrowhead block-tridiagonal form of :mod:`jaxgrasp.blocktri` and
   factorised by a block Cholesky sweep; a Levenberg-Marquardt trust region (ratio test on
-  L_A) globalises the step.
+  L_A) globalises the step. The stage derivatives are formed at each trial point, and the
+  forward pass that forms them gives L_A there for the ratio test: an accepted trial's
+  derivatives serve the next step, so a Newton step costs one derivative evaluation and no
+  separate one of L_A.
 * Termination on the KKT residuals of the original problem: primal feasibility,
   stationarity of the Lagrangian over the free variables, complementarity, for the
   updated multipliers or for their copy with the multipliers of slack rows zeroed
@@ -170,12 +173,12 @@ class SolverConfig:
     pass_gain: float = 1e-3
     """An active-set pass is kept (and another one made) only if it lowers the regularised
     model by this fraction of its current value."""
-    model_passes: float = 3.0
+    model_passes: float = 2.0
     """Active-set passes on the piecewise-quadratic model per Newton step (1: plain Newton).
-    With Gauss-Newton curvature and the PBM settings below, 3 took the eight campaign cases
-    (N = 100, M = 4) 12 % fewer Newton steps than 2 (462 against 524, with mu_init 1.0) at
-    a little more cost per step; 4 and 6 cut them by only a few % more (433, 431), each
-    step paying for the extra factorisations."""
+    More passes take fewer Newton steps but each pass costs a factorisation and a segment
+    search. Timed on the eight campaign cases (N = 100, M = 4, this project's 2-core CPU,
+    median of 4 solves each): 1, 2 and 3 passes took 2.84, 2.69 and 3.02 s in all, for
+    819, 535 and 465 Newton steps. (An earlier tuning by Newton steps alone had picked 3.)"""
     segment_steps: int = _static(12)
     """Step lengths 1, 1/2, ..., tried on each active-set pass's segment (static: a vmap width)."""
     segment_first: int = _static(3)
@@ -443,9 +446,11 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False, second_
     Gauss-Newton one. With ``convexify`` that smooth part is replaced by its per-stage
     absolute-eigenvalue projection.
 
-    Returns (grad0, H0, Ji, g): gradient and Hessian of the cost and equality terms (the
-    equality rows with their full penalty curvature), and the inequality rows' Jacobian
-    and values; the inequality penalty is added by the piecewise model of ``_inner_solve``.
+    Returns (grad0, H0, Ji, g, c, e): gradient and Hessian of the cost and equality terms
+    (the equality rows with their full penalty curvature), the inequality rows' Jacobian
+    and values (the inequality penalty is added by the piecewise model of
+    ``_inner_solve``), and the stage's cost and equality values (forward mode's primal
+    outputs: the L_A value at v comes with its derivatives).
     """
     def parts(v_):
         out = fn(v_)
@@ -468,7 +473,7 @@ def _stage_derivatives(fn, v, lam, mu, rho, theta, convexify, pbm=False, second_
         H2 = jax.hessian(lambda v_: fn(v_)[0])(v)
     # a cond, not a where: the eigendecomposition is paid only when asked for
     H2 = jax.lax.cond(convexify > 0.5, _psd_project, lambda H: 0.5 * (H + H.T), H2)
-    return grad0, H2 + rho * Je.T @ Je, Ji, g
+    return grad0, H2 + rho * Je.T @ Je, Ji, g, c, e
 
 
 def _point_derivatives(nlp, v, d, params, mu_pts, rho, theta, convexify, pbm=False, second_order=True):
@@ -544,8 +549,11 @@ def _arrowhead(n, n_p, gn, Hn, gl, Hl):
 
 
 def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, pbm=False,
-                 second_order=True):
-    """Per-stage model pieces of L_A: ((node grad0, H0, Ji, g), (link grad0, H0, Ji, g))."""
+                 second_order=True, values=False):
+    """Per-stage model pieces of L_A: ((node grad0, H0, Ji, g), (link grad0, H0, Ji, g)).
+
+    ``values``: also return (f, (ne, ni, le, li)), the total cost and the constraint blocks
+    at (w, p) in the layout of :func:`_evaluate`, from the same forward pass."""
     n, n_p = nlp.n, nlp.n_p
 
     n_pt = nlp.n_points * nlp.m_pt if nlp.point_fn is not None else 0
@@ -555,10 +563,10 @@ def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, p
                                  rho, theta, convexify, pbm, second_order)
         if nlp.point_fn is None:
             return out
-        g0, H0, Ji, g = out
+        g0, H0, Ji, g, c, e = out
         Jp, gp, Hp = _point_derivatives(nlp, v, d, params, mu[:n_pt].reshape(nlp.n_points, nlp.m_pt),
                                         rho, theta, convexify, pbm, second_order)
-        return g0, H0 + Hp, jnp.concatenate([Jp, Ji], 0), jnp.concatenate([gp, g])
+        return g0, H0 + Hp, jnp.concatenate([Jp, Ji], 0), jnp.concatenate([gp, g]), c, e
 
     def link_d(v, d, lam, mu):
         return _stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
@@ -569,7 +577,10 @@ def _derivatives(nlp, w, p, data, params, mult, rho, theta=1.0, convexify=0.0, p
     node = jax.vmap(node_d)(Vn, data, mult.node_eq, mult.node_in)
     Vl = jnp.concatenate([w[:-1], w[1:], jnp.broadcast_to(p, (N, n_p))], -1)
     link = jax.vmap(link_d)(Vl, _tail(data), mult.link_eq, mult.link_in)
-    return node, link
+    derivs = (node[:4], link[:4])
+    if not values:
+        return derivs
+    return derivs, (jnp.sum(node[4]) + jnp.sum(link[4]), (node[5], node[3], link[5], link[3]))
 
 
 def _stage_steps(dw, dp):
@@ -669,7 +680,6 @@ class _InnerState:
     it: jax.Array
     done: jax.Array
     failed: jax.Array
-    need: jax.Array
     derivs: tuple
 
 
@@ -689,7 +699,7 @@ def _masked_system(g_w, g_p, D, E, B, P, free_w, free_p, reg):
 
 
 def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, cfg: SolverConfig, sig=None,
-                 pbm=False, v0=None):
+                 pbm=False):
     """Levenberg-Marquardt trust-region Newton on L_A with a piecewise-quadratic model.
 
     The model of L_A around the iterate is the quadratic of the cost and the equality
@@ -700,20 +710,21 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
     block-tridiagonal factorisation with the active set of the previous pass (a pass is
     kept only when it lowers the regularised model), and accepts d when the actual decrease
     of L_A is at least ``tr_accept`` of the model's; reg shrinks after good steps and grows
-    after poor ones. Derivatives are computed once per accepted iterate.
+    after poor ones. The derivatives are computed at each trial point, and L_A there comes
+    from the same forward pass; an accepted trial's derivatives are the next iterate's. An
+    iteration that finds the gradient within ``tol`` stops before any factorisation.
     """
 
     sig = cfg.prox if sig is None else sig
     n, n_p = nlp.n, nlp.n_p
     mu_n, mu_l = mult.node_in, mult.link_in
 
-    def merit(w_, p_):
+    def derivs_value(w_, p_):
+        """Newton-model pieces at (w_, p_) and L_A there, proximal term included."""
+        dv, (f, cons) = _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, pbm,
+                                     cfg.second_order is not False, values=True)
         prox = 0.5 * sig * (jnp.sum(free_w * (w_ - w) ** 2) + jnp.sum(free_p * (p_ - p) ** 2))
-        return augmented_lagrangian(nlp, w_, p_, data, params, mult, rho, pbm) + prox
-
-    def derivs(w_, p_):
-        return _derivatives(nlp, w_, p_, data, params, mult, rho, cfg.curvature, cfg.convexify, pbm,
-                            cfg.second_order is not False)
+        return dv, _al_value(f, cons, mult, rho, pbm) + prox
 
     def blocks(dv, w_, p_, dw, dp):
         g_w, g_p, D, E, B, P = _active_blocks(n, n_p, dv, mu_n, mu_l, rho, dw, dp, pbm)
@@ -737,82 +748,94 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         return (~st.done) & (st.it < cfg.max_inner)
 
     def body(st: _InnerState):
-        dv = jax.lax.cond(st.need, lambda: derivs(st.w, st.p), lambda: st.derivs)
+        dv = st.derivs
         zw, zp = jnp.zeros_like(st.w), jnp.zeros_like(st.p)
         sys0 = blocks(dv, st.w, st.p, zw, zp)
         g_w, g_p = sys0[0] * free_w, sys0[1] * free_p
         gnorm = jnp.maximum(jnp.max(jnp.abs(g_w)), jnp.max(jnp.abs(g_p)))
         converged = gnorm <= tol
-
-        def fcond(c):
-            reg, ok, _, _ = c
-            return (~ok) & (reg <= cfg.reg_max)
-
-        def fbody(c):
-            reg, _, _, _ = c
-            dw, dp, ok = solve(sys0, reg)
-            return jnp.where(ok, reg, reg * 10.0), ok, dw, dp
-
         reg_try = jnp.clip(st.reg, cfg.reg_min, cfg.reg_max)
-        reg, ok, dw, dp = jax.lax.while_loop(fcond, fbody, (reg_try, jnp.array(False), zw, zp))
-        dw = jnp.where(ok, dw, 0.0)
-        dp = jnp.where(ok, dp, 0.0)
 
-        def reg_extra(dw_, dp_):
-            return model_extra(st.w, st.p, dw_, dp_) + 0.5 * reg * (jnp.sum(dw_ * dw_) + jnp.sum(dp_ * dp_))
+        def step():
+            """The Newton step, the trial's derivatives and L_A: (dw, dp, reg, ok, pred, dv, value)."""
+            def fcond(c):
+                reg, ok, _, _ = c
+                return (~ok) & (reg <= cfg.reg_max)
 
-        def segment(dw_, dp_, dw1, dp1):
-            """Best point of the regularised piecewise model on the segment from d_ to d1,
-            over the steps 1, 1/2, ..., 2^-(n-1) (the model is convex along it, and a full
-            step into rows that the linearisation switches on can raise it by orders of
-            magnitude). Returns (dw, dp, model value)."""
-            alphas = 0.5 ** jnp.arange(cfg.segment_steps)
-            line = _model_line(n, n_p, dv, mu_n, mu_l, rho, dw_, dp_, dw1, dp1, pbm)
+            def fbody(c):
+                reg, _, _, _ = c
+                dw, dp, ok = solve(sys0, reg)
+                return jnp.where(ok, reg, reg * 10.0), ok, dw, dp
 
-            def values(al):
-                ms_ = line(al) + jax.vmap(lambda a: reg_extra(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(al)
-                return jnp.where(jnp.isfinite(ms_), ms_, jnp.inf)
+            reg, ok, dw, dp = jax.lax.while_loop(fcond, fbody, (reg_try, jnp.array(False), zw, zp))
+            dw = jnp.where(ok, dw, 0.0)
+            dp = jnp.where(ok, dp, 0.0)
 
-            # the long steps first; the short ones only when the best of those is the
-            # shortest (along a convex line the later ones cannot then be better: most
-            # steps end at a = 1, and the penalty of every row at 12 steps is the costliest
-            # part of a pass)
-            k0 = min(cfg.segment_first, cfg.segment_steps)
-            m_a = values(alphas[:k0])
-            if k0 < cfg.segment_steps:
-                m_b = jax.lax.cond(jnp.argmin(m_a) == k0 - 1, lambda: values(alphas[k0:]),
-                                   lambda: jnp.full((cfg.segment_steps - k0,), jnp.inf, m_a.dtype))
-                ms = jnp.concatenate([m_a, m_b])
-            else:
-                ms = m_a
-            j = jnp.argmin(ms)
-            a = alphas[j]
-            return dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_), ms[j]
+            def reg_extra(dw_, dp_):
+                return model_extra(st.w, st.p, dw_, dp_) + 0.5 * reg * (jnp.sum(dw_ * dw_) + jnp.sum(dp_ * dp_))
 
-        # active-set passes on the piecewise model (same reg), each followed by a search
-        # on the segment from the current point to the pass's solution
-        def pcond(c):
-            j, _, _, _, moved = c
-            return (j < cfg.model_passes) & moved
+            def segment(dw_, dp_, dw1, dp1):
+                """Best point of the regularised piecewise model on the segment from d_ to d1,
+                over the steps 1, 1/2, ..., 2^-(n-1) (the model is convex along it, and a full
+                step into rows that the linearisation switches on can raise it by orders of
+                magnitude). Returns (dw, dp, model value)."""
+                alphas = 0.5 ** jnp.arange(cfg.segment_steps)
+                line = _model_line(n, n_p, dv, mu_n, mu_l, rho, dw_, dp_, dw1, dp1, pbm)
 
-        def pbody(c):
-            j, dw_, dp_, m_, _ = c
-            dw1, dp1, ok1 = solve(blocks(dv, st.w, st.p, dw_, dp_), reg)
-            dw1, dp1, m1 = segment(dw_, dp_, dw1, dp1)
-            # another pass only while it still buys a share of the predicted decrease
-            better = ok1 & jnp.isfinite(m1) & (m1 < m_ - cfg.pass_gain * jnp.abs(m_))
-            return (j + 1, jnp.where(better, dw1, dw_), jnp.where(better, dp1, dp_),
-                    jnp.where(better, m1, m_), better)
+                def values(al):
+                    ms_ = line(al) + jax.vmap(lambda a: reg_extra(dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_)))(al)
+                    return jnp.where(jnp.isfinite(ms_), ms_, jnp.inf)
 
-        dn0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp))
-        dw, dp, m0 = segment(zw, zp, dw, dp)
-        alpha0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp)) / jnp.maximum(dn0, 1e-300)
-        passes, dw, dp, m_reg, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
-        dd = jnp.sum(dw * dw) + jnp.sum(dp * dp)
-        # the segment search's value is the regularised model at the kept step: without the
-        # Levenberg term it is the model's (no second evaluation of every row's penalty)
-        pred = -(m_reg - 0.5 * reg * dd)
-        val = merit(st.w + dw, st.p + dp)
+                # the long steps first; the short ones only when the best of those is the
+                # shortest (along a convex line the later ones cannot then be better: most
+                # steps end at a = 1, and the penalty of every row at 12 steps is the costliest
+                # part of a pass)
+                k0 = min(cfg.segment_first, cfg.segment_steps)
+                m_a = values(alphas[:k0])
+                if k0 < cfg.segment_steps:
+                    m_b = jax.lax.cond(jnp.argmin(m_a) == k0 - 1, lambda: values(alphas[k0:]),
+                                       lambda: jnp.full((cfg.segment_steps - k0,), jnp.inf, m_a.dtype))
+                    ms = jnp.concatenate([m_a, m_b])
+                else:
+                    ms = m_a
+                j = jnp.argmin(ms)
+                a = alphas[j]
+                return dw_ + a * (dw1 - dw_), dp_ + a * (dp1 - dp_), ms[j]
+
+            # active-set passes on the piecewise model (same reg), each followed by a search
+            # on the segment from the current point to the pass's solution
+            def pcond(c):
+                j, _, _, _, moved = c
+                return (j < cfg.model_passes) & moved
+
+            def pbody(c):
+                j, dw_, dp_, m_, _ = c
+                dw1, dp1, ok1 = solve(blocks(dv, st.w, st.p, dw_, dp_), reg)
+                dw1, dp1, m1 = segment(dw_, dp_, dw1, dp1)
+                # another pass only while it still buys a share of the predicted decrease
+                better = ok1 & jnp.isfinite(m1) & (m1 < m_ - cfg.pass_gain * jnp.abs(m_))
+                return (j + 1, jnp.where(better, dw1, dw_), jnp.where(better, dp1, dp_),
+                        jnp.where(better, m1, m_), better)
+
+            dn0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp))
+            dw, dp, m0 = segment(zw, zp, dw, dp)
+            alpha0 = jnp.sqrt(jnp.sum(dw * dw) + jnp.sum(dp * dp)) / jnp.maximum(dn0, 1e-300)
+            passes, dw, dp, m_reg, _ = jax.lax.while_loop(pcond, pbody, (jnp.array(1.0), dw, dp, m0, ok))
+            dd = jnp.sum(dw * dw) + jnp.sum(dp * dp)
+            # the segment search's value is the regularised model at the kept step: without the
+            # Levenberg term it is the model's (no second evaluation of every row's penalty)
+            pred = -(m_reg - 0.5 * reg * dd)
+            dv_t, val = derivs_value(st.w + dw, st.p + dp)
+            if cfg.verbose > 1:
+                jax.debug.print("   inner {i:3d} |d| {d:.2e} pred {pr:.2e} trial {tv:.6e} a0 {a0:.2e} passes {np}",
+                                i=st.it, d=jnp.sqrt(dd), pr=pred, tv=val, a0=alpha0, np=passes)
+            return dw, dp, reg, ok, pred, dv_t, val
+
+        def stay():
+            return zw, zp, reg_try, jnp.array(True), jnp.zeros_like(st.value), dv, st.value
+
+        # under vmap this is a select and both run; alone, a converged iterate pays no step
+        dw, dp, reg, ok, pred, dv_t, val = jax.lax.cond(converged, stay, step)
         # a trial point with a non-finite merit, or a step the model itself does not find
         # better than staying, counts as a failed step: the shift grows and the step shrinks
         # (a NaN ratio would leave reg unchanged and retry the same step forever)
@@ -821,24 +844,24 @@ def _inner_solve(nlp, w, p, data, params, mult, rho, free_w, free_p, tol, reg0, 
         accept = ok & jnp.isfinite(val) & (ratio >= cfg.tr_accept) & ~converged & (pred > 0)
         reg_next = jnp.where(ratio > 0.75, reg / cfg.reg_shrink, jnp.where(ratio < 0.25, reg * 5.0, reg))
         reg_next = jnp.where(ok, reg_next, reg * 10.0)
-        reg_next = jnp.maximum(reg_next, cfg.reg_min)
+        reg_next = jnp.where(converged, reg, jnp.maximum(reg_next, cfg.reg_min))
         w_new = jnp.where(accept, st.w + dw, st.w)
         p_new = jnp.where(accept, st.p + dp, st.p)
         v_new = jnp.where(accept, val, st.value)
+        dv_new = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), dv_t, dv)
         failed = ~converged & (reg_next > cfg.reg_max)
         # nothing left to gain: the model predicts a relative decrease below rounding
-        tiny = ok & (pred >= 0.0) & (pred <= 1e-15 * jnp.maximum(jnp.abs(st.value), 1.0))
+        tiny = ~converged & ok & (pred >= 0.0) & (pred <= 1e-15 * jnp.maximum(jnp.abs(st.value), 1.0))
         done = converged | failed | tiny
         if cfg.verbose > 1:
-            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc} |d| {d:.2e} pred {pr:.2e} trial {tv:.6e} a0 {a0:.2e} passes {np}",
-                            a0=alpha0, np=passes, i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept, d=jnp.sqrt(dd), pr=pred, tv=val)
-        return _InnerState(w_new, p_new, v_new, gnorm, reg_next, st.it + 1, done, failed, accept, dv)
+            jax.debug.print("   inner {i:3d} merit {m:.12e} gnorm {g:.2e} reg {r:.1e} ratio {ra:.2e} acc {acc}",
+                            i=st.it, m=v_new, g=gnorm, r=reg, ra=ratio, acc=accept)
+        return _InnerState(w_new, p_new, v_new, gnorm, reg_next, st.it + 1, done, failed, dv_new)
 
-    # L_A at the start point (the proximal term is 0 there), unless the caller has it
-    v0 = merit(w, p) if v0 is None else v0
-    dv0 = jax.tree_util.tree_map(jnp.zeros_like, jax.eval_shape(derivs, w, p))
+    # the derivatives and L_A at the start point (the proximal term is 0 there)
+    dv0, v0 = derivs_value(w, p)
     st0 = _InnerState(w, p, v0, jnp.array(jnp.inf), jnp.asarray(reg0, w.dtype), jnp.array(0),
-                      jnp.array(False), jnp.array(False), jnp.array(True), dv0)
+                      jnp.array(False), jnp.array(False), dv0)
     st = jax.lax.while_loop(cond, body, st0)
     return st
 
@@ -1012,9 +1035,8 @@ def solve_nlp(
         return ~st.done
 
     def body(st: _OuterState):
-        v_start = _al_value(st.f, st.cons, st.mult, st.rho, st.pbm)
         inner = _inner_solve(nlp, st.w, st.p, data, params, st.mult, st.rho, free_w, free_p,
-                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox, st.pbm, v_start)
+                             st.inner_tol, jnp.minimum(st.reg, cfg.reg_reset), cfg, st.prox, st.pbm)
         w, p = inner.w, inner.p
         # one forward and one reverse pass: the constraints for the multiplier update, then
         # the stationarity of the Lagrangian with the updated multipliers
