@@ -6,7 +6,9 @@
 
 For each case both solvers solve the same OCP (same N, same constraint points). Reported:
 t_e, objective, f_p(0)/max/mean, iterations, the median wall time of ``--repeats`` solves
-(JAX compile time separately), the fine-grid worst violation, and ratio = jax / ipopt time.
+of each (JAX compile time separately; the solvers alternate, JAX then IPOPT, so that a slow
+spell of the machine falls on both), the fine-grid worst violation, and ratio = jax / ipopt
+time.
 With ``--batch B`` it also times B problems that differ in mu: one vmapped JAX call
 against IPOPT looped over the same problems (one NLP built, re-solved), and reports the
 throughput of each. Results go to ``--out`` as {"machine": ..., "rows": [...],
@@ -39,15 +41,20 @@ def machine() -> dict:
 
 
 def one_case(scn, opts: OCPOptions, repeats: int) -> dict:
-    sol, t_compile, t_jax = planner.timed_solve(scn, opts, repeats=repeats)
-    vj = verify_plan(scn, opts, sol.t_e, sol.x, sol.u, sol.objective)
+    # compile, and one untimed warm-up solve
+    sol, t_compile, _ = planner.timed_solve(scn, opts, repeats=1)
     built = casadi_ref.build_casadi_ocp(scn, opts.variant, opts.formulation, opts.N, opts.constraint_points)
-    times, cs = [], None
+    # the two solvers alternate (JAX, IPOPT, JAX, IPOPT, ...): a slow spell of a shared
+    # machine then lands on both sides of the ratio instead of on one
+    t_j, t_i, cs = [], [], None
     for _ in range(repeats):
+        sol, _, t = planner.timed_solve(scn, opts, repeats=1)
+        t_j.append(t)
         cs = casadi_ref.solve_casadi(scn, opts.variant, opts.formulation, opts.N, opts.constraint_points, built=built)
-        times.append(cs.solve_time_s)
+        t_i.append(cs.solve_time_s)
+    vj = verify_plan(scn, opts, sol.t_e, sol.x, sol.u, sol.objective)
     vc = verify_plan(scn, opts, cs.t_e, cs.x, cs.u, cs.objective)
-    t_ipopt = statistics.median(times)
+    t_jax, t_ipopt = statistics.median(t_j), statistics.median(t_i)
     return {
         "scenario": scn.name, "variant": opts.variant, "formulation": opts.formulation, "N": opts.N,
         "constraint_points": opts.constraint_points,
@@ -62,6 +69,7 @@ def one_case(scn, opts: OCPOptions, repeats: int) -> dict:
         "jax_phase": "pbm" if bool(sol.pbm) else "phr",
         "ipopt_iterations": int(cs.iterations),
         "jax_time_s": t_jax, "ipopt_time_s": t_ipopt, "ratio": t_jax / t_ipopt,
+        "jax_times_s": t_j, "ipopt_times_s": t_i,
         "jax_compile_s": t_compile, "ipopt_build_s": float(cs.build_time_s),
         "jax_worst_violation": list(vj.worst()), "ipopt_worst_violation": list(vc.worst()),
     }
