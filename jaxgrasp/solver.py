@@ -202,6 +202,13 @@ class SolverConfig:
     problem takes 81 and 94 steps."""
     pbm_budget: int = 400
     """Newton iterations the PBM phase may take before the solve falls back to PHR."""
+    pbm_retry_rho0: float = 100.0
+    """A PBM phase that fails (or runs over ``pbm_budget``) is tried once more from the
+    initial point with this initial penalty before the PHR fallback (<= 0: straight to PHR).
+    PHR from the initial point takes thousands of Newton steps where PBM takes ~70 (6,869
+    in a case of session 6), and in a vmapped batch every problem waits for the slowest; the
+    PBM failures seen were fragile (a change of any one setting, or the rounding of a
+    vmapped program, avoided them), and 100 was the PBM penalty of sessions 3-5."""
     pbm_mu_ratio: float = 0.2
     """PBM multipliers shrink by at most this factor per update (0: no limit). A row far
     inside its bound would otherwise lose a factor 1 - rho g per update (hundreds at
@@ -890,6 +897,8 @@ class _OuterState:
     stall: jax.Array
     pbm: jax.Array
     it0: jax.Array
+    inner0: jax.Array
+    retried: jax.Array
     f: jax.Array
     """Cost at (w, p)."""
     cons: tuple
@@ -1019,9 +1028,10 @@ def solve_nlp(
     dual_pbm, dual_phr = _stationarity_pair(pull_start, f_start, mult0_pbm, mult0, free_w, free_p)
     primal_start = _primal(cons_start)
 
-    def phase_start(pbm: bool, it, inner_total) -> _OuterState:
+    def phase_start(pbm: bool, it, inner_total, rho=None) -> _OuterState:
         mult = mult0_pbm if pbm else mult0
-        rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
+        if rho is None:
+            rho = jnp.asarray(cfg.pbm_rho0, dt) if pbm else rho_init
         res = Residuals(primal_start, dual_pbm if pbm else dual_phr, _compl(cons_start, mult))
         return _OuterState(
             w=w0, p=p0, mult=mult, rho=rho, infeas=jnp.maximum(_progress_measure(primal_start, cons_start, mult, rho, cfg), 1e-300),
@@ -1029,7 +1039,8 @@ def solve_nlp(
             inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
             prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
             status=jnp.int32(Status.MAX_ITERATIONS), done=jnp.array(False), stall=jnp.array(0),
-            pbm=jnp.array(pbm), it0=it, f=f_start, cons=cons_start)
+            pbm=jnp.array(pbm), it0=it, inner0=inner_total, retried=jnp.array(False), f=f_start,
+            cons=cons_start)
 
     def cond(st: _OuterState):
         return ~st.done
@@ -1088,7 +1099,11 @@ def solve_nlp(
         done = nonfinite | converged | infeasible | limit
         # a PBM phase that fails in any way (or runs over its budget) hands over to PHR,
         # which starts again from the initial point
-        restart = st.pbm & ~converged & (done | (inner_total >= cfg.pbm_budget))
+        # (a first failure of PBM starts it again once, from the initial point with the penalty
+        # pbm_retry_rho0, if that is positive)
+        pbm_fail = st.pbm & ~converged & (done | (inner_total - st.inner0 >= cfg.pbm_budget))
+        retry = pbm_fail & ~st.retried & (cfg.pbm_retry_rho0 > 0.0)
+        restart = pbm_fail & ~retry
         if cfg.verbose:
             jax.debug.print(
                 "outer {it:3d} inner {ni:3d} gnorm {g:.2e} tol {tl:.1e} reg {reg:.1e} | primal {p:.2e} dual {d:.2e} "
@@ -1105,13 +1120,19 @@ def solve_nlp(
             inner_tol=inner_tol, prox=jnp.where(settled, jnp.maximum(st.prox * cfg.prox_decay, cfg.prox_min), st.prox),
             it=it, inner_total=inner_total,
             status=jnp.asarray(status, jnp.int32), done=done, stall=stall, pbm=st.pbm, it0=st.it0,
+            inner0=st.inner0, retried=st.retried,
             f=jnp.where(keep, f, st.f), cons=jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), cons, st.cons),
         )
-        fresh = dataclasses.replace(phr0, it=it, it0=it, inner_total=inner_total)
+        fresh = dataclasses.replace(phr0, it=it, it0=it, inner_total=inner_total, inner0=inner_total,
+                                    retried=st.retried)
+        again = dataclasses.replace(pbm1, it=it, it0=it, inner_total=inner_total, inner0=inner_total,
+                                    retried=jnp.array(True))
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(retry, a, b), again, new)
         return jax.tree_util.tree_map(lambda a, b: jnp.where(restart, a, b), fresh, new)
 
     zero = jnp.array(0)
     phr0 = phase_start(False, zero, zero)
+    pbm1 = phase_start(True, zero, zero, jnp.asarray(cfg.pbm_retry_rho0, dt))
     st0 = jax.lax.cond(cfg.pbm_first > 0.5, lambda: phase_start(True, zero, zero), lambda: phr0)
     st0 = dataclasses.replace(
         st0, status=jnp.where(skip, jnp.int32(Status.INFEASIBLE), st0.status), done=jnp.asarray(skip, bool))

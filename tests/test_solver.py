@@ -177,3 +177,26 @@ def test_model_along_a_segment_equals_pointwise_model(pbm):
     ref = [_piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw0 + a * (dw1 - dw0), dp0 + a * (dp1 - dp0), pbm)
            for a in np.asarray(alphas)]
     np.testing.assert_allclose(line, np.array(ref), rtol=1e-12, atol=1e-12)
+
+
+def test_failed_pbm_phase_is_retried_once_then_phr():
+    # A PBM phase over its Newton budget starts again once from the initial point (penalty
+    # pbm_retry_rho0), and only then hands over to PHR; each phase counts its own budget.
+    # With a budget of 1 both PBM attempts fail, so the retry costs the outer iterations of
+    # one more PBM attempt before the same PHR solve reaches the same KKT point.
+    def link(w, w1, p, d, prm):
+        c = jnp.array([w[0] ** 2 + w1[0] ** 2 - 1.0])
+        return w[0] + w1[0] + p[0] ** 2, jnp.zeros(0), c
+
+    nlp = StagewiseNLP(N=1, n=1, n_p=1, m_eq=0, m_in=0, l_eq=0, l_in=1,
+                       node_fn=lambda w, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)), link_fn=link)
+    args = (jnp.array([[0.3], [-0.2]]), jnp.zeros(1), jnp.zeros((2, 1), bool), jnp.zeros(2), 0.0)
+    run = jax.jit(lambda cfg: solve_nlp(nlp, *args, cfg=cfg))
+    plain = run(SolverConfig(second_order=False))
+    assert int(plain.status) == Status.CONVERGED and bool(plain.pbm)
+    retried = run(SolverConfig(second_order=False, pbm_budget=1))
+    direct = run(SolverConfig(second_order=False, pbm_budget=1, pbm_retry_rho0=0.0))
+    for r in (retried, direct):
+        assert int(r.status) == Status.CONVERGED and not bool(r.pbm)
+        np.testing.assert_allclose(np.ravel(r.w), [-0.5 ** 0.5] * 2, atol=1e-6)
+    assert int(retried.outer_iterations) > int(direct.outer_iterations)
