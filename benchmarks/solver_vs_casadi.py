@@ -120,12 +120,13 @@ def main(argv=None):
     ap.add_argument("--points", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batch", type=int, default=64, help="0 to skip the batched comparison")
+    ap.add_argument("--single", type=int, default=1, help="0 to skip the single-solve rows (batch only)")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_vs_casadi.json"))
     a = ap.parse_args(argv)
     res = {"machine": machine(), "rows": [], "batch": []}
     for name in a.scenarios.split(","):
         scn = load_scenario(bundled_path(name))
-        for form in a.formulations.split(","):
+        for form in a.formulations.split(",") if a.single else ():
             for variant in a.variants.split(","):
                 opts = OCPOptions(variant=variant, formulation=form, N=a.N, constraint_points=a.points)
                 row = one_case(scn, opts, a.repeats)
