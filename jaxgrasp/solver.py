@@ -29,8 +29,10 @@ The method
      against 300-500 for PHR.
   2. PHR (Powell-Hestenes-Rockafellar, rho/2 max(0, g + mu/rho)^2), the fallback: if the
      PBM phase fails in any way (its penalty term is weak where mu is small, and a large
-     rho0 can diverge) or exceeds ``pbm_budget`` Newton steps, the solve starts again from
-     the initial point with PHR and zero multipliers. ``pbm_first=0`` runs PHR alone.
+     rho0 can diverge) or exceeds ``pbm_budget`` Newton steps, PBM starts once more from the
+     initial point with the penalty ``pbm_retry_rho0``; if that fails too, the solve starts
+     again from the initial point with PHR and zero multipliers (thousands of Newton steps
+     on the campaign problems). ``pbm_first=0`` runs PHR alone.
 * Inner loop: Newton's method on the augmented Lagrangian L_A. Its exact (generalised)
   Hessian is assembled from per-stage Hessians (``jax.hessian`` of each stage's L_A term,
   vmapped over stages; with ``convexify`` negative stage eigenvalues are flipped; with
