@@ -618,11 +618,6 @@ def _piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw, dp, pbm=False):
     return quad + pen(lin_n, mu_n) - pen(cn, mu_n) + pen(lin_l, mu_l) - pen(cl, mu_l)
 
 
-def _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, alphas, pbm=False):
-    """:func:`_piecewise_model` at d0 + a (d1 - d0) for each a in ``alphas``."""
-    return _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm)(alphas)
-
-
 def _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm=False):
     """The function a -> :func:`_piecewise_model` at d0 + a (d1 - d0), over a vector of a.
 
@@ -903,8 +898,6 @@ class _OuterState:
     retried: jax.Array
     f: jax.Array
     """Cost at (w, p)."""
-    cons: tuple
-    """Constraint blocks (ne, ni, le, li) at (w, p)."""
 
 
 def _blocks(ne, ni, le, li):
@@ -1041,8 +1034,7 @@ def solve_nlp(
             inner_tol=jnp.asarray(cfg.pbm_inner_tol0 if pbm else cfg.inner_tol0, dt),
             prox=jnp.asarray(cfg.prox, dt), it=it, inner_total=inner_total,
             status=jnp.int32(Status.MAX_ITERATIONS), done=jnp.array(False), stall=jnp.array(0),
-            pbm=jnp.array(pbm), it0=it, inner0=inner_total, retried=jnp.array(False), f=f_start,
-            cons=cons_start)
+            pbm=jnp.array(pbm), it0=it, inner0=inner_total, retried=jnp.array(False), f=f_start)
 
     def cond(st: _OuterState):
         return ~st.done
@@ -1123,7 +1115,7 @@ def solve_nlp(
             it=it, inner_total=inner_total,
             status=jnp.asarray(status, jnp.int32), done=done, stall=stall, pbm=st.pbm, it0=st.it0,
             inner0=st.inner0, retried=st.retried,
-            f=jnp.where(keep, f, st.f), cons=jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), cons, st.cons),
+            f=jnp.where(keep, f, st.f),
         )
         fresh = dataclasses.replace(phr0, it=it, it0=it, inner_total=inner_total, inner0=inner_total,
                                     retried=st.retried)

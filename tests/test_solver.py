@@ -153,9 +153,9 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
 
 @pytest.mark.parametrize("pbm", [False, True])
 def test_model_along_a_segment_equals_pointwise_model(pbm):
-    """_piecewise_model_line (the segment search's parabola + affine rows) against
+    """_model_line (the segment search's parabola + affine rows) against
     _piecewise_model evaluated at each point of the segment."""
-    from jaxgrasp.solver import _piecewise_model, _piecewise_model_line
+    from jaxgrasp.solver import _model_line, _piecewise_model
 
     rng = np.random.default_rng(11)
     n, n_p, K, m = 3, 1, 5, 4
@@ -173,7 +173,7 @@ def test_model_along_a_segment_equals_pointwise_model(pbm):
     dw0, dp0 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
     dw1, dp1 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
     alphas = 0.5 ** jnp.arange(6.0)
-    line = _piecewise_model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, alphas, pbm)
+    line = _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm)(alphas)
     ref = [_piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw0 + a * (dw1 - dw0), dp0 + a * (dp1 - dp0), pbm)
            for a in np.asarray(alphas)]
     np.testing.assert_allclose(line, np.array(ref), rtol=1e-12, atol=1e-12)
