@@ -18,6 +18,11 @@ import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
+from jaxgrasp.provenance import package_version as _package_version  # noqa: E402
+from jaxgrasp.provenance import provenance  # noqa: E402
 from jaxgrasp.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario"]
+__version__: str = _package_version()
+"""Version of jaxgrasp (installed metadata, or the source tree's pyproject.toml)."""
+
+__all__ = ["Scenario", "ScenarioError", "__version__", "load_scenario", "provenance"]

@@ -1,4 +1,4 @@
-"""Scenarios: the TOML format of MODEL.md, loaded and validated into a frozen pytree.
+"""Scenarios: TOML files (docs/scenario-format.md) loaded and validated into a frozen pytree.
 
 Every numeric field is a float64 ``jax.Array`` leaf, so a batch of scenarios that differ in
 ``mu``, ``mass``, ``com_offset``, ... vmaps through one compilation. Fields that fix shapes
@@ -209,13 +209,15 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
 
 
 def load_scenario(path: str | Path, *, resolve_ik: bool = True) -> Scenario:
-    """Read, validate and build a :class:`Scenario` from a TOML file.
+    """Read, validate and build a :class:`Scenario` from a TOML file or a bundled name.
 
-    With ``resolve_ik`` (default) the IK branch of each arm is chosen (MODEL.md) and the
+    ``path`` is a file path or the name of a bundled scenario (``"3D1"``, see
+    :func:`bundled_path`); an existing file wins over a bundled name. With ``resolve_ik``
+    (default) the IK branch of each arm is chosen (docs/model.md, "IK branch") and the
     whole path is checked for reachability, singularities and branch switches; any problem
     raises :class:`ScenarioError` naming the s where it happens.
     """
-    path = Path(path)
+    path = bundled_path(path)
     source = str(path)
     try:
         text = path.read_text()
@@ -345,19 +347,26 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>",
     return scn
 
 
-BUNDLED_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenarios"
-"""Folder of the four campaign scenarios shipped with the project."""
+BUNDLED_DIR = Path(__file__).resolve().parent / "scenarios"
+"""Folder of the four campaign scenarios, package data so that an installed copy has them
+(``experiments/scenarios/`` holds byte-identical copies for browsing)."""
 
 BUNDLED = ("3D1", "3D2", "6D1", "6D2")
+"""Names of the bundled scenarios (the paper's four paths)."""
 
 
-def bundled_path(name: str) -> Path:
-    """Path of a bundled scenario by name (``"3D1"``), or the argument if it is a file."""
+def bundled_path(name: str | Path) -> Path:
+    """Path of a bundled scenario by name (``"3D1"``), or the argument itself if it is a path.
+
+    An existing file (or anything ending in ``.toml`` or holding a folder separator) is a
+    path and is returned unchanged; a bare name that is not a file must be bundled, else
+    :class:`ScenarioError` lists the bundled names.
+    """
     p = Path(name)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix == ".toml" or p.exists() or len(p.parts) != 1:
         return p
-    q = BUNDLED_DIR / f"{name}.toml"
-    if not q.exists():
-        raise ScenarioError(str(q), "scenario", name,
+    q = BUNDLED_DIR / f"{p.name}.toml"
+    if not q.is_file():
+        raise ScenarioError(str(q), "scenario", str(name),
                             f"no such bundled scenario (bundled: {', '.join(BUNDLED)})")
     return q
