@@ -2,13 +2,22 @@
 
 import dataclasses
 import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp.scenario import BUNDLED, NUMERIC_FIELDS, Scenario, ScenarioError, load_scenario
+from jaxgrasp.scenario import (
+    BUNDLED,
+    BUNDLED_DIR,
+    NUMERIC_FIELDS,
+    Scenario,
+    ScenarioError,
+    bundled_path,
+    load_scenario,
+)
 
 from conftest import SCENARIOS
 
@@ -93,3 +102,57 @@ def test_unreachable_start_pose(tmp_path):
 def test_missing_file_is_a_scenario_error(tmp_path):
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path / "nope.toml")
+
+
+# ---------------------------------------------------------------------------------------
+# Bundled scenarios: package data, loadable by name
+# ---------------------------------------------------------------------------------------
+
+def test_bundled_dir_is_inside_the_package():
+    import jaxgrasp
+
+    assert BUNDLED_DIR == Path(jaxgrasp.__file__).resolve().parent / "scenarios"
+    assert sorted(p.stem for p in BUNDLED_DIR.glob("*.toml")) == sorted(BUNDLED)
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_shipped_copies_are_identical_to_the_package_data(name):
+    # experiments/scenarios/ holds copies for browsing; the package's files are canonical
+    assert (SCENARIOS / f"{name}.toml").read_bytes() == (BUNDLED_DIR / f"{name}.toml").read_bytes()
+
+
+def test_load_by_bundled_name_equals_load_by_path():
+    by_name = load_scenario("6D1", resolve_ik=False)
+    by_path = load_scenario(SCENARIOS / "6D1.toml", resolve_ik=False)
+    assert by_name.name == "6D1"
+    assert Path(by_name.source) == BUNDLED_DIR / "6D1.toml"
+    for a, b in zip(jax.tree_util.tree_leaves(by_name), jax.tree_util.tree_leaves(by_path)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_existing_file_wins_over_a_bundled_name(tmp_path, monkeypatch):
+    # a file literally called "3D1" in the working folder is read, not the bundled 3D1
+    monkeypatch.chdir(tmp_path)
+    Path("3D1").write_text(BASE.replace('name = "3D1"', 'name = "mine"', 1))
+    assert bundled_path("3D1") == Path("3D1")
+    assert load_scenario("3D1", resolve_ik=False).name == "mine"
+    monkeypatch.chdir(SCENARIOS.parent)
+    assert bundled_path("3D1") == BUNDLED_DIR / "3D1.toml"
+
+
+def test_unknown_name_lists_the_bundled_ones(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("7D1", resolve_ik=False)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert "'7D1'" in msg and "no such bundled scenario" in msg
+    assert all(name in msg for name in BUNDLED), msg
+
+
+def test_a_path_is_never_taken_for_a_bundled_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # a missing path (folder part or .toml suffix) reports the file, not the bundled list
+    for missing in (tmp_path / "3D1", tmp_path / "3D1.toml", "3D1.toml"):
+        with pytest.raises(ScenarioError, match="cannot read"):
+            load_scenario(missing, resolve_ik=False)
