@@ -8,7 +8,7 @@ One control step (500 Hz in the paper and here) for both robots at once (leading
    with r_BE_j from the *desired* object pose (the robots do not measure the box);
 2. the internal-wrench error Delta h_p = h_pd - h_p, h_pd = [f_pd z_l; 0], is shared out to
    the robots along the internal directions, Delta h_{l,r} = V Delta h_p (eq. 5-8): the left
-   pad gets +Delta f_p, the right one -Delta f_p (MODEL.md: the left pad pushes along +z_l);
+   pad gets +Delta f_p, the right one -Delta f_p (docs/model.md: the left pad pushes along +z_l);
 3. per robot, in the frame of its desired end-effector pose (F_j of the paper), the
    admittance (eq. 31) with the rotational stiffness K'_r = 2 (eta I - S(eps))^T K_r of
    eq. (32) is integrated one step:

@@ -1,6 +1,6 @@
 """The two UR10e arms along the object path: flange targets, twists, joint path (eq. 30).
 
-Frames (MODEL.md): the contact points are E_j = r + R R_BL r_BEj_l; the flange axes in F_0
+Frames (docs/model.md): the contact points are E_j = r + R R_BL r_BEj_l; the flange axes in F_0
 are R R_BL R_L_TOOL_j; the flange origin is E_j - pad_offset z_tool; robot j sees these in
 its base frame, T_base_j^-1 T_flange_world.
 

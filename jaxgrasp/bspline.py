@@ -23,7 +23,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 
 def clamped_knots(n_ctrl: int, degree: int) -> np.ndarray:
-    """Clamped uniform knots of MODEL.md (eq. 18).
+    """Clamped uniform knots of docs/model.md (eq. 18).
 
     ``[0]*(d+1) + linspace interior (n-d-1 knots equally spaced in (0, 1)) + [1]*(d+1)``,
     shape ``(n_ctrl + degree + 1,)``.

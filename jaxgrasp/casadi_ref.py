@@ -4,7 +4,7 @@ Everything here is written again with CasADi operations and shares no code with 
 model: the clamped B-spline (eq. 18: Cox-de Boor recursion, turned into per-span
 polynomials for evaluation), the XYZ Euler kinematics (eqs. 19-22, with omega_dot from
 CasADi's own derivative of A(theta) theta_dot, not a hand-written A_dot), the pad wrenches
-(eq. 10 in MODEL.md's form), the no-slip rows (eqs. 12, 15), the UR10e standard-DH forward
+(eq. 10 in docs/model.md's form), the no-slip rows (eqs. 12, 15), the UR10e standard-DH forward
 kinematics, geometric Jacobian and closed-form inverse kinematics. Only the numbers of a
 :class:`~jaxgrasp.scenario.Scenario` and the constant matrices of :mod:`jaxgrasp.frames`
 are read (as numpy arrays). ``tests/test_casadi_ref.py`` compares it with the JAX model.
@@ -14,7 +14,7 @@ build) -> :class:`CasadiSolution`, :func:`casadi_model_functions` (numeric model
 functions for cross-checks), :func:`initial_guess`, :func:`benchmark`
 (``python -m jaxgrasp.casadi_ref --out table.json``).
 
-The OCP (MODEL.md, "The optimal control problem")
+The OCP (docs/model.md, "The optimal control problem")
 -------------------------------------------------
 Multiple shooting on N intervals of length h = t_e / N with piecewise-constant control
 u = [s''', f_p'''] and ``substeps`` = M RK4 steps per interval. The (s, f_p) part is a
@@ -323,7 +323,7 @@ def contact_offsets_expr(prm) -> tuple:
 
 
 def wrenches_expr(R, r_ddot, omega, omega_dot, f_p, prm) -> dict:
-    """Pad wrenches in F_0 and projected on F_l (MODEL.md "Wrenches", eq. 10, t_p = 0).
+    """Pad wrenches in F_0 and projected on F_l (docs/model.md "Wrenches", eq. 10, t_p = 0).
 
     f_b = m (r_ddot - g), t_b = Theta omega_dot + omega x Theta omega, Theta = R Theta_b R',
     f_l = f_b/2 + f_p z_l, f_r = f_b/2 - f_p z_l, t_l = t_b/2 - r_BEl x f_l,
@@ -456,7 +456,7 @@ def _wrap_to(q, centre):
 
 
 # ---------------------------------------------------------------------------------------
-# Flange poses and twists (MODEL.md "Tool frames", "Joint velocities")
+# Flange poses and twists (docs/model.md "Tool frames", "Joint velocities")
 # ---------------------------------------------------------------------------------------
 
 

@@ -1,4 +1,4 @@
-"""Fixed frames of MODEL.md: contact frame F_l in F_b, tool frames, base placement.
+"""Fixed frames of docs/model.md: contact frame F_l in F_b, tool frames, base placement.
 
 All rotations map the named frame's coordinates into the parent frame's: ``R_BL @ v_l``
 gives the F_b coordinates of a vector known in F_l.

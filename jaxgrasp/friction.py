@@ -1,4 +1,4 @@
-"""No-slip constraints of the two pads (eqs. 12, 15, 24-25 with MODEL.md's corrections).
+"""No-slip constraints of the two pads (eqs. 12, 15, 24-25 corrected in docs/model.md).
 
 Every constraint is written as ``g <= 0`` and measured in newtons of normal force, with
 mu* = safety * mu and c = (2/3) mu* R (``scn.torsion_coeff``):

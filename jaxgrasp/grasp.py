@@ -1,6 +1,6 @@
 """Grasp statics: the net wrench on the box and its split between the two pads (eqs. 1-11).
 
-Conventions (MODEL.md): F_0 has g = [0, 0, -GRAVITY]; the contact frame F_l is fixed to the
+Conventions (docs/model.md): F_0 has g = [0, 0, -GRAVITY]; the contact frame F_l is fixed to the
 box with axes ``R_BL`` in F_b (z_l = +x_b), so its rotation in F_0 is ``R @ R_BL``. The
 prestress is {f_p}_l = [0, 0, f_p] with t_p = 0 (eq. 10), and
 

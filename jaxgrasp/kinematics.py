@@ -1,6 +1,6 @@
 """UR10e kinematics: standard-DH forward kinematics, geometric Jacobian, closed-form IK.
 
-Standard DH (MODEL.md): T_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i), frame 0 = robot base,
+Standard DH (docs/model.md): T_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i), frame 0 = robot base,
 frame 6 = flange. Frame i moves with joint i, joint i turns about z_{i-1}.
 
 All functions are pure JAX in float64 and accept any leading batch shape ``*b``. Each also

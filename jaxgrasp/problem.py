@@ -30,7 +30,7 @@ Transcription
 * Boundary conditions are fixed variables: s, s_dot, s_ddot (and fp_dot, fp_ddot for
   **vary**) at both ends, q(0) from the IK; f_p(0), f_p(t_e), q(t_e) are free. In the
   **const** variant fp_dot, fp_ddot and the f_p jerk are fixed at zero at every stage, so
-  f_p is a single value (its redundant end conditions are left out, as MODEL.md asks).
+  f_p is a single value (its redundant end conditions are left out: docs/model.md, section 6).
 
 Scaling: variables are divided by reference values (t_e by an initial estimate T0, forces
 by the static requirement F = m g / (2 mu*) floored at fp_min..fp_max scale), constraints

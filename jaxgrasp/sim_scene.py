@@ -17,8 +17,8 @@
   the torque about E_j is read directly (the pad's centre of mass is at the site);
 - a **free box** ``box``: body frame at the geometric centre C with the axes of F_b, geom
   extents ``size``, centre of mass at B = C + [0, e_y, -e_x] (F_b coordinates), so that the
-  face centres are E_j = B + R R_BL r_BE_j (MODEL.md, eq. 16), and the uniform-density
-  inertia of MODEL.md, Theta_b = m/12 diag(b^2 + c^2, a^2 + c^2, a^2 + b^2), about B;
+  face centres are E_j = B + R R_BL r_BE_j (docs/model.md, eq. 16), and the uniform-density
+  inertia of docs/model.md, Theta_b = m/12 diag(b^2 + c^2, a^2 + c^2, a^2 + b^2), about B;
 - contacts only between pad spheres and the box (explicit ``<pair>`` elements), with the
   **true** friction ``mu_true``, condim 4 (torsion on), elliptic cone, ``impratio`` 10,
   ``solref`` (0.004, 1) for the normal rows, ``solreffriction`` (0.002, 1) for the friction
@@ -167,7 +167,7 @@ def _quat(R: np.ndarray) -> np.ndarray:
 
 
 def base_poses(scn) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(R, p) of the left and right robot bases in F_0 (URDF rpy, MODEL.md)."""
+    """(R, p) of the left and right robot bases in F_0 (URDF rpy, docs/model.md)."""
     out = []
     for xyz, rpy in ((scn.left_base_xyz, scn.left_base_rpy),
                      (scn.right_base_xyz, scn.right_base_rpy)):

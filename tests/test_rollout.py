@@ -61,7 +61,7 @@ def test_flange_sites_equal_dh_forward_kinematics(name):
 
 
 def test_box_faces_at_the_contact_centres(scn6):
-    """At a rotated path pose, the box face centres are E_j = r + R R_BL r_BE_j (MODEL.md),
+    """At a rotated path pose, the box face centres are E_j = r + R R_BL r_BE_j (docs/model.md),
     the pad centres of the IK start pose coincide with them, and the COM is at r."""
     scn = scn6
     model = sim_scene.build_model(scn)
@@ -79,7 +79,7 @@ def test_box_faces_at_the_contact_centres(scn6):
     for j, E in enumerate((r + rl, r + rr)):
         assert np.abs(faces[j] - E).max() < 1e-12
         assert np.abs(data.site_xpos[idx.tcp_site[j]] - E).max() < 1e-9
-    # uniform-density inertia about the COM (MODEL.md), principal axes = F_b
+    # uniform-density inertia about the COM (docs/model.md), principal axes = F_b
     a, b, c = (float(x) for x in scn.size)
     m = float(scn.mass)
     expect = m / 12 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])

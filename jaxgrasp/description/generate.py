@@ -4,7 +4,7 @@ Run ``python -m jaxgrasp.description`` to rewrite ``ur10e.urdf`` and ``ur10e.xml
 next to this file; ``tests/test_description.py`` checks that the committed files equal the
 generated text.
 
-Kinematics: the standard-DH table of :mod:`jaxgrasp.kinematics` (MODEL.md). Body (link) i
+Kinematics: the standard-DH table of :mod:`jaxgrasp.kinematics` (docs/model.md). Body (link) i
 has the frame B_i = F_{i-1} Rz(q_i), i.e. DH frame i-1 turned by its joint, so every joint
 is a hinge about the body's own z axis at the body origin, and the fixed DH part
 D_i = Tz(d_i) Tx(a_i) Rx(alpha_i) is the pose of body i+1 in body i (position
