@@ -14,6 +14,7 @@ stale ``build/lib`` of an earlier build leak removed files into the wheel.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import shutil
@@ -130,3 +131,47 @@ def test_solve_runs_from_a_temporary_folder(installed):
     assert rec["solver"] == "casadi" and rec["scenario"] == "3D1"
     # the scenario file came from the installed package
     assert _inside(rec["source"], site_dir), rec["source"]
+
+
+# ---------------------------------------------------------------------------------------
+# Provenance of the imported copy (here: this checkout)
+# ---------------------------------------------------------------------------------------
+
+def _git_here(*args: str) -> str | None:
+    try:
+        res = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True,
+                             timeout=30)
+    except OSError:
+        return None
+    return res.stdout.strip() if res.returncode == 0 else None
+
+
+def test_provenance_of_the_checkout():
+    import jaxgrasp
+    # the module (the attribute jaxgrasp.provenance is the function of that name)
+    prov = importlib.import_module("jaxgrasp.provenance")
+
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert jaxgrasp.__version__ == version
+    rec = jaxgrasp.provenance()
+    assert set(rec) == {"jaxgrasp_version", "git_commit", "git_dirty"}
+    assert rec["jaxgrasp_version"] == version
+    head = _git_here("rev-parse", "HEAD")
+    if head is None or prov.PACKAGE_DIR != ROOT / "jaxgrasp":
+        pytest.skip("not run from a git checkout of the project")
+    assert rec["git_commit"] == head
+    status = _git_here("status", "--porcelain", "--untracked-files=no")
+    assert rec["git_dirty"] is (status != "")
+    json.dumps(rec)  # goes into every result file as is
+
+
+def test_provenance_never_fails_without_git(monkeypatch):
+    prov = importlib.import_module("jaxgrasp.provenance")
+
+    def no_git(*args, **kwargs):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(prov.subprocess, "run", no_git)
+    rec = prov.provenance()
+    assert rec["git_commit"] is None and rec["git_dirty"] is None
+    assert rec["jaxgrasp_version"] == prov.package_version()
