@@ -34,7 +34,8 @@ SOLVE_TIMEOUT_S = 600
 
 def _clean_env() -> dict[str, str]:
     """The environment of the child processes: nothing that points back at the checkout."""
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP")}
+    drop = ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
     env.update(PYTHONNOUSERSITE="1", PIP_NO_INDEX="1", PIP_DISABLE_PIP_VERSION_CHECK="1",
                PIP_NO_INPUT="1")
     return env
