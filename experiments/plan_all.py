@@ -1,7 +1,10 @@
 """Plan every bundled scenario (3D1, 3D2, 6D1, 6D2) x variant (const, vary) and report.
 
-    python experiments/plan_all.py [--solver casadi|jax] [--formulation reduced|full]
-                                   [--N 100] [--node-only] [--out experiments/results/plans]
+    python experiments/plan_all.py [--solver jax|casadi] [--formulation reduced|full]
+                                   [--N 100] [--node-only] [--out runs/plans]
+
+The planning half of the main job ``python -m jaxgrasp.campaign`` (which also cross-checks
+every plan against IPOPT and rolls it out in the simulated cell).
 
 For each plan it writes PLAN.json (the keys of ``python -m jaxgrasp.solve --json``) and
 PLAN.png (the paper's Figs. 8-12 for that plan), and prints a table in the layout of the
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -24,13 +28,14 @@ from jaxgrasp.solve import run_casadi, run_jax
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--solver", choices=("casadi", "jax"), default="casadi")
+    ap.add_argument("--solver", choices=("jax", "casadi"), default="jax")
     ap.add_argument("--formulation", choices=("reduced", "full"), default="reduced")
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--node-only", action="store_true")
     ap.add_argument("--scenarios", default=",".join(BUNDLED))
-    ap.add_argument("--out", type=Path, default=Path("experiments/results/plans"))
+    ap.add_argument("--out", type=Path, default=Path("runs/plans"))
     args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     args.out.mkdir(parents=True, exist_ok=True)
     rows, ok = [], True
     for name in args.scenarios.split(","):

@@ -22,7 +22,16 @@ from jaxgrasp.provenance import package_version as _package_version  # noqa: E40
 from jaxgrasp.provenance import provenance  # noqa: E402
 from jaxgrasp.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 
+
+def plan(scenario, variant: str = "const", **options):
+    """Plan one motion with the JAX solver and re-check it on the fine grid:
+    :func:`jaxgrasp.planner.plan` (imported on first use)."""
+    from jaxgrasp.planner import plan as _plan
+
+    return _plan(scenario, variant, **options)
+
+
 __version__: str = _package_version()
 """Version of jaxgrasp (installed metadata, or the source tree's pyproject.toml)."""
 
-__all__ = ["Scenario", "ScenarioError", "__version__", "load_scenario", "provenance"]
+__all__ = ["Scenario", "ScenarioError", "__version__", "load_scenario", "plan", "provenance"]

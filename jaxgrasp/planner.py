@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 import time
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -18,9 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import problem
+from jaxgrasp import problem, programs
 from jaxgrasp.problem import OCPOptions, Params
 from jaxgrasp.scenario import Scenario
+from jaxgrasp.problem import Scales
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
 
 
@@ -88,6 +91,22 @@ class Solution:
     def multipliers_si(self) -> Multipliers:
         return problem.unscale_multipliers(self.multipliers, self.params, self.options)
 
+    @functools.cached_property
+    def verification(self):
+        """The fine-grid re-check of this (unbatched) plan: :class:`jaxgrasp.verify.Verification`,
+        computed on first access from the plan alone (4001 instants)."""
+        from jaxgrasp.verify import verify
+
+        if jnp.ndim(self.t_e) != 0:
+            raise ValueError("verification: a batched Solution; verify one plan at a time "
+                             "(jax.tree_util.tree_map(lambda a: a[i], sol)) or use verify.verify_batch")
+        return verify(self)
+
+    @property
+    def verified(self) -> bool:
+        """Converged and within the fine-grid tolerances of :meth:`Verification.within`."""
+        return self.converged and self.verification.within()
+
 
 def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
     if cfg.second_order is None:
@@ -133,14 +152,57 @@ def _cfg_key(cfg: SolverConfig) -> tuple:
     return tuple(getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.metadata.get("static"))
 
 
+log = logging.getLogger("jaxgrasp")
+
+# cold XLA compile of one reduced-form program at N = 100, M = 4 on a 2-core CPU
+# (benchmarks/results/end_to_end.md); other sizes are scaled by their stage count
+_COMPILE_ESTIMATE_S = {"reduced": 60.0, "full": 300.0}
+
+
+def _announce(opts: OCPOptions, batched: bool):
+    def say():
+        est = _COMPILE_ESTIMATE_S[opts.formulation]
+        log.info("compiling the N = %d %s %s program%s (first run only, ~%.0f s on a 2-core CPU; "
+                 "later runs load it from the cache)", opts.N, opts.formulation, opts.variant,
+                 " (batched)" if batched else "", est)
+    return say
+
+
+def _unlabelled(scn: Scenario) -> Scenario:
+    """The scenario without its labels (name, source: static fields), so that problems that
+    differ only in numeric values share one compiled program."""
+    if scn.name == "" and scn.source == "":
+        return scn
+    return dataclasses.replace(scn, name="", source="")
+
+
+def _relabel(sol: Solution, scn: Scenario) -> Solution:
+    labelled = dataclasses.replace(sol.params.scn, name=scn.name, source=scn.source)
+    return dataclasses.replace(sol, params=dataclasses.replace(sol.params, scn=labelled))
+
+
+def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
+    """The solver program for these options and argument shapes: from the store of exported
+    programs when the compile cache is on (:mod:`jaxgrasp.programs`), else a plain jit."""
+    fn = _compiled(opts, _cfg_key(cfg), batched)
+    if programs.enable_persistent_cache() is None:
+        return fn
+    programs.register_pytree_types(*_PYTREE_TYPES)
+    call, _ = programs.exported("solve_ocp_batch" if batched else "solve_ocp", fn,
+                                (opts, _cfg_key(cfg)), args, announce=_announce(opts, batched))
+    return call
+
+
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
-    """Solve one OCP (jit-compiled once per (options, shape); later calls reuse it)."""
-    return _compiled(opts, _cfg_key(cfg), False)(scn, cfg)
+    """Solve one OCP (compiled once per (options, shape), across processes with the cache on)."""
+    args = (_unlabelled(scn), cfg)
+    return _relabel(_program(opts, cfg, False, args)(*args), scn)
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis."""
-    return _compiled(opts, _cfg_key(cfg), True)(scns, cfg)
+    args = (_unlabelled(scns), cfg)
+    return _relabel(_program(opts, cfg, True, args)(*args), scns)
 
 
 def batch_size(scns: Scenario) -> int:
@@ -178,7 +240,7 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
     pad = (-B) % len(devices)
     if pad:
         scns = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), scns)
-    sol = _sharded(opts, _cfg_key(cfg), devices)(scns, cfg)
+    sol = _relabel(_sharded(opts, _cfg_key(cfg), devices)(_unlabelled(scns), cfg), scns)
     if pad:
         sol = jax.tree_util.tree_map(lambda a: a[:B], sol)
     return sol
@@ -207,25 +269,56 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
                 repeats: int = 1) -> tuple[Solution, float, float]:
     """Solve and time: returns (solution, compile seconds, median solve seconds).
 
-    The executable is cached per (options, solver statics, argument shapes): scenarios of
+    The executable is kept per (options, solver statics, argument shapes): scenarios of
     one shape (e.g. the four bundled ones) share one compilation, whose time is reported
-    for each of them.
+    for the first of them and as 0 for the others. With the compile cache on, the
+    "compile" of a later process is the load of the stored program.
     """
-    fn = _compiled(opts, _cfg_key(cfg), False)
-    key = (opts, _cfg_key(cfg), str(jax.tree_util.tree_structure((scn, cfg))),
-           tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves((scn, cfg))))
+    args = (_unlabelled(scn), cfg)
+    key = (opts, _cfg_key(cfg), str(jax.tree_util.tree_structure(args)),
+           tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves(args)))
+    t_compile = 0.0
     if key not in _EXECUTABLES:
         t0 = time.perf_counter()
-        _EXECUTABLES[key] = (fn.lower(scn, cfg).compile(), time.perf_counter() - t0)
-    compiled, t_compile = _EXECUTABLES[key]
+        _EXECUTABLES[key] = _program(opts, cfg, False, args).lower(*args).compile()
+        t_compile = time.perf_counter() - t0
+    compiled = _EXECUTABLES[key]
     times = []
     sol = None
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        sol = jax.block_until_ready(compiled(scn, cfg))
+        sol = jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return sol, t_compile, float(np.median(times))
+    return _relabel(sol, scn), t_compile, float(np.median(times))
+
+
+def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, constraint_points: int = 4,
+         formulation: str = "reduced", config: SolverConfig = SolverConfig(), verify: bool = True) -> Solution:
+    """Plan one motion with the JAX solver and re-check it on the fine grid.
+
+    ``scenario``: a :class:`Scenario`, a bundled name ("3D1", "3D2", "6D1", "6D2") or a
+    TOML path. Returns the :class:`Solution`; with ``verify`` its ``verification`` (the
+    worst violation of each constraint group over 4001 instants) is already computed, and
+    ``sol.verified`` says whether the plan converged and passed that check.
+
+    >>> sol = jaxgrasp.plan("3D1", "vary")
+    >>> float(sol.t_e), sol.status_enum.label, sol.verification.worst()
+    """
+    from jaxgrasp.scenario import load_scenario
+
+    scn = load_scenario(scenario) if isinstance(scenario, (str, Path)) else scenario
+    if not isinstance(scn, Scenario):
+        raise TypeError(f"plan: scenario must be a Scenario, a bundled name or a path, not {type(scn).__name__}")
+    opts = OCPOptions(variant=variant, formulation=formulation, N=N, constraint_points=constraint_points)
+    sol = jax.block_until_ready(solve_ocp(scn, opts, config))
+    if verify:
+        sol.verification  # noqa: B018 (computed now, kept on the object)
+    return sol
 
 
 def solution_to_numpy(sol: Solution) -> Solution:
     return jax.tree_util.tree_map(np.asarray, sol)
+
+
+# the pytree node types of a solver program's arguments and result (exported programs)
+_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales)

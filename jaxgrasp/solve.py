@@ -10,7 +10,9 @@ converged plan, 1 for any other status (printed on stderr), 2 for bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -52,10 +54,13 @@ def plan_record(scn, opts: OCPOptions, *, solver: str, status: str, message: str
         ql, qr = jax.vmap(lambda a: arms.joint_path(scn, a))(jnp.clip(jnp.asarray(x[:, 0]), 0.0, 1.0))
         q_left, q_right = np.asarray(ql), np.asarray(qr)
     N = opts.N
+    from jaxgrasp.provenance import provenance
+
     rec: dict[str, Any] = {
         "scenario": scn.name,
         "source": scn.source,
         "solver": solver,
+        "jaxgrasp": provenance(),
         "variant": opts.variant,
         "formulation": opts.formulation,
         "N": N,
@@ -83,12 +88,16 @@ def plan_record(scn, opts: OCPOptions, *, solver: str, status: str, message: str
     return rec, ver
 
 
-def run_jax(scn, opts: OCPOptions):
-    from jaxgrasp.planner import timed_solve
+def run_jax(scn, opts: OCPOptions, cfg=None):
+    """Plan with the JAX solver: (JSON record, fine-grid Verification)."""
+    from jaxgrasp.planner import SolverConfig, timed_solve
 
-    sol, t_compile, t_solve = timed_solve(scn, opts)
+    cfg = SolverConfig() if cfg is None else cfg
+    sol, t_compile, t_solve = timed_solve(scn, opts, cfg)
     res = sol.residuals
     extra = {
+        "solver_options": {"ocp": dataclasses.asdict(opts), "solver": dataclasses.asdict(cfg)},
+        "phase": "pbm" if bool(sol.pbm) else "phr",
         "outer_iterations": int(sol.outer_iterations),
         "inner_iterations": int(sol.inner_iterations),
         "residuals": {"primal": float(res.primal), "dual": float(res.dual), "compl": float(res.compl)},
@@ -106,9 +115,10 @@ def run_casadi(scn, opts: OCPOptions):
     cs = casadi_ref.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                  substeps=opts.constraint_points)
     del t0
+    extra = {"solver_options": {"ocp": dataclasses.asdict(opts), "solver": {"ipopt.linear_solver": "mumps", "ipopt.tol": 1e-8, "ipopt.max_iter": 3000}}}
     return plan_record(scn, opts, solver="casadi", status=cs.status, message=cs.message, t_e=cs.t_e,
                        x=cs.x, u=cs.u, objective=cs.objective, iterations=cs.iterations,
-                       solve_time_s=cs.solve_time_s, compile_time_s=cs.build_time_s)
+                       solve_time_s=cs.solve_time_s, compile_time_s=cs.build_time_s, extra=extra)
 
 
 def format_table(rec: dict[str, Any]) -> str:
@@ -140,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, help="write the plan and metrics as JSON")
     ap.add_argument("--plot", type=Path, help="write the paper's figures of the plan (PNG)")
     args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
         scn = load_scenario(bundled_path(args.scenario))
         opts = OCPOptions(variant=args.variant, formulation=args.formulation, N=args.N,

@@ -10,9 +10,12 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
   jerk_max.0-1, k1, k2;
 * ``scenario=`` bundled names (3D1,3D2,6D1,6D2; default all four) or TOML paths;
 * solver options: ``variant=const|vary|both`` (default const), ``formulation=reduced|full``,
-  ``N=100``, ``node_only=true|false``, ``solver=casadi|jax`` (default casadi: the CasADi +
-  IPOPT reference, one NLP built per scenario and re-solved for every point; ``jax`` uses
-  the vmapped JAX solver, one compilation per problem shape).
+  ``N=100``, ``node_only=true|false``, ``solver=jax|casadi`` (default jax: the project's
+  solver, one compiled program per problem shape, kept across processes by the compile
+  cache; on a CPU the points are solved one after another, on a GPU as vmapped batches
+  sharded over every device. ``casadi``: the CasADi + IPOPT reference, one NLP built per
+  scenario and re-solved for every point), ``execution=auto|single|batch`` (JAX only:
+  ``auto`` picks single solves on a CPU and batches on a GPU).
 
 Examples::
 
@@ -21,7 +24,7 @@ Examples::
     python -m jaxgrasp.sweep scenario=my_path.toml com_offset.0=-0.03:0.03:7 --out runs/offset
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
-(one row per point: the swept keys, scenario, variant, status, t_e, objective, f_p(0),
+(one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
 f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations),
 summary.md, and plots of t_e, f_p,max and f_p,med against each swept key. When mu is swept,
 the minimal feasible friction coefficient of each scenario and variant is found by
@@ -56,7 +59,7 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 # simple validity rules, mirroring the scenario loader's
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
-OPTION_KEYS = ("scenario", "variant", "formulation", "N", "node_only", "solver")
+OPTION_KEYS = ("scenario", "variant", "formulation", "N", "node_only", "solver", "execution")
 DEFAULT_POINTS = 21
 
 
@@ -83,7 +86,11 @@ class SweepConfig:
     formulation: str = "reduced"
     N: int = 100
     node_only: bool = False
-    solver: str = "casadi"
+    solver: str = "jax"
+    execution: str = "auto"
+    """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
+    over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
+    and a batch runs as long as its slowest problem; batch on a GPU)."""
     out: Path | None = None
 
     @property
@@ -202,6 +209,10 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if opts["solver"] not in ("casadi", "jax"):
             raise SweepError(f"solver={opts['solver']}: expected casadi or jax")
         cfg["solver"] = opts["solver"]
+    if "execution" in opts:
+        if opts["execution"] not in ("auto", "single", "batch"):
+            raise SweepError(f"execution={opts['execution']}: expected auto, single or batch")
+        cfg["execution"] = opts["execution"]
     conf = SweepConfig(**cfg)
     if not conf.points:
         raise SweepError("the sweep is empty")
@@ -267,13 +278,10 @@ def _opts(cfg: SweepConfig, variant: str):
                       constraint_points=1 if cfg.node_only else 4)
 
 
-def _record(scn, opts, status, message, t_e, x, u, objective, iters, t_solve):
-    from jaxgrasp.solve import plan_record
-
-    rec, ver = plan_record(scn, opts, solver="", status=status, message=message, t_e=t_e, x=x, u=u,
-                           objective=objective, iterations=iters, solve_time_s=t_solve, compile_time_s=0.0)
-    out = {k: rec[k] for k in ROW_METRICS}
-    out.update({f"viol_{k}": v for k, v in rec["violations"].items()})
+def _record(ver) -> dict[str, Any]:
+    """A row's metrics and fine-grid violations from the plan's Verification."""
+    out = {k: ver.metrics[k] for k in ROW_METRICS}
+    out.update({f"viol_{k}": v for k, v in ver.violations.items()})
     return out
 
 
@@ -298,6 +306,33 @@ class _CasadiBackend:
 
     def solve_many(self, scns, variant):
         return [self.solve(s, variant) for s in scns]
+
+
+class _JaxSingleBackend:
+    """The compiled JAX solver, one problem after another (the CPU's fastest way: on two
+    cores vmap gains no parallelism and a batch waits on its slowest problem;
+    ``benchmarks/results/solver_vs_casadi.md``: a 64-mu batch at 1.1-1.6x IPOPT looped
+    against ~4-5x for single solves)."""
+
+    width = 1
+
+    def __init__(self, cfg: SweepConfig):
+        self.cfg = cfg
+
+    def solve_many(self, scns, variant):
+        import jax
+
+        from jaxgrasp import planner
+
+        opts = _opts(self.cfg, variant)
+        out = []
+        for scn in scns:
+            t0 = time.perf_counter()
+            sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
+            dt = time.perf_counter() - t0
+            st = sol.status_enum
+            out.append((st.label, st.message, sol.t_e, sol.x, sol.u, sol.objective, int(sol.inner_iterations), dt))
+        return out
 
 
 class _JaxBackend:
@@ -341,9 +376,21 @@ class _JaxBackend:
         return out
 
 
+def execution_mode(cfg: SweepConfig, devices=None) -> str:
+    """'single' or 'batch': the JAX back end's execution for this sweep on these devices."""
+    if cfg.execution != "auto":
+        return cfg.execution
+    import jax
+
+    devs = tuple(jax.devices() if devices is None else devices)
+    return "single" if all(d.platform == "cpu" for d in devs) and len(devs) == 1 else "batch"
+
+
 def _backend(cfg: SweepConfig, devices=None, n_points: int | None = None):
     if cfg.solver == "casadi":
         return _CasadiBackend(cfg)
+    if execution_mode(cfg, devices) == "single":
+        return _JaxSingleBackend(cfg)
     return _JaxBackend(cfg, devices=devices, n_points=n_points)
 
 
@@ -364,6 +411,8 @@ def min_feasible_mu(backend, scn: Scenario, variant: str, lo: float, hi: float, 
     if feasible([lo])[0]:
         return lo
     while hi - lo > tol:
+        print(f"jaxgrasp.sweep: minimal mu of {scn.name} ({variant}) in [{lo:.4f}, {hi:.4f}]", file=sys.stderr,
+              flush=True)
         mids = [lo + (hi - lo) * (i + 1) / (k + 1) for i in range(k)]
         ok = feasible(mids)
         first = next((i for i, f in enumerate(ok) if f), None)
@@ -374,6 +423,23 @@ def min_feasible_mu(backend, scn: Scenario, variant: str, lo: float, hi: float, 
             hi = mids[first]
             lo = mids[first - 1] if first > 0 else lo
     return hi
+
+
+def _verify_converged(scns, results, opts) -> list:
+    """Fine-grid Verification of every converged result (None for the others), vmapped."""
+    from jaxgrasp.verify import verify_batch
+
+    idx = [i for i, r in enumerate(results) if r[0] == "converged"]
+    out: list = [None] * len(results)
+    if not idx:
+        return out
+    vers = verify_batch([scns[i] for i in idx], opts, np.array([float(results[i][2]) for i in idx]),
+                        np.stack([np.asarray(results[i][3]) for i in idx]),
+                        np.stack([np.asarray(results[i][4]) for i in idx]),
+                        np.array([float(results[i][5]) for i in idx]))
+    for i, v in zip(idx, vers):
+        out[i] = v
+    return out
 
 
 def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, Any]:
@@ -400,16 +466,19 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, An
                     scns.append(exc)
                     good.append(False)
             ok_scns = [s for s, g in zip(scns, good) if g]
-            results = iter(backend.solve_many(ok_scns, variant) if ok_scns else [])
+            results = backend.solve_many(ok_scns, variant) if ok_scns else []
+            checks = iter(_verify_converged(ok_scns, results, _opts(cfg, variant)))
+            results = iter(results)
             for pt, s, g in zip(points, scns, good):
-                row = {"scenario": base.name, "variant": variant, **pt}
+                row = {"scenario": base.name, "variant": variant, "solver": cfg.solver, **pt}
                 if not g:
                     row.update(status="invalid", message=str(s))
                 else:
                     status, message, t_e, x, u, obj, iters, t_solve = next(results)
+                    ver = next(checks)
                     row.update(status=status, message=message, iterations=iters, solve_time_s=t_solve)
-                    if status == "converged":
-                        row.update(_record(s, _opts(cfg, variant), status, message, t_e, x, u, obj, iters, t_solve))
+                    if ver is not None:
+                        row.update(_record(ver))
                 rows.append(row)
                 if prog:
                     prog.step(row["status"] == "converged")
@@ -428,7 +497,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, An
 
 def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
     keys = list(cfg.values)
-    cols = ["scenario", "variant", *keys, "status"] + list(ROW_METRICS)
+    cols = ["scenario", "variant", *keys, "solver", "status"] + list(ROW_METRICS)
     extra = sorted({k for r in rows for k in r if k not in cols and k != "message"})
     cols += extra + ["message"]
     with open(out / "results.csv", "w", newline="") as fh:
@@ -436,7 +505,10 @@ def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
         w.writeheader()
         for r in rows:
             w.writerow({k: r.get(k, "") for k in cols})
+    from jaxgrasp.provenance import provenance
+
     (out / "results.json").write_text(json.dumps({"config": {**dataclasses.asdict(cfg), "out": str(out)},
+                                                  "jaxgrasp": provenance(),
                                                   "rows": rows, "min_mu": min_mu}, indent=1, default=str))
     lines = [f"# Sweep over {', '.join(keys)}", "", f"solver {cfg.solver}, formulation {cfg.formulation}, N = {cfg.N}, "
              f"{'node-only' if cfg.node_only else '4 constraint points per interval'}", ""]
@@ -499,6 +571,9 @@ def main(argv: list[str] | None = None) -> int:
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__)
         return 0
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
         cfg = parse_args(argv)
         for s in cfg.scenarios:

@@ -11,7 +11,6 @@ formulation uses). Every constraint group is re-evaluated at ``n_samples`` insta
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -64,8 +63,7 @@ def sample_trajectory(t_e, x, u, t):
     return jax.vmap(propagate)(x[k, :6], u[k], tau)
 
 
-@partial(jax.jit, static_argnames=("n_samples",))
-def _fine_grid(scn, t_e, x, u, n_samples: int):
+def _fine_grid_one(scn, t_e, x, u, n_samples: int):
     t = jnp.linspace(0.0, t_e, n_samples)
     xs = sample_trajectory(t_e, x, u, t)
     s, fp, sd, fpd, sdd = xs[:, 0], xs[:, 1], xs[:, 2], xs[:, 3], xs[:, 4]
@@ -81,6 +79,18 @@ def _fine_grid(scn, t_e, x, u, n_samples: int):
                 q_dot=qd, speed=jnp.linalg.norm(mo.r_dot, axis=-1),
                 accel=jnp.linalg.norm(mo.r_ddot, axis=-1), omega=jnp.linalg.norm(mo.omega, axis=-1),
                 omega_dot=jnp.linalg.norm(mo.omega_dot, axis=-1), **rep)
+
+
+_fine_grid = jax.jit(_fine_grid_one, static_argnames=("n_samples",))
+# a batch of plans of one shape: one program for every sweep point (verify_batch)
+_fine_grid_batch = jax.jit(jax.vmap(_fine_grid_one, in_axes=(0, 0, 0, 0, None)), static_argnames=("n_samples",))
+# plans per call of the batched check: a fixed width keeps one program for any sweep size
+BATCH_WIDTH = 8
+
+
+def _unlabelled(scn):
+    """Without its static labels (name, source): one program for every scenario of a shape."""
+    return dataclasses.replace(scn, name="", source="")
 
 
 def fp_mean(t_e, x, u):
@@ -105,7 +115,37 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
     t_e, x, u = jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u)
-    g = jax.device_get(_fine_grid(scn, t_e, x, u, n_samples))
+    g = jax.device_get(_fine_grid(_unlabelled(scn), t_e, x, u, n_samples))
+    return _report(scn, opts, t_e, x, u, objective, g, n_samples)
+
+
+def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> list[Verification]:
+    """:func:`verify_plan` for many plans of one shape, the fine grid vmapped over them.
+
+    ``scns``: a list of scenarios (one per plan, same array shapes); ``t_e``, ``objective``
+    (B,), ``x`` (B, N+1, n_x), ``u`` (B, N, 2). The plans go through in chunks of
+    ``BATCH_WIDTH`` (the last padded with copies), one compiled program for any B.
+    """
+    if n_samples < 2000:
+        raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
+    t_e, x, u, objective = (np.asarray(a) for a in (t_e, x, u, objective))
+    B = len(scns)
+    out: list[Verification] = []
+    for i in range(0, B, BATCH_WIDTH):
+        idx = list(range(i, min(i + BATCH_WIDTH, B)))
+        pad = idx + [idx[-1]] * (BATCH_WIDTH - len(idx))
+        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[_unlabelled(scns[j]) for j in pad])
+        g = jax.device_get(_fine_grid_batch(stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]),
+                                            jnp.asarray(u[pad]), n_samples))
+        for k, j in enumerate(idx):
+            gk = {key: v[k] for key, v in g.items()}
+            out.append(_report(scns[j], opts, jnp.asarray(t_e[j]), jnp.asarray(x[j]), jnp.asarray(u[j]),
+                               objective[j], gk, n_samples))
+    return out
+
+
+def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
+    """Violations and metrics of one plan from its fine-grid samples ``g``."""
     ns = g["no_slip"]
     pos = lambda a: float(max(0.0, np.max(a)))  # noqa: E731
     jerk = np.abs(np.asarray(u)) / np.asarray(scn.jerk_max) - 1.0

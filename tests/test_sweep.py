@@ -52,7 +52,7 @@ def test_unknown_key_lists_valid_keys(capsys):
 
 
 def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
-    cfg = parse_args(["scenario=3D1", "mu=0.15,0.3", "N=10", "--out", str(tmp_path)])
+    cfg = parse_args(["scenario=3D1", "mu=0.15,0.3", "N=10", "solver=casadi", "--out", str(tmp_path)])
     res = sweep(cfg, progress=False)
     rows = {r["mu"]: r for r in res["rows"]}
     assert rows[0.15]["status"] == "infeasible"

@@ -1,0 +1,128 @@
+"""What a user meets: the headline sweep and the main job, JAX against CasADi, cold and warm.
+
+    python benchmarks/end_to_end.py [--jobs sweep,campaign] [--out benchmarks/results/end_to_end]
+
+Each command runs in a fresh process, as a user would type it, side by side in one run:
+
+* ``python -m jaxgrasp.sweep mu=0.4:0.6`` (84 points: 21 mu x the four bundled paths) on the
+  JAX back end (the default) with an empty compile cache (cold) and again (warm), and the
+  same command with ``solver=casadi``;
+* the main job ``python -m jaxgrasp.campaign`` likewise (JAX cold, JAX warm) against
+  ``--solver casadi``.
+
+The CasADi commands run with a warm cache too (they use JAX for the fine-grid check), so
+their time is their best. Reports wall times, the ratios (targets: sweep cold <= 0.35,
+warm <= 0.15; main job cold <= 1, warm <= 0.3), and whether the JAX and CasADi results
+agree (same statuses, objectives within 0.1 %). Writes ``end_to_end.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(cmd: list[str], cache: Path, log: Path) -> tuple[float, int]:
+    env = dict(os.environ, JAXGRASP_CACHE_DIR=str(cache))
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    t0 = time.perf_counter()
+    with open(log, "w") as fh:
+        p = subprocess.run(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT)
+    dt = time.perf_counter() - t0
+    print(f"  {dt:8.1f} s  rc {p.returncode}  {' '.join(cmd[2:])}", flush=True)
+    return dt, p.returncode
+
+
+def _sweep_rows(folder: Path) -> dict:
+    with open(folder / "results.csv") as fh:
+        return {(r["scenario"], r["variant"], round(float(r["mu"]), 6)): r for r in csv.DictReader(fh)}
+
+
+def _compare_sweeps(a: Path, b: Path) -> dict:
+    ra, rb = _sweep_rows(a), _sweep_rows(b)
+    same_status = sum(ra[k]["status"] == rb[k]["status"] for k in ra)
+    diffs = [abs(float(ra[k]["objective"]) - float(rb[k]["objective"])) / abs(float(rb[k]["objective"]))
+             for k in ra if ra[k]["status"] == "converged" and rb[k]["status"] == "converged"]
+    return {"points": len(ra), "same_status": same_status, "both_converged": len(diffs),
+            "max_objective_rel_diff": max(diffs) if diffs else None}
+
+
+def _compare_campaigns(a: Path, b: Path) -> dict:
+    ja, jb = (json.loads((f / "campaign.json").read_text()) for f in (a, b))
+    pa = {(p["scenario"], p["variant"]): p for p in ja["plans"]}
+    pb = {(p["scenario"], p["variant"]): p for p in jb["plans"]}
+    diffs = [abs(pa[k]["objective"] - pb[k]["objective"]) / abs(pb[k]["objective"]) for k in pa if k in pb]
+    return {"plans": len(pa), "same_status": sum(pa[k]["status"] == pb[k]["status"] for k in pa if k in pb),
+            "max_objective_rel_diff": max(diffs) if diffs else None}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--jobs", default="sweep,campaign")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "end_to_end")
+    args = ap.parse_args(argv)
+    py = sys.executable
+    work = Path(tempfile.mkdtemp(prefix="jaxgrasp-e2e-"))
+    cache = work / "cache"
+    logs = work / "logs"
+    logs.mkdir(parents=True)
+    jobs = {
+        "sweep": lambda tag, solver: [py, "-m", "jaxgrasp.sweep", "mu=0.4:0.6",
+                                      *([] if solver == "jax" else ["solver=casadi"]),
+                                      "--out", str(work / f"sweep-{tag}")],
+        "campaign": lambda tag, solver: [py, "-m", "jaxgrasp.campaign",
+                                         *([] if solver == "jax" else ["--solver", "casadi"]),
+                                         "--out", str(work / f"campaign-{tag}")],
+    }
+    result: dict = {
+        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                 text=True).stdout.strip(),
+        "jobs": {},
+    }
+    for name in args.jobs.split(","):
+        print(f"{name}:", flush=True)
+        shutil.rmtree(cache, ignore_errors=True)
+        cold, rc_cold = _run(jobs[name]("jax-cold", "jax"), cache, logs / f"{name}-jax-cold.log")
+        warm, rc_warm = _run(jobs[name]("jax-warm", "jax"), cache, logs / f"{name}-jax-warm.log")
+        ref, rc_ref = _run(jobs[name]("casadi", "casadi"), cache, logs / f"{name}-casadi.log")
+        compare = (_compare_sweeps if name == "sweep" else _compare_campaigns)(
+            work / f"{name}-jax-warm", work / f"{name}-casadi")
+        result["jobs"][name] = {
+            "jax_cold_s": cold, "jax_warm_s": warm, "casadi_s": ref,
+            "ratio_cold": cold / ref, "ratio_warm": warm / ref,
+            "exit_codes": {"jax_cold": rc_cold, "jax_warm": rc_warm, "casadi": rc_ref},
+            "agreement": compare,
+            "command": " ".join(jobs[name]("TAG", "jax")[1:]),
+        }
+        print(f"  ratios: cold {cold / ref:.3f}, warm {warm / ref:.3f}; agreement {compare}", flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(result, indent=1))
+    lines = [f"# End to end: JAX against CasADi, cold and warm ({result['date']}, {result['machine']}, "
+             f"commit {result['commit']})", "",
+             "| job | JAX cold [s] | JAX warm [s] | CasADi [s] | cold ratio | warm ratio | agreement |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in result["jobs"].items():
+        lines.append(f"| {name} | {r['jax_cold_s']:.1f} | {r['jax_warm_s']:.1f} | {r['casadi_s']:.1f} | "
+                     f"{r['ratio_cold']:.3f} | {r['ratio_warm']:.3f} | {r['agreement']} |")
+    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print(f"logs in {logs}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

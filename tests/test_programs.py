@@ -1,0 +1,92 @@
+"""Compiled programs outlive the process: a second process loads the stored program.
+
+Measured by the stores' own counters (``programs.STATS`` and JAX's compilation-cache hit
+events), never by timing.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from jaxgrasp import programs
+
+SCRIPT = textwrap.dedent("""
+    import json, sys
+    from jax._src import monitoring
+    hits = []
+    monitoring.register_event_listener(
+        lambda name, **kw: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None)
+    import jax, jaxgrasp
+    from jaxgrasp import planner, programs
+    from jaxgrasp.problem import OCPOptions
+    sol = planner.solve_ocp(jaxgrasp.load_scenario(sys.argv[1]), OCPOptions(N=10, constraint_points=1))
+    print("RESULT" + json.dumps({"stats": programs.STATS, "hits": len(hits), "status": sol.status_enum.label,
+                                 "t_e": float(sol.t_e), "name": sol.scenario.name}))
+""")
+
+
+def _solve_in_new_process(name: str, cache: Path) -> dict:
+    env = dict(os.environ, JAXGRASP_CACHE_DIR=str(cache))
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    p = subprocess.run([sys.executable, "-c", SCRIPT, name], env=env, capture_output=True, text=True,
+                       timeout=1200, cwd=Path(__file__).resolve().parents[1])
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.split("RESULT", 1)[1])
+
+
+def test_second_process_loads_the_stored_program(tmp_path):
+    first = _solve_in_new_process("3D1", tmp_path)
+    assert first["stats"] == {"loaded": 0, "exported": 1}
+    assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
+    # another scenario of the same shapes (3D2: numeric values differ, labels too) in a new
+    # process: no trace (the exported program is found) and the executable from the cache
+    second = _solve_in_new_process("3D2", tmp_path)
+    assert second["stats"] == {"loaded": 1, "exported": 0}
+    assert second["hits"] >= 1
+    assert second["name"] == "3D2" and first["name"] == "3D1"
+    assert first["status"] == second["status"] == "converged"
+    assert first["t_e"] != second["t_e"]
+
+
+def test_cache_folder_from_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path / "c"))
+    assert programs.cache_dir() == tmp_path / "c"
+    monkeypatch.setenv(programs.CACHE_ENV, "")
+    assert programs.cache_dir() is None
+    monkeypatch.delenv(programs.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert programs.cache_dir() == tmp_path / "xdg" / "jaxgrasp"
+
+
+def test_a_corrupt_stored_program_is_exported_again(monkeypatch, tmp_path):
+    import jax
+    import jax.numpy as jnp
+
+    monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path))
+    fn = jax.jit(lambda a: jnp.sin(a) * 2.0)
+    args = (jnp.arange(3.0),)
+    key = programs._program_key("toy", None, args)
+    bad = tmp_path / "programs" / f"toy-{key}.jaxexport"
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"not a program")
+    call, found = programs.exported("toy", fn, None, args)
+    assert not found
+    assert jnp.allclose(call(*args), 2.0 * jnp.sin(args[0]))
+    programs._LOADED.clear()
+    call, found = programs.exported("toy", fn, None, args)
+    assert found and jnp.allclose(call(*args), 2.0 * jnp.sin(args[0]))
+
+
+@pytest.mark.parametrize("static", [("a", 1), ("a", 2)])
+def test_key_depends_on_static_options_and_shapes(static):
+    import jax.numpy as jnp
+
+    k1 = programs._program_key("p", static, (jnp.zeros(3),))
+    assert k1 != programs._program_key("p", static, (jnp.zeros(4),))
+    assert k1 != programs._program_key("p", ("b", 0), (jnp.zeros(3),))
+    assert k1 == programs._program_key("p", static, (jnp.ones(3),))
