@@ -150,7 +150,10 @@ class CampaignConfig:
 
 def verdict(rows: list[dict[str, Any]]) -> tuple[bool, list[str]]:
     """(all good, reasons) over the per-plan rows: converged, fine-grid check passed,
-    IPOPT cross-check within CROSSCHECK_TOL (where run), box held (where rolled out)."""
+    IPOPT cross-check within CROSSCHECK_TOL (where run), box held (where rolled out): not
+    dropped, and no slip start (tangential slip on a pad beyond rollout.py's 1 mm threshold
+    or a rotation beyond 1 deg; MuJoCo's soft-friction floor over a campaign motion is
+    0.1-0.6 mm)."""
     reasons = []
     for r in rows:
         tag = f"{r['scenario']} {r['variant']}"
@@ -171,8 +174,11 @@ def verdict(rows: list[dict[str, Any]]) -> tuple[bool, list[str]]:
         if ro is not None:
             if ro.get("error"):
                 reasons.append(f"{tag}: rollout failed to run ({ro['error']})")
-            elif ro["dropped"]:
-                reasons.append(f"{tag}: box dropped at t = {ro['dropped_s']} s")
+            elif ro["metrics"]["dropped"]:
+                reasons.append(f"{tag}: box dropped at t = {ro['metrics']['dropped_s']} s")
+            elif ro["metrics"]["slip_started_s"] is not None:
+                reasons.append(f"{tag}: box slipped from t = {ro['metrics']['slip_started_s']:.2f} s "
+                               f"({ro['metrics']['slip_max_mm']:.1f} mm, {ro['metrics']['rot_slip_max_deg']:.2f} deg)")
     return not reasons, reasons
 
 
@@ -191,6 +197,15 @@ def _opts(variant: str, N: int, points: int):
     from jaxgrasp.problem import OCPOptions
 
     return OCPOptions(variant=variant, formulation="reduced", N=N, constraint_points=points)
+
+
+def warm_worker() -> float:
+    """Import what the jobs need (JAX, MuJoCo, CasADi); returns the seconds it took."""
+    t0 = time.perf_counter()
+    import jaxgrasp.rollout  # noqa: F401
+    import jaxgrasp.solve  # noqa: F401
+
+    return time.perf_counter() - t0
 
 
 def crosscheck_job(name: str, variant: str, N: int, points: int) -> dict[str, Any]:
@@ -317,6 +332,8 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
     if cfg.crosschecked or cfg.rollout:
         pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
     try:
+        if pool is not None:
+            pool.submit(warm_worker)       # its imports overlap with the first plan
         cc_futs = {}
         if cfg.crosschecked:
             for v, n in cases:
@@ -328,6 +345,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
         from jaxgrasp.solve import run_casadi, run_jax
 
         compiled = set()
+        vers = {}
         for v, n in cases:
             opts = _opts(v, N, P)
             if cfg.solver == "jax" and v not in compiled:
@@ -339,24 +357,32 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
             if cfg.solver == "jax" and v not in compiled:
                 compiled.add(v)
                 bar.note(f"  {v} program ready: compile {rec['compile_time_s']:.1f} s")
-            stem = f"{n}_{v}_{cfg.solver}"
+            label = scns[n].name
+            stem = f"{label}_{v}_{cfg.solver}"
             (out / "plans" / f"{stem}.json").write_text(json.dumps(rec, indent=1))
             if cfg.rollout:
                 ro_futs[(n, v)] = pool.submit(rollout_job, n, _plan_of(rec), cfg.t_squeeze, cfg.t_after)
-            fig = out / "figures" / f"plan_{n}_{v}.png"
-            plot_plan(scns[n], ver, f"{n} {v} reduced N = {N} ({cfg.solver})", fig)
+            vers[(n, v)] = ver
             rows[(n, v)] = {
-                "scenario": n, "variant": v, "solver": cfg.solver, "status": rec["status"],
+                "scenario": label, "variant": v, "solver": cfg.solver, "status": rec["status"],
                 "message": rec["message"], "within": bool(ver.within()), "worst": list(ver.worst()),
                 "metrics": {k: rec[k] for k in ("t_e", "objective", "f_p0", "f_p_max", "f_p_mean",
                                                 "max_speed", "max_accel", "max_omega", "max_omega_dot",
                                                 "max_joint_speed_ratio")},
                 "violations": rec["violations"], "iterations": rec["iterations"],
                 "solve_time_s": rec["solve_time_s"], "compile_time_s": rec["compile_time_s"],
-                "plan_wall_s": wall, "plan_json": f"plans/{stem}.json", "figure": f"figures/plan_{n}_{v}.png",
+                "plan_wall_s": wall, "plan_json": f"plans/{stem}.json", "figure": f"figures/plan_{label}_{v}.png",
             }
-            bar.step(f"plan {n} {v}: {rec['status']}, t_e = {rec['t_e']:.3f} s ({wall:.1f} s)")
+            bar.step(f"plan {label} {v}: {rec['status']}, t_e = {rec['t_e']:.3f} s ({wall:.1f} s)")
         timings["planning_s"] = time.perf_counter() - t_plan0
+        # the figures after the plans: the worker's rollouts run meanwhile
+        t0 = time.perf_counter()
+        for (n, v), ver in vers.items():
+            r = rows[(n, v)]
+            plot_plan(scns[n], ver, f"{r['scenario']} {v} reduced N = {N} ({cfg.solver})", out / r["figure"])
+        timings["figures_8_12_s"] = time.perf_counter() - t0
+        bar.note(f"Figs. 8-12 of {len(vers)} plans drawn in {timings['figures_8_12_s']:.1f} s")
+        t0 = time.perf_counter()
         # rollouts still queued in the worker are taken back and run here, last first
         for key in reversed(list(ro_futs)):
             if ro_futs[key].cancel():
@@ -365,6 +391,8 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
                                        cfg.t_squeeze, cfg.t_after)
                 local_ro[key]["where"] = "main"
                 bar.step(f"rollout {key[0]} {key[1]} (here, {time.perf_counter() - t0:.1f} s)")
+        timings["rollouts_here_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         for (n, v), fut in cc_futs.items():
             cc = _result(fut)
             rows[(n, v)]["crosscheck"] = _crosscheck_row(rows[(n, v)], cc, out)
@@ -379,13 +407,16 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
                 r["where"] = "worker"
                 bar.step(f"rollout {key[0]} {key[1]}")
             rows[key]["rollout"] = r
+        timings["waiting_for_worker_s"] = time.perf_counter() - t0
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
     bar.close()
+    t0 = time.perf_counter()
+    figs = _figs_14_15(cfg, [rows[(n, v)] for v, n in cases], out) if cfg.rollout else {}
+    timings["outputs_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
-    summary = _write_outputs(cfg, scns, [rows[(n, v)] for v, n in cases], timings)
-    return summary
+    return _write_outputs(cfg, [rows[(n, v)] for v, n in cases], timings, figs, scns)
 
 
 def _guard(fn, *args) -> dict[str, Any]:
@@ -484,8 +515,8 @@ def _figs_14_15(cfg: CampaignConfig, rows, out: Path) -> dict[str, str]:
                 a.axvline(ro["t_e"], color="0.6", lw=0.6)
                 a.set(xlabel="t [s]", ylabel="N", title=f"{r['scenario']} {v}: {side} pad")
                 a.legend(fontsize=7)
-        fig.suptitle(f"Fig. {fig_no} analogue: simulated pad forces, {v} f_p (mu = scenario mu; "
-                     f"grey lines: motion start and end)")
+        fig.suptitle(f"Fig. {fig_no} analogue: simulated pad forces, {v} f_p\n"
+                     f"(mu = scenario mu; grey lines: motion start and end)")
         name = f"figures/fig{fig_no}_{v}.png"
         fig.savefig(out / name, dpi=100)
         plt.close(fig)
@@ -493,10 +524,9 @@ def _figs_14_15(cfg: CampaignConfig, rows, out: Path) -> dict[str, str]:
     return figs
 
 
-def _write_outputs(cfg: CampaignConfig, scns, rows, timings) -> dict[str, Any]:
+def _write_outputs(cfg: CampaignConfig, rows, timings, figs, scns) -> dict[str, Any]:
     out = cfg.out
     ok, reasons = verdict(rows)
-    figs = _figs_14_15(cfg, rows, out) if cfg.rollout else {}
     prov = _provenance()
     json_rows = []
     for r in rows:
@@ -550,7 +580,7 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     bounds = []
     for n in cfg.scenarios:
         half, full = static_fp_bounds(scns[n])
-        bounds.append(f"{n}: m g/(2μ*) = {half:.2f} N, m g/μ* = {full:.2f} N")
+        bounds.append(f"{scns[n].name}: m g/(2μ*) = {half:.2f} N, m g/μ* = {full:.2f} N")
     L += ["", "Why they differ: t_e follows the reconstructed paths (and our box, pads and μ from "
           "the scenario files); f_p(0) is bounded below by the static condition, which with both "
           "pads carrying half the weight is f_p(0) ≥ m g/(2μ*) — the paper's eq. 35 lacks that "
@@ -595,7 +625,7 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     if cfg.rollout:
         L += ["Slip: tangential displacement of the box on each pad after the support is released "
               "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
-              "held = not dropped.", "",
+              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°).", "",
               "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
@@ -604,13 +634,27 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
                 L.append(f"| {r['scenario']} | {r['variant']} | – | error: {ro['error']} | | | | | | |")
                 continue
             m = ro["metrics"]
-            L.append(f"| {r['scenario']} | {r['variant']} | {'yes' if not m['dropped'] else '**NO**'} | "
+            held = not m["dropped"] and m["slip_started_s"] is None
+            L.append(f"| {r['scenario']} | {r['variant']} | {'yes' if held else '**NO**'} | "
                      f"{m['dropped']} | {m['slip_max_mm']:.3f} | {m['rot_slip_max_deg']:.3f} | "
                      f"{_fmt(m['slip_started_s'])} | "
                      f"{m['track_err_max_mm']:.2f} | {m['friction_use_max_l']:.2f} / {m['friction_use_max_r']:.2f} | "
                      f"{ro['wall_s']:.1f} ({ro['where']}) |")
     else:
         L.append("Not run (`--no-rollout`).")
+    tm = summary["timings"]
+    L += ["", "## Timing (wall seconds)", "",
+          f"- total {tm['total_s']:.1f}: planning loop {tm['planning_s']:.1f} (JAX compile and solves, or "
+          f"IPOPT, with the fine-grid checks), Figs. 8-12 {tm.get('figures_8_12_s', 0.0):.1f}, rollouts "
+          f"taken back from the worker {tm.get('rollouts_here_s', 0.0):.1f}, then waiting for the worker "
+          f"{tm.get('waiting_for_worker_s', 0.0):.1f}, Figs. 14-15 and report {tm.get('outputs_s', 0.0):.1f}",
+          "- per plan: " + "; ".join(
+              f"{r['scenario']} {r['variant']} plan {r['plan_wall_s']:.1f} (compile {r['compile_time_s']:.1f}, "
+              f"solve {r['solve_time_s']:.2f})"
+              + (f", IPOPT {r['crosscheck']['wall_s']:.1f}" if r.get("crosscheck") and "wall_s" in r["crosscheck"] else "")
+              + (f", rollout {r['rollout']['wall_s']:.1f} ({r['rollout']['where']})"
+                 if r.get("rollout") and "wall_s" in r["rollout"] else "")
+              for r in rows)]
     L += ["", "## Figures", ""]
     for r in rows:
         L.append(f"- Figs. 8–12, {r['scenario']} {r['variant']}: [{r['figure']}]({r['figure']})")

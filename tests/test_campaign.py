@@ -35,7 +35,8 @@ def _row(**kw):
     row = {"scenario": "3D1", "variant": "const", "status": "converged", "within": True,
            "worst": ["joint_speed", 1e-4],
            "crosscheck": {"status": "converged", "flag": False, "rel_objective": 1e-8, "rel_t_e": 1e-7},
-           "rollout": {"dropped": False, "dropped_s": None}}
+           "rollout": {"metrics": {"dropped": False, "dropped_s": None, "slip_started_s": None,
+                                   "slip_max_mm": 0.3, "rot_slip_max_deg": 0.01}}}
     row.update(kw)
     return row
 
@@ -52,7 +53,10 @@ def test_verdict_names_each_failure():
         "IPOPT cross-check max_iter": _row(crosscheck={"status": "max_iter", "flag": True,
                                                        "rel_objective": 0.0, "rel_t_e": 0.0}),
         "cross-check failed to run": _row(crosscheck={"error": "BrokenProcessPool", "flag": True}),
-        "box dropped": _row(rollout={"dropped": True, "dropped_s": 1.2}),
+        "box dropped": _row(rollout={"metrics": {"dropped": True, "dropped_s": 1.2, "slip_started_s": 1.0}}),
+        "box slipped from t = 2.10 s (3.0 mm": _row(rollout={"metrics": {
+            "dropped": False, "dropped_s": None, "slip_started_s": 2.1, "slip_max_mm": 3.0,
+            "rot_slip_max_deg": 0.2}}),
         "rollout failed to run": _row(rollout={"error": "ValueError: x"}),
     }
     for text, row in cases.items():
@@ -104,15 +108,21 @@ def test_bad_input_exits_2(tmp_path, capsys):
 
 
 def test_small_casadi_campaign_writes_the_report(tmp_path):
-    """3D1 const, N = 20 node-only, IPOPT, one short rollout (1 s squeeze-up) in the worker."""
+    """3D1 const, N = 20 node-only, IPOPT, one short rollout (1.5 s squeeze-up) in the worker."""
     out = tmp_path / "run"
     code = campaign.main(["--out", str(out), "--solver", "casadi", "--scenarios", "3D1", "--variants", "const",
                           "--N", "20", "--node-only", "--t-squeeze", "1.5", "--t-after", "0.1"])
     summary = json.loads((out / "campaign.json").read_text())
     (row,) = summary["plans"]
-    assert code == (0 if summary["ok"] else 1)
-    assert row["status"] == "converged" and row["within"] and not row["rollout"]["dropped"]
-    assert code == 0
+    # node-only at N = 20, IPOPT's plan breaks the friction cone between the nodes (by ~5 N):
+    # the fine-grid check fails, and in the cell the box slips on the pads (~20 mm) there
+    # without being dropped; those two set the exit code
+    ro = row["rollout"]["metrics"]
+    assert row["status"] == "converged" and not ro["dropped"] and ro["slip_max_mm"] > 1.0
+    assert not row["within"] and row["worst"][0] == "friction_cone" and row["worst"][1] > 0.05
+    assert code == 1 and not summary["ok"]
+    assert summary["reasons"][0] == f"3D1 const: fine-grid check failed (friction_cone = {row['worst'][1]:.3g})"
+    assert len(summary["reasons"]) == 2 and "3D1 const: box slipped from t = " in summary["reasons"][1]
     assert summary["provenance"]["jaxgrasp_version"]
     # eqs. 36-37 recomputed from the traces agree with rollout.py's own metrics
     for key in ("eps_l_max", "eps_l_med", "eps_r_max", "eps_r_med"):
