@@ -334,12 +334,26 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
     try:
         if pool is not None:
             pool.submit(warm_worker)       # its imports overlap with the first plan
-        cc_futs = {}
+        cc_futs: dict[tuple[str, str], cf.Future] = {}
         if cfg.crosschecked:
             for v, n in cases:
                 cc_futs[(n, v)] = pool.submit(crosscheck_job, n, v, N, P)
         ro_futs: dict[tuple[str, str], cf.Future] = {}
-        local_ro: dict[tuple[str, str], dict] = {}
+
+        def collect(wait: bool = False):
+            """Take in the worker's finished jobs (all of them, waiting, if ``wait``)."""
+            for key, fut in cc_futs.items():
+                if key in rows and "crosscheck" not in rows[key] and (wait or fut.done()):
+                    c = rows[key]["crosscheck"] = _crosscheck_row(rows[key], _result(fut), out)
+                    bar.step(f"cross-check {rows[key]['scenario']} {key[1]}: " + (c.get("error") or
+                             f"objective {c['rel_objective']:+.1e}, t_e {c['rel_t_e']:+.1e}"))
+            for key, fut in ro_futs.items():
+                if "rollout" not in rows[key] and not fut.cancelled() and (wait or fut.done()):
+                    r = rows[key]["rollout"] = _result(fut)
+                    r["where"] = "worker"
+                    bar.step(f"rollout {rows[key]['scenario']} {key[1]}" +
+                             (f": {r['error']}" if "error" in r else f" ({r['wall_s']:.1f} s)"))
+
         t_plan0 = time.perf_counter()
         from jaxgrasp.plots import plot_plan
         from jaxgrasp.solve import run_casadi, run_jax
@@ -374,39 +388,29 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
                 "plan_wall_s": wall, "plan_json": f"plans/{stem}.json", "figure": f"figures/plan_{label}_{v}.png",
             }
             bar.step(f"plan {label} {v}: {rec['status']}, t_e = {rec['t_e']:.3f} s ({wall:.1f} s)")
+            collect()
         timings["planning_s"] = time.perf_counter() - t_plan0
         # the figures after the plans: the worker's rollouts run meanwhile
         t0 = time.perf_counter()
         for (n, v), ver in vers.items():
             r = rows[(n, v)]
             plot_plan(scns[n], ver, f"{r['scenario']} {v} reduced N = {N} ({cfg.solver})", out / r["figure"])
+            collect()
         timings["figures_8_12_s"] = time.perf_counter() - t0
         bar.note(f"Figs. 8-12 of {len(vers)} plans drawn in {timings['figures_8_12_s']:.1f} s")
-        t0 = time.perf_counter()
         # rollouts still queued in the worker are taken back and run here, last first
+        t0 = time.perf_counter()
         for key in reversed(list(ro_futs)):
             if ro_futs[key].cancel():
-                t0 = time.perf_counter()
-                local_ro[key] = _guard(rollout_job, key[0], _plan_of(_read_plan(out, rows[key])),
-                                       cfg.t_squeeze, cfg.t_after)
-                local_ro[key]["where"] = "main"
-                bar.step(f"rollout {key[0]} {key[1]} (here, {time.perf_counter() - t0:.1f} s)")
+                t1 = time.perf_counter()
+                r = rows[key]["rollout"] = _guard(rollout_job, key[0], _plan_of(_read_plan(out, rows[key])),
+                                                  cfg.t_squeeze, cfg.t_after)
+                r["where"] = "main"
+                bar.step(f"rollout {rows[key]['scenario']} {key[1]} (here, {time.perf_counter() - t1:.1f} s)")
+                collect()
         timings["rollouts_here_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        for (n, v), fut in cc_futs.items():
-            cc = _result(fut)
-            rows[(n, v)]["crosscheck"] = _crosscheck_row(rows[(n, v)], cc, out)
-            c = rows[(n, v)]["crosscheck"]
-            bar.step(f"cross-check {n} {v}: " + (c.get("error") or
-                     f"objective {c['rel_objective']:+.1e}, t_e {c['rel_t_e']:+.1e}"))
-        for key, fut in ro_futs.items():
-            if key in local_ro:
-                r = local_ro[key]
-            else:
-                r = _result(fut)
-                r["where"] = "worker"
-                bar.step(f"rollout {key[0]} {key[1]}")
-            rows[key]["rollout"] = r
+        collect(wait=True)
         timings["waiting_for_worker_s"] = time.perf_counter() - t0
     finally:
         if pool is not None:
@@ -420,6 +424,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
 
 
 def _guard(fn, *args) -> dict[str, Any]:
+    """``fn(*args)``, or ``{"error": ...}`` if it raises."""
     try:
         return fn(*args)
     except Exception as exc:  # noqa: BLE001 -- one failed job is reported, not fatal
