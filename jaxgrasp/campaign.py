@@ -212,9 +212,10 @@ def crosscheck_job(name: str, variant: str, N: int, points: int) -> dict[str, An
     """IPOPT's plan of one case: its record (JSON keys of ``jaxgrasp.solve``) and wall time."""
     from jaxgrasp.solve import run_casadi
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rec, ver = run_casadi(_load(name), _opts(variant, N, points))
-    return {"record": rec, "within": bool(ver.within()), "wall_s": time.perf_counter() - t0}
+    return {"record": rec, "within": bool(ver.within()), "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0}
 
 
 def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: float) -> dict[str, Any]:
@@ -224,7 +225,7 @@ def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: floa
     from jaxgrasp import rollout as ro
 
     scn = _load(name)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = ro.rollout(scn, plan, cfg=ro.RolloutConfig(t_squeeze=t_squeeze, t_after=t_after))
     f_loc, _ = ro.local_forces(scn, res.rec)
     f_sim, f_mod = np.asarray(f_loc), np.asarray(res.ref.f_model)
@@ -235,7 +236,7 @@ def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: floa
         eps[f"eps_{side}_max"], eps[f"eps_{side}_med"] = force_accuracy(f_sim[mot, j, 2], f_mod[mot, j, 2])
     return {
         "metrics": res.metrics, "eps": eps, "mu_true": res.mu_true, "t_e": float(res.plan.t_e),
-        "sim_wall_s": res.wall_s, "wall_s": time.perf_counter() - t0,
+        "sim_wall_s": res.wall_s, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
         "t": t, "fN_sim": np.abs(f_sim[..., 2]), "fT_sim": np.hypot(f_sim[..., 0], f_sim[..., 1]),
         "fN_mod": np.abs(f_mod[..., 2]), "fT_mod": np.hypot(f_mod[..., 0], f_mod[..., 1]),
     }
@@ -324,7 +325,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
     cases = [(v, n) for v in cfg.variants for n in cfg.scenarios]
     steps = len(cases) * (1 + int(cfg.crosschecked) + int(cfg.rollout))
     bar = Progress(steps, progress_stream)
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     timings: dict[str, float] = {}
     N, P = cfg.N, cfg.constraint_points
     rows: dict[tuple[str, str], dict[str, Any]] = {}
@@ -420,6 +421,10 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
     figs = _figs_14_15(cfg, [rows[(n, v)] for v, n in cases], out) if cfg.rollout else {}
     timings["outputs_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
+    timings["main_cpu_s"] = time.process_time() - c_start
+    timings["worker_jobs_cpu_s"] = float(sum(
+        r[k]["cpu_s"] for r in rows.values() for k in ("crosscheck", "rollout")
+        if r.get(k) and "cpu_s" in r[k]))
     return _write_outputs(cfg, [rows[(n, v)] for v, n in cases], timings, figs, scns)
 
 
@@ -454,7 +459,8 @@ def _crosscheck_row(row: dict[str, Any], cc: dict[str, Any], out: Path) -> dict[
     return {"status": rec["status"], "objective": rec["objective"], "t_e": rec["t_e"],
             "rel_objective": rel_j, "rel_t_e": rel_t, "within": cc["within"],
             "flag": bool(max(abs(rel_j), abs(rel_t)) > CROSSCHECK_TOL or rec["status"] != "converged"),
-            "solve_time_s": rec["solve_time_s"], "wall_s": cc["wall_s"], "plan_json": path}
+            "solve_time_s": rec["solve_time_s"], "wall_s": cc["wall_s"], "cpu_s": cc.get("cpu_s"),
+            "plan_json": path}
 
 
 # ---------------------------------------------------------------------------------------
@@ -653,6 +659,8 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
           f"IPOPT, with the fine-grid checks), Figs. 8-12 {tm.get('figures_8_12_s', 0.0):.1f}, rollouts "
           f"taken back from the worker {tm.get('rollouts_here_s', 0.0):.1f}, then waiting for the worker "
           f"{tm.get('waiting_for_worker_s', 0.0):.1f}, Figs. 14-15 and report {tm.get('outputs_s', 0.0):.1f}",
+          f"- CPU seconds (this machine's load moves wall times): this process {tm['main_cpu_s']:.1f}, "
+          f"the worker's jobs {tm['worker_jobs_cpu_s']:.1f}",
           "- per plan: " + "; ".join(
               f"{r['scenario']} {r['variant']} plan {r['plan_wall_s']:.1f} (compile {r['compile_time_s']:.1f}, "
               f"solve {r['solve_time_s']:.2f})"
