@@ -242,6 +242,14 @@ def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: floa
     }
 
 
+def _shape_key(scn) -> tuple:
+    """Array shapes of a scenario: the JAX solver compiles one program per shape set
+    (the bundled paths have 8 to 10 control points)."""
+    import jax
+
+    return tuple(np.shape(a) for a in jax.tree_util.tree_leaves(scn))
+
+
 def _plan_of(rec: dict[str, Any]) -> dict[str, Any]:
     x = np.stack([np.asarray(rec[k], dtype=float) for k in ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")], -1)
     return {"t_e": float(rec["t_e"]), "x": x.tolist(), "u": rec["u"]}
@@ -363,15 +371,17 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
         vers = {}
         for v, n in cases:
             opts = _opts(v, N, P)
-            if cfg.solver == "jax" and v not in compiled:
-                bar.note(f"compiling the N = {N} reduced {v} program ({P} constraint point(s) per "
-                         f"interval; first run only, ~60 s on a 2-core CPU; seconds from the cache)")
+            program = (v, _shape_key(scns[n]))
+            if cfg.solver == "jax" and program not in compiled:
+                bar.note(f"compiling the N = {N} reduced {v} program for {scns[n].name}'s array shapes "
+                         f"({P} constraint point(s) per interval; first run only: ~60 s on an idle "
+                         f"2-core CPU, seconds from the persistent cache)")
             t0 = time.perf_counter()
             rec, ver = (run_jax if cfg.solver == "jax" else run_casadi)(scns[n], opts)
             wall = time.perf_counter() - t0
-            if cfg.solver == "jax" and v not in compiled:
-                compiled.add(v)
-                bar.note(f"  {v} program ready: compile {rec['compile_time_s']:.1f} s")
+            if cfg.solver == "jax" and program not in compiled:
+                compiled.add(program)
+                bar.note(f"  ready: compile {rec['compile_time_s']:.1f} s")
             label = scns[n].name
             stem = f"{label}_{v}_{cfg.solver}"
             (out / "plans" / f"{stem}.json").write_text(json.dumps(rec, indent=1))
@@ -636,7 +646,8 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     if cfg.rollout:
         L += ["Slip: tangential displacement of the box on each pad after the support is released "
               "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
-              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°).", "",
+              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°); friction use = "
+              "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
               "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
         for r in rows:
