@@ -598,10 +598,11 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
           "Table 1 prints ‖ω̇‖ and ‖ω̈‖ for what its units show are ‖ω‖ and ‖ω̇‖.", ""]
     L += ["## Table 2: motion time and internal force", ""]
     L += _paper_table(rows, TABLE2)
-    bounds = []
+    by_value: dict[str, list[str]] = {}
     for n in cfg.scenarios:
         half, full = static_fp_bounds(scns[n])
-        bounds.append(f"{scns[n].name}: m g/(2μ*) = {half:.2f} N, m g/μ* = {full:.2f} N")
+        by_value.setdefault(f"m g/(2μ*) = {half:.2f} N, m g/μ* = {full:.2f} N", []).append(scns[n].name)
+    bounds = [f"{', '.join(names)}: {text}" for text, names in by_value.items()]
     L += ["", "Why they differ: t_e follows the reconstructed paths (and our box, pads and μ from "
           "the scenario files); f_p(0) is bounded below by the static condition, which with both "
           "pads carrying half the weight is f_p(0) ≥ m g/(2μ*) — the paper's eq. 35 lacks that "
