@@ -74,6 +74,8 @@ import casadi as ca
 import numpy as np
 
 from jaxgrasp import frames as _frames
+from jaxgrasp.certificate import StaticCertificate, static_certificate
+from jaxgrasp.limits import DEFAULT_LIMITS, IPOPT_STATUS, SolveLimits
 from jaxgrasp.scenario import GRAVITY
 
 # ---------------------------------------------------------------------------------------
@@ -108,15 +110,8 @@ NO_SLIP_ROWS: tuple[str, ...] = (
 VARIANTS = ("const", "vary")
 FORMULATIONS = ("reduced", "full")
 
-# IPOPT return statuses -> CasadiSolution.status
-_STATUS = {
-    "Solve_Succeeded": "converged",
-    "Solved_To_Acceptable_Level": "converged",
-    "Infeasible_Problem_Detected": "infeasible",
-    "Maximum_Iterations_Exceeded": "max_iterations",
-    "Maximum_CpuTime_Exceeded": "max_iterations",
-    "Maximum_WallTime_Exceeded": "max_iterations",
-}
+# IPOPT return statuses -> CasadiSolution.status (limits.py: the limits and their labels)
+_STATUS = IPOPT_STATUS
 
 
 # ---------------------------------------------------------------------------------------
@@ -670,9 +665,10 @@ class CasadiSolution:
     """Result of one IPOPT solve of the OCP."""
 
     status: str
-    """"converged" | "infeasible" | "max_iterations" | "failed"."""
+    """"converged" | "infeasible" | "max_iterations" | "time_limit" | "failed"."""
     message: str
-    """IPOPT's return status text."""
+    """IPOPT's return status text (with the certificate's reason, or the limit and the
+    violation of the returned point, when those decided the status)."""
     variant: str
     formulation: str
     N: int
@@ -695,6 +691,62 @@ class CasadiSolution:
     """largest bound or constraint violation at the returned point (IPOPT's scaling aside)."""
     w: np.ndarray | None = None
     """raw decision vector (for warm starts of the same built problem)."""
+    certificate: StaticCertificate | None = None
+    """the static certificate when it, not IPOPT, decided the status (no NLP was solved:
+    t_e, objective, x and u are NaN)."""
+
+
+class _BestIterate(ca.Callback):
+    """IPOPT iteration callback that keeps the best iterate of a solve.
+
+    Best: the smallest bound-and-constraint violation, and among iterates within
+    ``feas_tol`` of feasible the lowest objective. A solve stopped by a limit returns it.
+    """
+
+    def __init__(self, n_w: int, n_g: int, n_p: int, feas_tol: float = 1e-6):
+        ca.Callback.__init__(self)
+        self.n = {"x": n_w, "lam_x": n_w, "g": n_g, "lam_g": n_g, "lam_p": n_p, "f": 1}
+        self.feas_tol = feas_tol
+        self.bounds = None
+        self.best = None
+        self.construct("best_iterate", {})
+
+    def reset(self, lbw, ubw, lbg, ubg):
+        self.bounds, self.best = (lbw, ubw, lbg, ubg), None
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n[ca.nlpsol_out(i)], 1)
+
+    def eval(self, arg):
+        names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        a = {k: np.asarray(v).ravel() for k, v in zip(names, arg)}
+        if self.bounds is not None:
+            viol = _violation(a["x"], a["g"], *self.bounds)
+            f = float(a["f"][0])
+            key = (max(viol, self.feas_tol), f)
+            if np.isfinite(viol) and np.isfinite(f) and (self.best is None or key < self.best[0]):
+                self.best = (key, viol, f, a["x"].copy())
+        return [0]
+
+
+def _violation(w, gv, lbw, ubw, lbg, ubg) -> float:
+    """Largest bound or constraint violation of the point (w, g(w))."""
+    return max(float(np.max(np.maximum(lbw - w, 0.0), initial=0.0)),
+               float(np.max(np.maximum(w - ubw, 0.0), initial=0.0)),
+               float(np.max(np.maximum(lbg - gv, 0.0), initial=0.0)),
+               float(np.max(np.maximum(gv - ubg, 0.0), initial=0.0)))
 
 
 @dataclasses.dataclass
@@ -717,21 +769,25 @@ class CasadiOCP:
     blocks: dict = dataclasses.field(default_factory=dict)
     """the per-block SX Functions (value, gradient, Jacobian, Hessian) the NLP is made of."""
     solvers: dict = dataclasses.field(default_factory=dict)
+    callbacks: dict = dataclasses.field(default_factory=dict)
+    """the :class:`_BestIterate` of each cached solver (kept alive with it)."""
 
-    def solver(self, print_level: int = 0, max_iter: int = 3000, tol: float = 1e-8,
+    def solver(self, print_level: int = 0, limits: SolveLimits = DEFAULT_LIMITS, tol: float = 1e-8,
                warm: bool = False):
         """The nlpsol instance for these options (created once, then cached).
+
+        ``limits``: IPOPT's iteration and time limits (:class:`jaxgrasp.limits.SolveLimits`).
 
         ``warm``: IPOPT's warm-start mode (initial point, multipliers and a small barrier
         parameter taken from a previous solution), for a sequence of nearby problems.
         """
-        k = (int(print_level), int(max_iter), float(tol), bool(warm))
+        k = (int(print_level), limits, float(tol), bool(warm))
         if k not in self.solvers:
             t0 = time.perf_counter()
             opts = {
                 "ipopt.linear_solver": "mumps", "ipopt.print_level": int(print_level),
-                "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol), "ipopt.sb": "yes",
-                "print_time": False,
+                "ipopt.tol": float(tol), "ipopt.sb": "yes", "print_time": False,
+                **limits.ipopt_options(),
             }
             if warm:
                 opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
@@ -741,6 +797,9 @@ class CasadiOCP:
             opts.update(self.oracle)
             opts.update({(k2 if "." in k2 or k2 in ("expand", "print_time") else "ipopt." + k2): v
                          for k2, v in self.ipopt_options.items()})
+            cb = _BestIterate(self.layout["n_w"], self.layout["n_g"], len(PARAM_NAMES))
+            opts["iteration_callback"] = cb
+            self.callbacks[k] = cb
             self.solvers[k] = (ca.nlpsol("ocp", "ipopt", self.nlp, opts), time.perf_counter() - t0)
         return self.solvers[k]
 
@@ -1223,9 +1282,15 @@ def _unpack_solution(ocp: CasadiOCP, w: np.ndarray) -> tuple[float, np.ndarray, 
 
 def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: int = 100,
                  substeps: int = 1, *, built: CasadiOCP | None = None, print_level: int = 0,
-                 max_iter: int = 3000, tol: float = 1e-8, eps: float = 1e-3,
+                 limits: SolveLimits = DEFAULT_LIMITS, tol: float = 1e-8, eps: float = 1e-3,
                  warm_start: CasadiSolution | None = None) -> CasadiSolution:
     """Solve the OCP with IPOPT (MUMPS) for the scenario's current numbers.
+
+    First the static certificate (:mod:`jaxgrasp.certificate`): a scenario whose box cannot
+    be held at rest at an end of the path within fp_max returns ``infeasible`` at once, with
+    the reason as its message, and no NLP is built or solved. IPOPT then runs within
+    ``limits`` (:class:`jaxgrasp.limits.SolveLimits`); a solve that stops at a limit returns
+    ``max_iterations`` / ``time_limit`` with its best iterate and that point's violation.
 
     ``built``: a :class:`CasadiOCP` from :func:`build_casadi_ocp` to reuse (it must have been
     built for the same variant, formulation, N, substeps and frozen scenario data: path,
@@ -1233,6 +1298,17 @@ def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: i
     solution of the same built problem instead of the deterministic initial guess.
     """
     _check_args(variant, formulation, N, substeps)
+    cert = static_certificate(scn, built.eps if built is not None else eps)
+    if cert.infeasible:
+        nx = 18 if formulation == "full" else 6
+        nan = float("nan")
+        return CasadiSolution(
+            status="infeasible", message=cert.reason, variant=variant, formulation=formulation,
+            N=int(N), substeps=int(substeps), t_e=nan, objective=nan,
+            x=np.full((int(N) + 1, nx), nan), u=np.full((int(N), 2), nan),
+            lam_g=np.zeros(0), lam_x=np.zeros(0), iterations=0, solve_time_s=0.0,
+            build_time_s=0.0, max_violation=nan, w=None, certificate=cert,
+        )
     if built is None:
         built = build_casadi_ocp(scn, variant, formulation, N, substeps, eps)
         extra_build = 0.0
@@ -1247,7 +1323,9 @@ def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: i
                              "seeds; build a new one with build_casadi_ocp")
         extra_build = 0.0
     n_before = len(built.solvers)
-    solver, t_create = built.solver(print_level, max_iter, tol, warm=warm_start is not None)
+    warm = warm_start is not None
+    solver, t_create = built.solver(print_level, limits, tol, warm=warm)
+    best = built.callbacks[(int(print_level), limits, float(tol), bool(warm))]
     if len(built.solvers) > n_before:
         extra_build = t_create
     pnum = scenario_params(scn)
@@ -1261,24 +1339,31 @@ def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: i
     else:
         w0 = initial_guess(built, scn, pnum)
         kw = {}
+    best.reset(lbw, ubw, lbg, ubg)
     t0 = time.perf_counter()
     res = solver(x0=w0, p=pnum, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg, **kw)
     t_solve = time.perf_counter() - t0
     st = solver.stats()
     msg = str(st.get("return_status", "unknown"))
     status = _STATUS.get(msg, "failed")
+    iters = int(st.get("iter_count", -1))
     w = np.asarray(res["x"]).ravel()
-    gv = np.asarray(res["g"]).ravel()
-    viol = max(float(np.max(np.maximum(lbw - w, 0.0), initial=0.0)),
-               float(np.max(np.maximum(w - ubw, 0.0), initial=0.0)),
-               float(np.max(np.maximum(lbg - gv, 0.0), initial=0.0)),
-               float(np.max(np.maximum(gv - ubg, 0.0), initial=0.0)))
+    viol = _violation(w, np.asarray(res["g"]).ravel(), lbw, ubw, lbg, ubg)
+    obj = float(res["f"])
+    if status in ("max_iterations", "time_limit"):
+        if best.best is not None and (max(best.best[1], best.feas_tol), best.best[2]) < (
+                max(viol, best.feas_tol), obj):
+            _, viol, obj, w = best.best
+        msg = (f"{msg}: stopped by the limit ({iters} iterations, {t_solve:.1f} s; limits "
+               f"{limits.max_iterations} iterations, {limits.time_limit_s:g} s); best iterate's "
+               f"largest violation {viol:.3g}")
+    best.bounds = None
     te, x, u = _unpack_solution(built, w)
     return CasadiSolution(
         status=status, message=msg, variant=variant, formulation=formulation, N=int(N),
-        substeps=int(substeps), t_e=te, objective=float(res["f"]), x=x, u=u,
+        substeps=int(substeps), t_e=te, objective=obj, x=x, u=u,
         lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
-        iterations=int(st.get("iter_count", -1)), solve_time_s=t_solve,
+        iterations=iters, solve_time_s=t_solve,
         build_time_s=built.build_time_s + extra_build, max_violation=viol, w=w,
     )
 

@@ -323,3 +323,57 @@ def test_infeasible_low_friction(s3d1):
           f"{sol.solve_time_s:.2f} s")
     assert sol.status != "converged"
     assert sol.status == "infeasible"
+
+
+# ---------------------------------------------------------------------------------------
+# Certificate before IPOPT, bounded solves (issue 21)
+# ---------------------------------------------------------------------------------------
+
+
+def test_certified_infeasible_returns_before_any_nlp(s3d1, monkeypatch):
+    """mu = 0.05 on 3D1 (const, the CLI default, ran > 14 min in IPOPT): the certificate
+    answers, and no NLP is built."""
+    def no_build(*a, **k):
+        raise AssertionError("the NLP was built for a certified-infeasible problem")
+
+    monkeypatch.setattr(cr, "build_casadi_ocp", no_build)
+    sol = cr.solve_casadi(s3d1.replace(mu=0.05), "const", "reduced", 100, 1)
+    assert sol.status == "infeasible" and sol.certificate is not None
+    assert sol.certificate.infeasible and sol.iterations == 0
+    assert sol.message == sol.certificate.reason
+    assert "static certificate" in sol.message and "left pad" in sol.message
+
+
+def test_iteration_limit_returns_max_iterations_with_its_best_point(s3d1):
+    from jaxgrasp.limits import SolveLimits
+
+    built = cr.build_casadi_ocp(s3d1, "const", "reduced", 20, 1)
+    full = cr.solve_casadi(s3d1, "const", "reduced", 20, 1, built=built)
+    sol = cr.solve_casadi(s3d1, "const", "reduced", 20, 1, built=built,
+                          limits=SolveLimits(max_iterations=3))
+    assert full.status == "converged" and full.iterations > 3
+    assert sol.status == "max_iterations" and sol.iterations == 3
+    assert "3 iterations" in sol.message and "violation" in sol.message
+    # the returned point is a real iterate: finite, its violation recomputed from it
+    assert np.all(np.isfinite(sol.x)) and np.isfinite(sol.t_e) and np.isfinite(sol.objective)
+    assert np.isfinite(sol.max_violation) and sol.max_violation > full.max_violation
+    import casadi as ca
+
+    lbw, ubw, lbg, ubg = cr._bounds(built, s3d1, None)
+    g = ca.Function("g", [built.nlp["x"], built.nlp["p"]], [built.nlp["g"]])
+    gv = np.asarray(g(sol.w, cr.scenario_params(s3d1))).ravel()
+    viol = cr._violation(sol.w, gv, lbw, ubw, lbg, ubg)
+    assert viol == pytest.approx(sol.max_violation, rel=1e-12, abs=1e-15)
+    # a time limit gives time_limit, never a hang
+    tl = cr.solve_casadi(s3d1, "const", "reduced", 20, 1, built=built,
+                         limits=SolveLimits(time_limit_s=1e-3))
+    assert tl.status == "time_limit" and np.all(np.isfinite(tl.x))
+
+
+def test_two_solves_are_bit_identical(s3d1):
+    """Determinism: the same problem solved twice (fresh builds) gives the same bits."""
+    a = cr.solve_casadi(s3d1, "vary", "reduced", 20, 1)
+    b = cr.solve_casadi(s3d1, "vary", "reduced", 20, 1)
+    assert a.status == b.status == "converged"
+    assert a.t_e == b.t_e and a.objective == b.objective and a.iterations == b.iterations
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
