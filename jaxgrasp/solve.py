@@ -4,7 +4,10 @@
         [--N 100] [--node-only] [--solver jax|casadi] [--json OUT.json] [--plot OUT.png]
 
 SCENARIO is a TOML file or a bundled name (3D1, 3D2, 6D1, 6D2). The exit code is 0 for a
-converged plan, 1 for any other status (printed on stderr), 2 for bad input.
+converged plan that passes its fine-grid check, 1 for any other status (printed on stderr:
+``converged_unverified`` when the check fails, ``infeasible`` with the static certificate's
+reason when the box cannot be held at rest at an end, then no NLP is solved and --json gets
+the status and reason only), 2 for bad input.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms
+from jaxgrasp import arms, outcome
+from jaxgrasp.certificate import static_certificate
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
 from jaxgrasp.verify import Verification, verify_plan
@@ -147,19 +151,40 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    # the static certificate before any NLP is built or compiled (issue 21)
+    cert = static_certificate(scn, opts.eps)
+    if cert.infeasible:
+        if args.json and not _write_json(args.json, outcome.certified_record(scn, opts, args.solver, cert)):
+            return 2
+        print(outcome.status_line("jaxgrasp.solve", "infeasible", cert.reason), file=sys.stderr)
+        return 1
+    warn = outcome.coarse_grid_warning(opts.N)
+    if warn:
+        print(f"jaxgrasp.solve: {warn}", file=sys.stderr)
     rec, ver = (run_jax if args.solver == "jax" else run_casadi)(scn, opts)
+    rec["status"], rec["message"] = outcome.verified_status(rec["status"], rec["message"], ver)
     print(format_table(rec))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rec, indent=1))
+    if args.json and not _write_json(args.json, rec):
+        return 2
     if args.plot:
         from jaxgrasp.plots import plot_plan
 
         plot_plan(scn, ver, f"{scn.name} {opts.variant} {opts.formulation} ({rec['solver']})", args.plot)
     if rec["status"] != "converged":
-        print(f"jaxgrasp.solve: {rec['status']}: {rec['message']}", file=sys.stderr)
+        print(outcome.status_line("jaxgrasp.solve", rec["status"], rec["message"]), file=sys.stderr)
         return 1
     return 0
+
+
+def _write_json(path: Path, rec: dict[str, Any]) -> bool:
+    """Write ``rec`` to ``path``; False (after a one-line error) when it cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(rec, indent=1))
+    except OSError as exc:
+        print(f"error: {path}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return False
+    return True
 
 
 if __name__ == "__main__":
