@@ -46,7 +46,10 @@ fully released (slip) or over the motion 0 <= t <= t_e (forces):
 Command line::
 
     python -m jaxgrasp.rollout SCENARIO.toml --plan PLAN.json [--mu-true X]
-        [--backend c|mjx] [--json OUT.json] [--plot OUT.png] [--video OUT.mp4]
+        [--backend c|mjx] [--json OUT.json] [--plot OUT.png] [--video OUT.mp4] [--force]
+
+The plan must record status ``converged`` and the scenario's name (as ``python -m
+jaxgrasp.solve --json`` writes them); ``--force`` runs any other plan with a warning.
 """
 
 from __future__ import annotations
@@ -100,26 +103,91 @@ def as_plan(obj: Any) -> Plan:
     if isinstance(obj, Plan):
         return obj
     if isinstance(obj, (str, Path)):
-        obj = json.loads(Path(obj).read_text())
+        rec = read_plan_json(obj)
+        try:
+            return as_plan(rec)
+        except ValueError as exc:
+            raise ValueError(f"{obj}: {exc}") from None
     if isinstance(obj, dict):
         if "x" in obj and "t_e" in obj:
-            x = np.asarray(obj["x"], dtype=float)[:, :6]
+            x = _numbers(obj, "x", 2)
+            if x.shape[1] < 6:
+                raise ValueError(f"plan: x must have >= 6 columns, got {x.shape}")
+            x = x[:, :6]
         else:
-            missing = [k for k in ("t", "s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot", "u")
-                       if k not in obj]
+            keys = ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")
+            missing = [k for k in ("t", *keys, "u") if k not in obj]
             if missing:
                 raise ValueError(f"plan: missing keys {missing}")
-            x = np.stack([np.asarray(obj[k], dtype=float)
-                          for k in ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")], -1)
-        t_e = float(obj["t_e"]) if "t_e" in obj else float(np.asarray(obj["t"], dtype=float)[-1])
-        u = np.asarray(obj["u"], dtype=float)
+            cols = [_numbers(obj, k, 1) for k in keys]
+            if len({c.shape for c in cols}) > 1:
+                raise ValueError(f"plan: the node series {', '.join(keys)} differ in length "
+                                 f"({', '.join(str(c.size) for c in cols)})")
+            x = np.stack(cols, -1)
+        if "t_e" in obj:
+            t_e = float(_numbers(obj, "t_e", 0))
+        else:
+            t = _numbers(obj, "t", 1)
+            if t.size == 0:
+                raise ValueError("plan: t is empty")
+            t_e = float(t[-1])
+        u = _numbers(obj, "u", 2)
     else:
         t_e, x, u = float(np.asarray(obj.t_e)), np.asarray(obj.x, dtype=float)[:, :6], np.asarray(obj.u, dtype=float)
-    if u.ndim != 2 or u.shape[1] != 2 or x.shape != (u.shape[0] + 1, 6):
-        raise ValueError(f"plan: x must be (N + 1, 6) and u (N, 2), got {x.shape} and {u.shape}")
+    if u.ndim != 2 or u.shape[1] != 2 or u.shape[0] < 1 or x.shape != (u.shape[0] + 1, 6):
+        raise ValueError(f"plan: x must be (N + 1, 6) and u (N, 2) with N >= 1, got {x.shape} and {u.shape}")
     if not (np.isfinite(t_e) and t_e > 0 and np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
         raise ValueError(f"plan: non-finite values or t_e <= 0 (t_e = {t_e})")
     return Plan(t_e=jnp.asarray(t_e), x=jnp.asarray(x), u=jnp.asarray(u))
+
+
+def _numbers(obj: dict, key: str, ndim: int) -> np.ndarray:
+    """obj[key] as a float array of ``ndim`` dimensions (numbers only, no strings or bools)."""
+    def ok(v, d):
+        if d == 0:
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+        return isinstance(v, list) and all(ok(e, d - 1) for e in v)
+
+    v = obj[key]
+    if not ok(v, ndim) or (ndim == 2 and len({len(r) for r in v}) > 1):
+        raise ValueError(f"plan: {key} must be {'a number' if ndim == 0 else f'a {ndim}-D list of numbers'}")
+    return np.asarray(v, dtype=float).reshape(-1, 2) if ndim == 2 and not v else np.asarray(v, dtype=float)
+
+
+def read_plan_json(path: str | Path) -> dict[str, Any]:
+    """The plan JSON object at ``path``; a ValueError naming the file when it cannot be read,
+    is not valid JSON (e.g. truncated) or is not a JSON object."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        raise ValueError(f"{path}: cannot read the plan: {why}") from None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno}); "
+                         "is the file truncated?") from None
+    if not isinstance(obj, dict):
+        raise ValueError(f"{path}: expected a JSON object (a plan of python -m jaxgrasp.solve --json), "
+                         f"got {type(obj).__name__}")
+    return obj
+
+
+def plan_mismatches(rec: dict[str, Any], scn) -> list[str]:
+    """Why the plan record ``rec`` should not be run on ``scn``: a status other than
+    ``converged``, or a scenario name other than ``scn.name`` (both as recorded by
+    ``python -m jaxgrasp.solve --json``); empty when it fits."""
+    out = []
+    status = rec.get("status")
+    if status != "converged":
+        out.append("the plan records no status" if status is None
+                   else f"the plan's status is {status!r}, not 'converged'")
+    name = rec.get("scenario")
+    if name != scn.name:
+        out.append("the plan records no scenario" if name is None
+                   else f"the plan was made for scenario {name!r}, not {scn.name!r}")
+    return out
 
 
 def static_plan(f_p: float, duration: float, N: int = 10) -> Plan:
@@ -888,14 +956,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", dest="json_out", default=None)
     ap.add_argument("--plot", default=None)
     ap.add_argument("--video", default=None)
+    ap.add_argument("--force", action="store_true",
+                    help="run a plan whose recorded status is not converged or that was made for "
+                         "another scenario (with a warning)")
     args = ap.parse_args(argv)
     try:
         p = Path(args.scenario)
-        scn = load_scenario(p if p.exists() else bundled_path(args.scenario))
-        plan = as_plan(args.plan)
-    except (ScenarioError, ValueError, FileNotFoundError, KeyError) as e:
+        scn = load_scenario(p if p.is_file() else bundled_path(args.scenario))
+        rec = read_plan_json(args.plan)
+        bad = plan_mismatches(rec, scn)
+        if bad and not args.force:
+            raise ValueError(f"{args.plan}: {'; '.join(bad)} (--force runs it anyway)")
+        try:
+            plan = as_plan(rec)
+        except ValueError as exc:
+            raise ValueError(f"{args.plan}: {exc}") from None
+        if args.mu_true is not None and not (math.isfinite(args.mu_true) and args.mu_true > 0):
+            raise ValueError(f"--mu-true {args.mu_true}: must be a finite number > 0")
+        if args.mass is not None and not (math.isfinite(args.mass) and args.mass > 0):
+            raise ValueError(f"--mass {args.mass}: must be a finite number > 0")
+        if args.com_offset is not None and not all(math.isfinite(v) for v in args.com_offset):
+            raise ValueError(f"--com-offset {args.com_offset}: must be finite")
+    except (ScenarioError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if bad:
+        print(f"warning: {args.plan}: {'; '.join(bad)}; running it (--force)", file=sys.stderr)
     kw = dict(mass=args.mass, com_offset=args.com_offset)
     if args.backend == "c":
         res = rollout(scn, plan, args.mu_true, keep_qpos=bool(args.video), **kw)
@@ -909,10 +995,14 @@ def main(argv: list[str] | None = None) -> int:
               "eps_r_max", "eps_r_med", "slip_started_s", "dropped", "dropped_s"):
         print(f"  {k:<20s} {m[k]}")
     print(f"  simulated {float(res.ref.t[-1] - res.ref.t[0]):.2f} s in {res.wall_s:.2f} s ({res.backend})")
-    if args.json_out:
-        Path(args.json_out).write_text(json.dumps(rec, indent=2))
-    if args.plot:
-        plot_rollout(res, args.plot)
+    try:
+        if args.json_out:
+            Path(args.json_out).write_text(json.dumps(rec, indent=2))
+        if args.plot:
+            plot_rollout(res, args.plot)
+    except OSError as exc:
+        print(f"error: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     if args.video:
         if res.qpos is None:
             print("--video needs the C back end", file=sys.stderr)
@@ -925,6 +1015,8 @@ def main(argv: list[str] | None = None) -> int:
 __all__ = [
     "Plan",
     "as_plan",
+    "read_plan_json",
+    "plan_mismatches",
     "static_plan",
     "RolloutConfig",
     "Reference",

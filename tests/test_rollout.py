@@ -227,7 +227,8 @@ def _plan_json(x, t_e):
     N = x.shape[0] - 1
     keys = ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")
     rec = {k: x[:, i].tolist() for i, k in enumerate(keys)}
-    return {"t": np.linspace(0, t_e, N + 1).tolist(), **rec, "u": np.zeros((N, 2)).tolist()}
+    return {"scenario": "3D1", "status": "converged", "t": np.linspace(0, t_e, N + 1).tolist(),
+            **rec, "u": np.zeros((N, 2)).tolist()}
 
 
 def test_as_plan_accepts_json_dict_and_objects(tmp_path):
@@ -357,3 +358,77 @@ def test_cli_writes_the_json_keys(scn, tmp_path):
         assert k in got
     assert got["slip_started_s"] is None and got["slip_max_mm"] < 0.5
     assert ro.main([str(bundled_path("3D1")), "--plan", str(tmp_path / "missing.json")]) == 2
+
+
+# ---------------------------------------------------------------------------------------
+# Plan checks of the command line (issue 21): each refused before any simulation
+# ---------------------------------------------------------------------------------------
+
+
+def _static_plan_file(tmp_path, **changes):
+    N = 4
+    x = np.zeros((N + 1, 6))
+    x[:, 1] = 24.69
+    rec = {**_plan_json(x, 0.3), **changes}
+    p = tmp_path / "plan.json"
+    p.write_text(json.dumps(rec))
+    return p, rec
+
+
+def _main_err(capsys, argv):
+    rc = ro.main(argv)
+    err = capsys.readouterr().err.strip()
+    return rc, err
+
+
+def test_cli_refuses_a_plan_that_is_not_converged(tmp_path, capsys):
+    p, _ = _static_plan_file(tmp_path, status="infeasible")
+    rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p)])
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert str(p) in err and "'infeasible'" in err and "--force" in err
+
+
+def test_cli_refuses_a_plan_of_another_scenario(tmp_path, capsys):
+    p, _ = _static_plan_file(tmp_path)          # recorded for 3D1
+    rc, err = _main_err(capsys, [str(bundled_path("6D1")), "--plan", str(p)])
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "'3D1'" in err and "'6D1'" in err
+
+
+def test_cli_refuses_a_certified_infeasible_record(tmp_path, capsys):
+    """The status-and-reason JSON that solve writes for a certified-infeasible problem."""
+    p = tmp_path / "inf.json"
+    p.write_text(json.dumps({"scenario": "3D1", "status": "infeasible", "message": "..."}))
+    rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p)])
+    assert rc == 2 and "'infeasible'" in err
+    # --force cannot make a plan out of it: no trajectories, one-line error
+    rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p), "--force"])
+    assert rc == 2 and "missing keys" in err and str(p) in err
+
+
+def test_cli_truncated_plan_names_the_file(tmp_path, capsys):
+    p, rec = _static_plan_file(tmp_path)
+    text = json.dumps(rec, indent=1)
+    p.write_text(text[: len(text) // 2])
+    rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p)])
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert str(p) in err and "not valid JSON" in err
+    for bad in ("[1, 2]", '"plan"', ""):
+        p.write_text(bad)
+        rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p)])
+        assert rc == 2 and str(p) in err and len(err.splitlines()) == 1
+
+
+def test_cli_malformed_series_name_the_file_and_key(tmp_path, capsys):
+    for changes, word in ((dict(u="zero"), "u"), (dict(s=[0.0, "0.5"]), "s"),
+                          (dict(f_p=[1.0]), "differ in length"), (dict(t=[]), "t is empty")):
+        p, _ = _static_plan_file(tmp_path, **changes)
+        rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p)])
+        assert rc == 2 and str(p) in err and word in err and len(err.splitlines()) == 1
+
+
+def test_cli_force_runs_another_scenarios_plan_with_a_warning(tmp_path, capsys):
+    p, _ = _static_plan_file(tmp_path, scenario="3D2")
+    rc, err = _main_err(capsys, [str(bundled_path("3D1")), "--plan", str(p), "--force"])
+    assert rc == 0
+    assert "warning" in err and "'3D2'" in err
