@@ -174,8 +174,11 @@ class _Reader:
         return ScenarioError(self.source, key, value, reason)
 
     def array(self, key: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
-        if isinstance(value, bool) or isinstance(value, str):
-            raise self.fail(key, value, f"expected numbers of shape {_shape_text(shape)}")
+        bad = _non_number(value, len(shape))
+        if bad is not None:
+            where, item = bad
+            raise self.fail(key, value, f"expected numbers of shape {_shape_text(shape)}"
+                            + (f" ({key}{where} = {_short(item)} is not a number)" if where else ""))
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
@@ -202,6 +205,22 @@ class _Reader:
         if hi is not None and (x > hi or (hi_open and x == hi)):
             raise self.fail(key, value, f"must be {'<' if hi_open else '<='} {hi:g}")
         return x
+
+
+def _non_number(value: Any, depth: int, where: str = "") -> tuple[str, Any] | None:
+    """(index text, item) of the first entry of a nested list that is not a number (strings
+    and booleans are not numbers, as for scalar fields), or None; ``depth`` is the nesting
+    a field of that shape has."""
+    if depth == 0:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return None if ok else (where, value)
+    if not isinstance(value, list):
+        return (where, value)
+    for i, item in enumerate(value):
+        bad = _non_number(item, depth - 1, f"{where}[{i}]")
+        if bad is not None:
+            return bad
+    return None
 
 
 def _shape_text(shape: tuple[int | None, ...]) -> str:

@@ -1,6 +1,6 @@
 """Robustness sweeps: how the optimal plan changes with friction, mass, offsets, limits, paths.
 
-    python -m jaxgrasp.sweep [KEY=VALUE ...] [--out DIR]
+    python -m jaxgrasp.sweep [KEY=VALUE ...] [--out DIR] [--overwrite]
 
 A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, or a list
 ``a,b,c``. Several ranged keys form their cartesian product. KEYs:
@@ -27,6 +27,9 @@ summary.md, and plots of t_e, f_p,max and f_p,med against each swept key. When m
 the minimal feasible friction coefficient of each scenario and variant is found by
 bisection on feasibility (to 1e-3), reported in summary.md and marked on the plots.
 Infeasible or non-converged points are recorded with their status; the sweep goes on.
+Every scenario is loaded and checked before the first solve (exit 2 with the loader's
+one-line error), and a DIR that holds another sweep's results is refused unless
+``--overwrite`` is given.
 """
 
 from __future__ import annotations
@@ -85,6 +88,8 @@ class SweepConfig:
     node_only: bool = False
     solver: str = "casadi"
     out: Path | None = None
+    overwrite: bool = False
+    """Write into an ``out`` folder that already holds a sweep's results (else refused)."""
 
     @property
     def points(self) -> list[dict[str, float]]:
@@ -140,7 +145,7 @@ def parse_args(argv: list[str]) -> SweepConfig:
     """Parse ``KEY=VALUE`` arguments (and ``--out DIR``) into a :class:`SweepConfig`."""
     values: dict[str, tuple[float, ...]] = {}
     opts: dict[str, Any] = {}
-    out = None
+    out, overwrite = None, False
     args = list(argv)
     i = 0
     while i < len(args):
@@ -153,6 +158,10 @@ def parse_args(argv: list[str]) -> SweepConfig:
             continue
         if a.startswith("--out="):
             out = Path(a.split("=", 1)[1])
+            i += 1
+            continue
+        if a == "--overwrite":
+            overwrite = True
             i += 1
             continue
         if "=" not in a:
@@ -172,7 +181,7 @@ def parse_args(argv: list[str]) -> SweepConfig:
                 _check_value(key, v)
             values[key] = vals
         i += 1
-    cfg = dict(values=values, out=out)
+    cfg = dict(values=values, out=out, overwrite=overwrite)
     if "scenario" in opts:
         cfg["scenarios"] = tuple(s for s in opts["scenario"].split(",") if s)
         if not cfg["scenarios"]:
@@ -382,11 +391,12 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, An
     ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: all local
     devices — the CPU here, every GPU of a GPU machine).
     """
+    check_output_folder(cfg)
+    bases = {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
     out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     points = cfg.points
     backend = _backend(cfg, devices=devices, n_points=len(points))
-    bases = {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
     rows, min_mu = [], {}
     for name, base in bases.items():
@@ -424,6 +434,23 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, An
                     min_mu[f"{base.name}/{variant}"] = None
     _write(out, cfg, rows, min_mu)
     return {"rows": rows, "min_mu": min_mu, "out": out}
+
+
+RESULT_FILES = ("results.json", "results.csv", "summary.md")
+
+
+def check_output_folder(cfg: SweepConfig) -> None:
+    """SweepError when ``cfg.out`` is a file, or a folder holding a sweep's results and
+    ``cfg.overwrite`` is not set: a sweep never overwrites another one silently."""
+    out = cfg.out
+    if out is None or not out.exists():
+        return
+    if not out.is_dir():
+        raise SweepError(f"--out {out}: exists and is not a folder")
+    held = [f for f in RESULT_FILES if (out / f).exists()]
+    if held and not cfg.overwrite:
+        raise SweepError(f"--out {out}: holds another sweep's results ({', '.join(held)}); "
+                         "choose another folder or pass --overwrite")
 
 
 def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
@@ -501,12 +528,17 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         cfg = parse_args(argv)
-        for s in cfg.scenarios:
-            bundled_path(s)
+        check_output_folder(cfg)
+        for s in cfg.scenarios:     # every scenario loads (and reaches its path) before any solve
+            load_scenario(bundled_path(s))
     except (SweepError, ScenarioError) as exc:
         print(f"jaxgrasp.sweep: {exc}", file=sys.stderr)
         return 2
-    res = sweep(cfg)
+    try:
+        res = sweep(cfg)
+    except OSError as exc:          # an output folder or file that cannot be written
+        print(f"jaxgrasp.sweep: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     n_ok = sum(r["status"] == "converged" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} points converged; results in {res['out']}/")
     for k, m in res["min_mu"].items():
