@@ -338,6 +338,9 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>",
     if n <= degree:
         raise rd.fail("path.degree", degree,
                       f"needs more control points than the degree (path.position has {n})")
+    if np.ptp(position, axis=0).max() == 0.0 and np.ptp(euler, axis=0).max() == 0.0:
+        raise rd.fail("path.position", pa["position"],
+                      "all control points equal and path.euler_xyz constant: the box does not move")
 
     has_left, has_right = "q0_left" in ik, "q0_right" in ik
     if has_left != has_right:

@@ -132,3 +132,13 @@ def test_solve_certified_infeasible_never_builds_the_nlp(backend, tmp_path, caps
     rec = json.loads(out.read_text())
     assert rec["status"] == "infeasible" and rec["certificate"]["pad"] == "left"
     assert not {"t", "s", "f_p", "u", "q_left"} & set(rec)          # no plan
+
+
+def test_a_path_that_does_not_move_is_rejected():
+    d = _data()
+    d["path"]["position"] = [list(d["path"]["position"][0]) for _ in d["path"]["position"]]
+    with pytest.raises(ScenarioError, match="path.position = .*the box does not move"):
+        scenario_from_dict(d, source="f.toml", resolve_ik=False)
+    d = _data("6D2")            # a pure rotation is a motion
+    d["path"]["position"] = [list(d["path"]["position"][0]) for _ in d["path"]["position"]]
+    scenario_from_dict(d, source="f.toml", resolve_ik=False)
