@@ -1477,5 +1477,7 @@ if __name__ == "__main__":
                       flush=True)
                 res["mu_sweep"].append(sw)
     if a.out:
-        with open(a.out, "w") as fh:
-            json.dump(res, fh, indent=1)
+        from jaxgrasp.outcome import json_safe
+
+        with open(a.out, "w") as fh:       # a certified-infeasible row has no t_e: null, not NaN
+            json.dump(json_safe(res), fh, indent=1, allow_nan=False)

@@ -8,6 +8,7 @@ reported as ``converged_unverified`` (nonzero exit), so a too-coarse grid cannot
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from jaxgrasp.certificate import StaticCertificate
@@ -48,6 +49,18 @@ def certified_record(scn, opts, solver: str, cert: StaticCertificate) -> dict[st
     }
 
 
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by None, so a results file holds no NaN
+    or Infinity (neither is JSON)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def coarse_grid_warning(N: int) -> str | None:
     """A warning for N below :data:`MIN_SENSIBLE_N`, else None."""
     if N >= MIN_SENSIBLE_N:
@@ -57,4 +70,4 @@ def coarse_grid_warning(N: int) -> str | None:
 
 
 __all__ = ["MIN_SENSIBLE_N", "UNVERIFIED", "verified_status", "status_line", "certified_record",
-           "coarse_grid_warning"]
+           "coarse_grid_warning", "json_safe"]

@@ -180,7 +180,7 @@ def _write_json(path: Path, rec: dict[str, Any]) -> bool:
     """Write ``rec`` to ``path``; False (after a one-line error) when it cannot be written."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(rec, indent=1))
+        path.write_text(json.dumps(outcome.json_safe(rec), indent=1, allow_nan=False))
     except OSError as exc:
         print(f"error: {path}: cannot write: {exc.strerror or exc}", file=sys.stderr)
         return False

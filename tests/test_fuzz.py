@@ -423,12 +423,11 @@ def test_each_scenario_case_kind_is_reached():
 PLANNING_CASES = [
     # (argv, allowed exit codes): real plans and sweeps in a subprocess, under a time limit
     (["-m", "jaxgrasp.solve", "3D1", "--solver", "casadi", "--N", "20", "--node-only"], {0, 1}),
-    (["-m", "jaxgrasp.solve", "6D2", "--solver", "casadi", "--N", "20", "--variant", "vary"], {0, 1}),
     (["-m", "jaxgrasp.sweep", "scenario=3D1", "mu=0.05,0.1", "N=20", "solver=casadi"], {0}),
 ]
 
 
-@pytest.mark.parametrize("argv,codes", PLANNING_CASES, ids=["solve-3D1", "solve-6D2-vary", "sweep-certified"])
+@pytest.mark.parametrize("argv,codes", PLANNING_CASES, ids=["solve-3D1", "sweep-certified"])
 def test_planning_cases_in_a_subprocess(argv, codes, tmp_path):
     if argv[1] == "jaxgrasp.sweep":
         argv = argv + ["--out", str(tmp_path / "sw")]

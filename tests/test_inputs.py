@@ -142,3 +142,10 @@ def test_a_path_that_does_not_move_is_rejected():
     d = _data("6D2")            # a pure rotation is a motion
     d["path"]["position"] = [list(d["path"]["position"][0]) for _ in d["path"]["position"]]
     scenario_from_dict(d, source="f.toml", resolve_ik=False)
+
+
+def test_json_safe_writes_no_nan():
+    rec = {"t_e": float("nan"), "x": [[1.0, float("inf")]], "n": 3, "s": "ok", "m": {"v": -float("inf")}}
+    got = outcome.json_safe(rec)
+    assert got == {"t_e": None, "x": [[1.0, None]], "n": 3, "s": "ok", "m": {"v": None}}
+    json.dumps(got, allow_nan=False)
