@@ -92,25 +92,28 @@ def main(argv=None) -> int:
     res = {"seed": a.seed}
     with tempfile.TemporaryDirectory(prefix="fuzz-campaign-") as tmp:
         tmp = Path(tmp)
-        t0 = time.perf_counter()
-        res["scenario_loader"] = scenario_campaign(a.scenarios, a.seed, tmp)
-        res["scenario_loader"]["wall_s"] = time.perf_counter() - t0
-        sl = res["scenario_loader"]
-        print(f"scenario loader: tried {sl['tried']}, loaded {sl['loaded']}, rejected with a clear "
-              f"error {sl['rejected']}, other {sl['other']} ({sl['wall_s']:.0f} s)", flush=True)
-        t0 = time.perf_counter()
-        (tmp / "cli").mkdir()
-        res["cli"] = cli_campaign(a.cli, a.seed, tmp / "cli")
-        res["cli"]["wall_s"] = time.perf_counter() - t0
-        c = res["cli"]
-        print(f"command lines: tried {c['tried']}, rejected with a clear error {c['rejected']}, "
-              f"other {c['other']} ({c['wall_s']:.0f} s); by command {c['by_command']}", flush=True)
-        for ex in sl["other_examples"] + c["other_examples"]:
+        examples = []
+        if a.scenarios > 0:
+            t0 = time.perf_counter()
+            sl = res["scenario_loader"] = scenario_campaign(a.scenarios, a.seed, tmp)
+            sl["wall_s"] = time.perf_counter() - t0
+            print(f"scenario loader: tried {sl['tried']}, loaded {sl['loaded']}, rejected with a clear "
+                  f"error {sl['rejected']}, other {sl['other']} ({sl['wall_s']:.0f} s)", flush=True)
+            examples += sl["other_examples"]
+        if a.cli > 0:
+            t0 = time.perf_counter()
+            (tmp / "cli").mkdir()
+            c = res["cli"] = cli_campaign(a.cli, a.seed, tmp / "cli")
+            c["wall_s"] = time.perf_counter() - t0
+            print(f"command lines: tried {c['tried']}, rejected with a clear error {c['rejected']}, "
+                  f"other {c['other']} ({c['wall_s']:.0f} s); by command {c['by_command']}", flush=True)
+            examples += c["other_examples"]
+        for ex in examples:
             print("OTHER:", ex["case"], "->", ex["error"].splitlines()[-1][:300])
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(res, indent=1))
-    return 0 if sl["other"] == 0 and c["other"] == 0 else 1
+    return 0 if not examples else 1
 
 
 if __name__ == "__main__":

@@ -701,6 +701,8 @@ class _BestIterate(ca.Callback):
 
     Best: the smallest bound-and-constraint violation, and among iterates within
     ``feas_tol`` of feasible the lowest objective. A solve stopped by a limit returns it.
+    Its cost is two array copies and a max per iteration (a few percent of an IPOPT
+    iteration of the N = 100 problems at most).
     """
 
     def __init__(self, n_w: int, n_g: int, n_p: int, feas_tol: float = 1e-6):
@@ -713,6 +715,7 @@ class _BestIterate(ca.Callback):
 
     def reset(self, lbw, ubw, lbg, ubg):
         self.bounds, self.best = (lbw, ubw, lbg, ubg), None
+        self._index = {ca.nlpsol_out(k): k for k in range(ca.nlpsol_n_out())}
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -730,14 +733,14 @@ class _BestIterate(ca.Callback):
         return ca.Sparsity.dense(self.n[ca.nlpsol_out(i)], 1)
 
     def eval(self, arg):
-        names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
-        a = {k: np.asarray(v).ravel() for k, v in zip(names, arg)}
         if self.bounds is not None:
-            viol = _violation(a["x"], a["g"], *self.bounds)
-            f = float(a["f"][0])
+            i = self._index
+            x, g = arg[i["x"]].full().ravel(), arg[i["g"]].full().ravel()
+            f = float(arg[i["f"]])
+            viol = _violation(x, g, *self.bounds)
             key = (max(viol, self.feas_tol), f)
             if np.isfinite(viol) and np.isfinite(f) and (self.best is None or key < self.best[0]):
-                self.best = (key, viol, f, a["x"].copy())
+                self.best = (key, viol, f, x)
         return [0]
 
 

@@ -305,12 +305,14 @@ def sweep_args(rnd: random.Random, f: Files) -> list[str]:
     if bad not in scen:
         scen.append(bad)
     args.append("scenario=" + ",".join(scen))
-    if rnd.random() < 0.5:
-        out = rnd.choice([str(f.results_dir), str(f.folder / "new_out"), str(f.plans["list"])])
-        args += rnd.choice([["--out", out], [f"--out={out}"], ["--out"]])
     if rnd.random() < 0.2:
         args.append("--overwrite")
     rnd.shuffle(args)
+    # "--out" and its folder stay together, last (a shuffled "--out" would take the
+    # scenario list as its folder, leave the default scenarios, and plan)
+    if rnd.random() < 0.5:
+        out = rnd.choice([str(f.results_dir), str(f.folder / "new_out"), str(f.plans["list"])])
+        args += rnd.choice([["--out", out], [f"--out={out}"], ["--out"]])
     return args
 
 
