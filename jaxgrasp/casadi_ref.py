@@ -9,6 +9,12 @@ kinematics, geometric Jacobian and closed-form inverse kinematics. Only the numb
 :class:`~jaxgrasp.scenario.Scenario` and the constant matrices of :mod:`jaxgrasp.frames`
 are read (as numpy arrays). ``tests/test_casadi_ref.py`` compares it with the JAX model.
 
+Before any NLP, :func:`solve_casadi` runs the static certificate of
+:mod:`jaxgrasp.certificate` (evaluated with the JAX model; ``tests/test_certificate.py``
+checks it against this module's rows): a box that cannot be held at rest at an end of the
+path within fp_max is ``infeasible`` at once, with the reason. IPOPT runs within the
+iteration and time limits of :class:`jaxgrasp.limits.SolveLimits`.
+
 Public API: :func:`build_casadi_ocp` (build once), :func:`solve_casadi` (solve, reusing a
 build) -> :class:`CasadiSolution`, :func:`casadi_model_functions` (numeric model
 functions for cross-checks), :func:`initial_guess`, :func:`benchmark`
