@@ -333,10 +333,17 @@ class _JaxSingleBackend:
 
         from jaxgrasp import planner
 
+        from jaxgrasp.certificate import static_certificate
+
         opts = _opts(self.cfg, variant)
         out = []
         for scn in scns:
             t0 = time.perf_counter()
+            cert = static_certificate(scn, opts.eps)
+            if cert.infeasible:  # no plan exists: nothing to compile or solve
+                out.append(("infeasible", cert.reason, float("nan"), None, None, float("nan"), 0,
+                            time.perf_counter() - t0))
+                continue
             sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
             dt = time.perf_counter() - t0
             st = sol.status_enum
@@ -380,7 +387,7 @@ class _JaxBackend:
             for j in range(n_real):
                 one = jax.tree_util.tree_map(lambda a: a[j], sol)
                 st = one.status_enum
-                out.append((st.label, st.message, one.t_e, one.x, one.u, one.objective,
+                out.append((st.label, one.message, one.t_e, one.x, one.u, one.objective,
                             int(one.inner_iterations), dt))
         return out
 
