@@ -535,7 +535,7 @@ def _figs_14_15(cfg: CampaignConfig, rows, out: Path) -> dict[str, str]:
                 a.axvline(0.0, color="0.6", lw=0.6)
                 a.axvline(ro["t_e"], color="0.6", lw=0.6)
                 a.set(xlabel="t [s]", ylabel="N", title=f"{r['scenario']} {v}: {side} pad")
-                a.legend(fontsize=7)
+                a.legend(fontsize=7, loc="upper right")
         fig.suptitle(f"Fig. {fig_no} analogue: simulated pad forces, {v} f_p\n"
                      f"(mu = scenario mu; grey lines: motion start and end)")
         name = f"figures/fig{fig_no}_{v}.png"

@@ -26,13 +26,13 @@ def plot_plan(scn, ver, title: str, out: str | Path) -> Path:
         a.plot(t, r_dot[:, i], label=f"$\\dot r_{c}$")
     a.plot(t, np.linalg.norm(r_dot, axis=-1), "k--", label=r"$\|\dot r\|$")
     a.set(xlabel="t [s]", ylabel="m/s", title="object linear velocity")
-    a.legend(fontsize=8)
+    a.legend(fontsize=8, loc="upper right")
     a = ax[0, 1]
     for i, c in enumerate("xyz"):
         a.plot(t, omega[:, i], label=f"$\\omega_{c}$")
     a.plot(t, np.linalg.norm(omega, axis=-1), "k--", label=r"$\|\omega\|$")
     a.set(xlabel="t [s]", ylabel="rad/s", title="object angular velocity")
-    a.legend(fontsize=8)
+    a.legend(fontsize=8, loc="upper right")
     for j, side in enumerate(("left", "right")):
         a = ax[1, j]
         a.plot(t, g[f"f_N_{side}"], "b", label=r"$|f_N|$")
@@ -40,7 +40,7 @@ def plot_plan(scn, ver, title: str, out: str | Path) -> Path:
         a.plot(t, g[f"t_N_over_c_{side}"], "g", label=r"$|t_N|/(\frac{2}{3}\mu^* R)$")
         a.plot(t, g["f_p"], "k--", label=r"$f_p$")
         a.set(xlabel="t [s]", ylabel="N", title=f"{side} pad: friction conditions")
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, loc="upper right")
     qmax = np.concatenate([np.asarray(scn.qdot_max)] * 2)
     ratio = g["q_dot"] / qmax
     for j, side in enumerate(("left", "right")):
@@ -50,7 +50,7 @@ def plot_plan(scn, ver, title: str, out: str | Path) -> Path:
         a.axhline(1.0, color="k", lw=0.8)
         a.axhline(-1.0, color="k", lw=0.8)
         a.set(xlabel="t [s]", ylabel=r"$\dot q / \dot q_{max}$", title=f"{side} arm joint-speed ratios")
-        a.legend(fontsize=7, ncol=3)
+        a.legend(fontsize=7, ncol=3, loc="upper right")
     fig.suptitle(title)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
