@@ -3,9 +3,10 @@
 ``random_scenarios(n, seed)`` draws ``n`` scenarios, scenario ``i`` from its own stream
 ``numpy.random.default_rng([seed, i])`` (so scenario i does not depend on n). Kinds:
 
-* ``perturbed``: a bundled path (3D1, 3D2, 6D1, 6D2 in turn) with its interior control
-  points moved by N(0, ``POS_SIGMA``) and, for the 6D paths, their Euler angles by
-  N(0, ``EULER_SIGMA``); same number of control points as the original.
+* ``perturbed``: a bundled path (``PERTURB_BASES`` in turn: 3D2 and 6D2, whose shape the
+  new paths share, so the whole suite runs on one compiled program per variant) with its
+  interior control points moved by N(0, ``POS_SIGMA``) and, for the 6D paths, their Euler
+  angles by N(0, ``EULER_SIGMA``); same number of control points as the original.
 * ``new3d``: a new path of ``N_CTRL`` control points (degree ``DEGREE``, the shape of 3D2
   and 6D2), fixed orientation (Euler angles zero): a random walk of steps
   ``STEP_RANGE`` long inside the box ``BOX`` between the two arms.
@@ -39,10 +40,13 @@ from pathlib import Path
 import numpy as np
 
 from jaxgrasp import arms
-from jaxgrasp.scenario import BUNDLED, Scenario, ScenarioError, bundled_path, load_scenario, scenario_from_dict
+from jaxgrasp.scenario import Scenario, ScenarioError, bundled_path, load_scenario, scenario_from_dict
 
 KINDS = ("perturbed", "new3d", "new6d")
 """Kinds of ``mixed``, in the order scenario i cycles through them."""
+
+PERTURB_BASES = ("3D2", "6D2")
+"""Bundled paths a ``perturbed`` scenario starts from (scenario i: ``PERTURB_BASES[(i // 3) % 2]``)."""
 
 DEGREE = 4
 N_CTRL = 8
@@ -110,7 +114,7 @@ def _walk(rng: np.random.Generator, n: int) -> np.ndarray:
 def _draw_path(rng: np.random.Generator, kind: str, i: int) -> tuple[np.ndarray, np.ndarray, str]:
     """(position, euler_xyz, base name) of one draw."""
     if kind == "perturbed":
-        base = BUNDLED[(i // len(KINDS)) % len(BUNDLED)]
+        base = PERTURB_BASES[(i // len(KINDS)) % len(PERTURB_BASES)]
         t = _template(base)
         pos = np.array(t.position)
         eul = np.array(t.euler_xyz)

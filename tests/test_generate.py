@@ -53,7 +53,7 @@ def test_kinds_cycle_and_orientation(scns, bundled):
             steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
             assert np.all((steps >= generate.STEP_RANGE[0] - 1e-12) & (steps <= generate.STEP_RANGE[1] + 1e-12))
         else:
-            base = bundled[BUNDLED[(i // 3) % 4]]
+            base = bundled[generate.PERTURB_BASES[(i // 3) % 2]]
             d = np.asarray(scn.position) - np.asarray(base.position)
             assert np.all(d[[0, -1]] == 0.0) and 0.0 < np.abs(d).max() < 10 * generate.POS_SIGMA
 
@@ -79,7 +79,7 @@ def test_random_numbers_in_their_ranges(scns):
 
 def test_shapes_and_statics_agree_with_the_bundled(scns, bundled):
     for i, scn in zip(INDICES, scns):
-        ref = bundled[BUNDLED[(i // 3) % 4]] if generate.KINDS[i % 3] == "perturbed" else bundled["3D2"]
+        ref = bundled[generate.PERTURB_BASES[(i // 3) % 2]] if generate.KINDS[i % 3] == "perturbed" else bundled["3D2"]
         assert (scn.degree, scn.has_seeds) == (ref.degree, ref.has_seeds)
         for k, v in _arrays(scn).items():
             assert v.shape == np.asarray(getattr(ref, k)).shape, k

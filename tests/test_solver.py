@@ -200,3 +200,20 @@ def test_failed_pbm_phase_is_retried_once_then_phr():
         assert int(r.status) == Status.CONVERGED and not bool(r.pbm)
         np.testing.assert_allclose(np.ravel(r.w), [-0.5 ** 0.5] * 2, atol=1e-6)
     assert int(retried.outer_iterations) > int(direct.outer_iterations)
+
+
+def test_held_out_suite_problem_converges_in_the_fast_phase():
+    # A new random 6D path of the held-out suite (jaxgrasp.generate, tuning half), node-only
+    # N = 20: the planner converges in the PBM phase, its constraints met at the nodes.
+    from jaxgrasp import generate, planner
+    from jaxgrasp.problem import OCPOptions
+
+    scn = generate.random_scenario(generate.DEFAULT_SEED, 2)
+    assert "new6d" in scn.name and generate.split_half(2) == "tuning"
+    opts = OCPOptions(variant="const", formulation="reduced", N=20, constraint_points=1)
+    sol = jax.block_until_ready(planner.solve_ocp(generate.canonical(scn), opts))
+    assert sol.status_enum == Status.CONVERGED, sol.message
+    assert bool(sol.pbm)
+    assert int(sol.inner_iterations) < 200
+    assert float(sol.residuals.primal) <= SolverConfig().tol_primal
+    assert 1.0 < float(sol.t_e) < 10.0
