@@ -28,7 +28,8 @@ Split: :func:`split_half` puts even indices in the tuning half and odd ones in t
 half; the solver's defaults may be chosen on the tuning half only.
 
 ``write_scenario(scn, path)`` writes a scenario as a TOML file that
-:func:`jaxgrasp.scenario.load_scenario` reads back to the same numbers.
+:func:`jaxgrasp.scenario.load_scenario` reads back to the same numbers;
+``python -m jaxgrasp.generate --n 24 --seed 2026 --out DIR`` writes a whole set.
 """
 
 from __future__ import annotations
@@ -249,3 +250,21 @@ def canonical(scn: Scenario) -> Scenario:
 
 __all__ = ["KINDS", "DEFAULT_SEED", "split_half", "random_scenario", "random_scenarios",
            "scenario_dict", "scenario_toml", "write_scenario", "canonical"]
+
+
+def main(argv=None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Write random scenarios as TOML files.")
+    ap.add_argument("--n", type=int, default=24)
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    ap.add_argument("--kind", default="mixed", choices=("mixed",) + KINDS)
+    ap.add_argument("--out", type=Path, required=True, help="folder for the .toml files")
+    a = ap.parse_args(argv)
+    for i in range(a.n):
+        scn = random_scenario(a.seed, i, a.kind)
+        print(write_scenario(scn, a.out / f"{scn.name}.toml"), split_half(i))
+
+
+if __name__ == "__main__":
+    main()
