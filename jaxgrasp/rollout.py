@@ -65,7 +65,7 @@ import tempfile
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -561,9 +561,11 @@ def _c_step(gains, robots, flat_st, row, sens, site_mat, q, *, adr, pm, cfg):
 
 def rollout(scn, plan, mu_true: float | None = None, *, mass: float | None = None,
             com_offset=None, gains: AdmittanceGains = AdmittanceGains(),
-            cfg: RolloutConfig = RolloutConfig(), keep_qpos: bool = False) -> RolloutResult:
+            cfg: RolloutConfig = RolloutConfig(), keep_qpos: bool = False,
+            progress: Callable[[int, int], None] | None = None) -> RolloutResult:
     """Run ``plan`` in C MuJoCo (true friction ``mu_true``, default the scenario's mu; true
-    ``mass`` and ``com_offset`` default the scenario's); returns a :class:`RolloutResult`."""
+    ``mass`` and ``com_offset`` default the scenario's); returns a :class:`RolloutResult`.
+    ``progress(k, n)`` is called every 250 control periods (and at the end)."""
     plan = as_plan(plan)
     mu = float(scn.mu if mu_true is None else mu_true)
     m_true = float(scn.mass if mass is None else mass)
@@ -627,6 +629,8 @@ def rollout(scn, plan, mu_true: float | None = None, *, mass: float | None = Non
         rec["dh_p"][k] = np.asarray(dh_p)
         if keep_qpos:
             qpos_hist[k] = data.qpos
+        if progress is not None and (k % 250 == 0 or k == n - 1):
+            progress(k + 1, n)
     wall = time.perf_counter() - t0
     records = Records(**{k: jnp.asarray(v) for k, v in rec.items()})
     met = metrics_to_json(jax.jit(metrics, static_argnums=(4,))(scn, ref, records, mu, cfg))
@@ -984,7 +988,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"warning: {args.plan}: {'; '.join(bad)}; running it (--force)", file=sys.stderr)
     kw = dict(mass=args.mass, com_offset=args.com_offset)
     if args.backend == "c":
-        res = rollout(scn, plan, args.mu_true, keep_qpos=bool(args.video), **kw)
+        def bar(k, n):
+            fill = int(30 * k / n)
+            sys.stderr.write(f"\r[{'#' * fill}{'.' * (30 - fill)}] {k}/{n} control periods")
+            sys.stderr.write("\n" if k == n else "")
+            sys.stderr.flush()
+
+        res = rollout(scn, plan, args.mu_true, keep_qpos=bool(args.video), progress=bar, **kw)
     else:
         res = rollout_mjx(scn, plan, args.mu_true, **kw)
     m = res.metrics
