@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxgrasp import planner, problem
+from jaxgrasp import planner, problem, programs
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
@@ -72,11 +72,15 @@ def test_small_mu_is_infeasible(scn, sol):
     assert not bool(problem.static_infeasible(scn))
     # same compiled solver as the fixture's (a new mu is a new value, not a new trace):
     # the certificate skips the iterations
-    fn = planner._compiled(OPTS, planner._cfg_key(planner.SolverConfig()), False)
-    n_traces = fn._cache_size()
+    cfg = planner.SolverConfig()
+    stored = dict(programs.STATS)
     s = planner.solve_ocp(bad, OPTS)
     assert s.status_enum == Status.INFEASIBLE and int(s.outer_iterations) == 0
-    assert fn._cache_size() == n_traces == 1
+    # the program of the fixture's solve, traced once (through the store of exported
+    # programs when the compile cache is on, else a plain jit)
+    assert programs.STATS == stored
+    prog = planner._program(OPTS, cfg, False, (planner._unlabelled(bad), cfg))
+    assert prog._cache_size() == 1
 
 
 def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
