@@ -40,15 +40,16 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
 
 
 def test_second_process_loads_the_stored_program(tmp_path):
-    first = _solve_in_new_process("3D1", tmp_path)
+    first = _solve_in_new_process("3D2", tmp_path)
     assert first["stats"] == {"loaded": 0, "exported": 1}
     assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
-    # another scenario of the same shapes (3D2: numeric values differ, labels too) in a new
-    # process: no trace (the exported program is found) and the executable from the cache
-    second = _solve_in_new_process("3D2", tmp_path)
+    # another scenario of the same shapes (6D2: 8 control points as 3D2; numeric values and
+    # labels differ) in a new process: no trace (the exported program is found) and the
+    # executable from the compilation cache
+    second = _solve_in_new_process("6D2", tmp_path)
     assert second["stats"] == {"loaded": 1, "exported": 0}
     assert second["hits"] >= 1
-    assert second["name"] == "3D2" and first["name"] == "3D1"
+    assert second["name"] == "6D2" and first["name"] == "3D2"
     assert first["status"] == second["status"] == "converged"
     assert first["t_e"] != second["t_e"]
 
