@@ -154,16 +154,16 @@ def _cfg_key(cfg: SolverConfig) -> tuple:
 
 log = logging.getLogger("jaxgrasp")
 
-# cold XLA compile of one reduced-form program at N = 100, M = 4 on a 2-core CPU
-# (benchmarks/results/end_to_end.md); other sizes are scaled by their stage count
-_COMPILE_ESTIMATE_S = {"reduced": 60.0, "full": 300.0}
+# cold trace + XLA compile of one program on a 2-core CPU (benchmarks/results/end_to_end.md:
+# three reduced N = 100 programs in a 536 s sweep; solver_vs_casadi_full.md: 200-350 s)
+_COMPILE_ESTIMATE_S = {"reduced": 120.0, "full": 300.0}
 
 
 def _announce(opts: OCPOptions, batched: bool):
     def say():
         est = _COMPILE_ESTIMATE_S[opts.formulation]
-        log.info("compiling the N = %d %s %s program%s (first run only, ~%.0f s on a 2-core CPU; "
-                 "later runs load it from the cache)", opts.N, opts.formulation, opts.variant,
+        log.info("compiling the N = %d %s %s program%s (first run only, ~%.0f s or more on a 2-core "
+                 "CPU; later runs load it from the cache)", opts.N, opts.formulation, opts.variant,
                  " (batched)" if batched else "", est)
     return say
 
