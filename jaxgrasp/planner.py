@@ -21,9 +21,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxgrasp import problem, programs
-from jaxgrasp.problem import OCPOptions, Params
+from jaxgrasp.problem import OCPOptions, Params, Scales
 from jaxgrasp.scenario import Scenario
-from jaxgrasp.problem import Scales
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
 
 
@@ -168,14 +167,6 @@ def _announce(opts: OCPOptions, batched: bool):
     return say
 
 
-def _unlabelled(scn: Scenario) -> Scenario:
-    """The scenario without its labels (name, source: static fields), so that problems that
-    differ only in numeric values share one compiled program."""
-    if scn.name == "" and scn.source == "":
-        return scn
-    return dataclasses.replace(scn, name="", source="")
-
-
 def _relabel(sol: Solution, scn: Scenario) -> Solution:
     labelled = dataclasses.replace(sol.params.scn, name=scn.name, source=scn.source)
     return dataclasses.replace(sol, params=dataclasses.replace(sol.params, scn=labelled))
@@ -195,13 +186,13 @@ def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
 
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve one OCP (compiled once per (options, shape), across processes with the cache on)."""
-    args = (_unlabelled(scn), cfg)
+    args = (scn.unlabelled(), cfg)
     return _relabel(_program(opts, cfg, False, args)(*args), scn)
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis."""
-    args = (_unlabelled(scns), cfg)
+    args = (scns.unlabelled(), cfg)
     return _relabel(_program(opts, cfg, True, args)(*args), scns)
 
 
@@ -240,7 +231,7 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
     pad = (-B) % len(devices)
     if pad:
         scns = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), scns)
-    sol = _relabel(_sharded(opts, _cfg_key(cfg), devices)(_unlabelled(scns), cfg), scns)
+    sol = _relabel(_sharded(opts, _cfg_key(cfg), devices)(scns.unlabelled(), cfg), scns)
     if pad:
         sol = jax.tree_util.tree_map(lambda a: a[:B], sol)
     return sol
@@ -274,7 +265,7 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     for the first of them and as 0 for the others. With the compile cache on, the
     "compile" of a later process is the load of the stored program.
     """
-    args = (_unlabelled(scn), cfg)
+    args = (scn.unlabelled(), cfg)
     key = (opts, _cfg_key(cfg), str(jax.tree_util.tree_structure(args)),
            tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves(args)))
     t_compile = 0.0

@@ -133,6 +133,13 @@ class Scenario:
                 conv[key] = jnp.asarray(value, dtype=jnp.float64)
         return dataclasses.replace(self, **conv)
 
+    def unlabelled(self) -> "Scenario":
+        """The scenario without its labels (name, source: static fields), so that problems
+        that differ only in numeric values share one compiled program."""
+        if self.name == "" and self.source == "":
+            return self
+        return dataclasses.replace(self, name="", source="")
+
 
 _STATIC = {"name", "source", "degree", "has_seeds"}
 

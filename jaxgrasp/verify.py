@@ -88,11 +88,6 @@ _fine_grid_batch = jax.jit(jax.vmap(_fine_grid_one, in_axes=(0, 0, 0, 0, None)),
 BATCH_WIDTH = 8
 
 
-def _unlabelled(scn):
-    """Without its static labels (name, source): one program for every scenario of a shape."""
-    return dataclasses.replace(scn, name="", source="")
-
-
 def fp_mean(t_e, x, u):
     """Time average (1/t_e) * integral of f_p, exact on the cubic pieces."""
     N = u.shape[0]
@@ -115,7 +110,7 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
     t_e, x, u = jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u)
-    g = jax.device_get(_fine_grid(_unlabelled(scn), t_e, x, u, n_samples))
+    g = jax.device_get(_fine_grid(scn.unlabelled(), t_e, x, u, n_samples))
     return _report(scn, opts, t_e, x, u, objective, g, n_samples)
 
 
@@ -134,7 +129,7 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> lis
     for i in range(0, B, BATCH_WIDTH):
         idx = list(range(i, min(i + BATCH_WIDTH, B)))
         pad = idx + [idx[-1]] * (BATCH_WIDTH - len(idx))
-        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[_unlabelled(scns[j]) for j in pad])
+        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[scns[j].unlabelled() for j in pad])
         g = jax.device_get(_fine_grid_batch(stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]),
                                             jnp.asarray(u[pad]), n_samples))
         for k, j in enumerate(idx):

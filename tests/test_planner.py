@@ -79,7 +79,7 @@ def test_small_mu_is_infeasible(scn, sol):
     # the program of the fixture's solve, traced once (through the store of exported
     # programs when the compile cache is on, else a plain jit)
     assert programs.STATS == stored
-    prog = planner._program(OPTS, cfg, False, (planner._unlabelled(bad), cfg))
+    prog = planner._program(OPTS, cfg, False, (bad.unlabelled(), cfg))
     assert prog._cache_size() == 1
 
 
