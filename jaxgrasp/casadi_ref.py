@@ -116,6 +116,16 @@ NO_SLIP_ROWS: tuple[str, ...] = (
 VARIANTS = ("const", "vary")
 FORMULATIONS = ("reduced", "full")
 
+IPOPT_TOL = 1e-8
+"""IPOPT's default convergence tolerance here (the JAX solver's KKT tolerances are as tight)."""
+
+
+def ipopt_options(limits: SolveLimits = DEFAULT_LIMITS, tol: float = IPOPT_TOL, print_level: int = 0) -> dict:
+    """The IPOPT options of every solve (MUMPS, tolerance, limits); plans record them."""
+    return {"ipopt.linear_solver": "mumps", "ipopt.print_level": int(print_level),
+            "ipopt.tol": float(tol), "ipopt.sb": "yes", "print_time": False, **limits.ipopt_options()}
+
+
 # IPOPT return statuses -> CasadiSolution.status (limits.py: the limits and their labels)
 _STATUS = IPOPT_STATUS
 
@@ -781,7 +791,7 @@ class CasadiOCP:
     callbacks: dict = dataclasses.field(default_factory=dict)
     """the :class:`_BestIterate` of each cached solver (kept alive with it)."""
 
-    def solver(self, print_level: int = 0, limits: SolveLimits = DEFAULT_LIMITS, tol: float = 1e-8,
+    def solver(self, print_level: int = 0, limits: SolveLimits = DEFAULT_LIMITS, tol: float = IPOPT_TOL,
                warm: bool = False):
         """The nlpsol instance for these options (created once, then cached).
 
@@ -793,11 +803,7 @@ class CasadiOCP:
         k = (int(print_level), limits, float(tol), bool(warm))
         if k not in self.solvers:
             t0 = time.perf_counter()
-            opts = {
-                "ipopt.linear_solver": "mumps", "ipopt.print_level": int(print_level),
-                "ipopt.tol": float(tol), "ipopt.sb": "yes", "print_time": False,
-                **limits.ipopt_options(),
-            }
+            opts = ipopt_options(limits, tol, print_level)
             if warm:
                 opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                              **{f"ipopt.warm_start_{n}": 1e-9 for n in (
@@ -1291,7 +1297,7 @@ def _unpack_solution(ocp: CasadiOCP, w: np.ndarray) -> tuple[float, np.ndarray, 
 
 def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: int = 100,
                  substeps: int = 1, *, built: CasadiOCP | None = None, print_level: int = 0,
-                 limits: SolveLimits = DEFAULT_LIMITS, tol: float = 1e-8, eps: float = 1e-3,
+                 limits: SolveLimits = DEFAULT_LIMITS, tol: float = IPOPT_TOL, eps: float = 1e-3,
                  warm_start: CasadiSolution | None = None) -> CasadiSolution:
     """Solve the OCP with IPOPT (MUMPS) for the scenario's current numbers.
 

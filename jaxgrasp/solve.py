@@ -17,7 +17,6 @@ import dataclasses
 import json
 import logging
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -115,11 +114,9 @@ def run_jax(scn, opts: OCPOptions, cfg=None):
 def run_casadi(scn, opts: OCPOptions):
     from jaxgrasp import casadi_ref
 
-    t0 = time.perf_counter()
     cs = casadi_ref.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                  substeps=opts.constraint_points)
-    del t0
-    extra = {"solver_options": {"ocp": dataclasses.asdict(opts), "solver": {"ipopt.linear_solver": "mumps", "ipopt.tol": 1e-8, "ipopt.max_iter": 3000}}}
+    extra = {"solver_options": {"ocp": dataclasses.asdict(opts), "solver": casadi_ref.ipopt_options()}}
     return plan_record(scn, opts, solver="casadi", status=cs.status, message=cs.message, t_e=cs.t_e,
                        x=cs.x, u=cs.u, objective=cs.objective, iterations=cs.iterations,
                        solve_time_s=cs.solve_time_s, compile_time_s=cs.build_time_s, extra=extra)
