@@ -12,6 +12,14 @@ devices instead (:func:`jaxgrasp.planner.solve_ocp_sharded`, ``shard_map``), and
 the allocator's peak memory of each of them: run it with D = 1, 2, 4, 8 for a scaling study
 on a multi-GPU host.
 
+``--paths random:K [--seed S]``: instead of one path, a held-out batch from the scenario
+generator (:mod:`jaxgrasp.generate`, its report half: odd indices): K random 3D/6D paths
+with random mass, mu, COM and pad offsets; a batch of B problems takes path i mod K with mu
+drawn uniformly in the --mu range (seeded). Paths of different shapes are solved together
+(:func:`jaxgrasp.planner.solve_ocp_many`: a set-up program per shape, one batch of the
+solver program). With ``--ipopt K2`` IPOPT solves the first K2 problems of the batch
+one after another (a new NLP per path; solve time only, as for the mu batch).
+
 ``--ipopt K`` (K > 0, and only if ``casadi`` imports): before the JAX batches, K problems
 with mu evenly spaced in the same range, same scenario, variant, N and constraint points
 (the reduced formulation, as the JAX batch), are solved by IPOPT looped on this machine's
@@ -71,6 +79,73 @@ def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
                 t_e_converged=[float(r["t_e"]) for r in rows if r["status"] == "converged"][:: max(1, K // 8)])
 
 
+def held_out(K: int, seed: int) -> list:
+    """K scenarios of the generator's report half (odd indices) of stream ``seed``."""
+    from jaxgrasp import generate
+
+    return [generate.random_scenario(seed, 2 * i + 1) for i in range(K)]
+
+
+def held_out_batch(paths: list, B: int, mu_lo: float, mu_hi: float, seed: int) -> list:
+    """B problems: path i mod K of ``paths`` with mu uniform in [mu_lo, mu_hi] (seeded)."""
+    mus = np.random.default_rng([seed, B]).uniform(mu_lo, mu_hi, B)
+    return [paths[i % len(paths)].replace(mu=mus[i]) for i in range(B)]
+
+
+def ipopt_each(scns: list, opts: OCPOptions) -> dict:
+    """IPOPT on each problem of ``scns`` (a new NLP each; solve time only)."""
+    from jaxgrasp import casadi_ref
+
+    rows = [casadi_ref.solve_casadi(s, opts.variant, opts.formulation, opts.N, opts.constraint_points) for s in scns]
+    t = sum(r.solve_time_s for r in rows)
+    return dict(problems=len(rows), formulation=opts.formulation, build_s=sum(r.build_time_s for r in rows),
+                loop_s=t, solves_per_s=len(rows) / t, statuses=dict(collections.Counter(r.status for r in rows)),
+                mean_iterations=float(np.mean([r.iterations for r in rows])), sum_solve_time_s=t,
+                objectives=[float(r.objective) for r in rows])
+
+
+def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float, seed: int,
+                 on_row=None, ipopt: dict | None = None, devices: int = 0) -> list[dict]:
+    opts = OCPOptions(variant=variant, N=N, constraint_points=points)
+    devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
+    rows = []
+    for B in batches:
+        scns = held_out_batch(paths, B, mu_lo, mu_hi, seed)
+        t0 = time.perf_counter()
+        planner.solve_ocp_many(scns, opts, devices=devs)
+        t_first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sols = planner.solve_ocp_many(scns, opts, devices=devs)
+        t_run = time.perf_counter() - t0
+        status = np.array([int(x.status) for x in sols])
+        st = collections.Counter(Status(int(c)).label for c in status)
+        failed = [dict(path=scns[i].name, mu=float(scns[i].mu), status=Status(int(status[i])).label)
+                  for i in np.flatnonzero(status != Status.CONVERGED)]
+        row = dict(source=f"random:{len(paths)} seed={seed}", shapes=len({x.n_ctrl for x in paths}), variant=variant,
+                   N=N, points=points, batch=B, devices=len(devs), compile_s=max(t_first - t_run, 0.0), run_s=t_run,
+                   solves_per_s=B / t_run, statuses=dict(st), not_converged=failed[:50],
+                   mean_outer=float(np.mean([int(x.outer_iterations) for x in sols])),
+                   mean_inner=float(np.mean([int(x.inner_iterations) for x in sols])),
+                   max_inner=int(np.max([int(x.inner_iterations) for x in sols])),
+                   pbm_share=float(np.mean([bool(x.pbm) for x in sols])))
+        if ipopt and "objectives" in ipopt:
+            k = len(ipopt["objectives"])
+            jo = np.array([float(x.objective) for x in sols[:k]])
+            row["objective_rel_diff_vs_ipopt_max"] = float(np.nanmax(np.abs(jo / np.array(ipopt["objectives"]) - 1)))
+        peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]
+        if all(pk is not None for pk in peaks):
+            row["device_peak_bytes_in_use"] = int(peaks[0])
+            row["peak_bytes_per_problem"] = int(peaks[0]) / B
+        if ipopt:
+            row.update(ipopt_solves_per_s=ipopt["solves_per_s"],
+                       ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+        if on_row is not None:
+            on_row(rows)
+    return rows
+
+
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
         on_row=None, ipopt: dict | None = None, devices: int = 0) -> list[dict]:
     scn = load_scenario(bundled_path(scenario))
@@ -126,10 +201,23 @@ def main(argv=None):
                     help="also solve K problems with IPOPT looped on this CPU (needs casadi); 0: skip")
     ap.add_argument("--devices", type=int, default=0, metavar="D",
                     help="split each batch over the first D local devices (shard_map); 0: vmap on one device")
+    ap.add_argument("--paths", default="", metavar="random:K",
+                    help="a held-out batch of K random paths from the generator instead of --scenario")
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
     a.out.parent.mkdir(parents=True, exist_ok=True)
+    batches = [int(b) for b in a.batches.split(",")]
+    paths = []
+    if a.paths:
+        kind, _, k = a.paths.partition(":")
+        if kind != "random" or not k.isdigit() or int(k) < 1:
+            raise SystemExit(f"--paths {a.paths!r}: expected random:K with K >= 1")
+        t0 = time.perf_counter()
+        paths = held_out(int(k), a.seed)
+        print(json.dumps({"generated_paths": len(paths), "seconds": time.perf_counter() - t0,
+                          "control_points": sorted({p.n_ctrl for p in paths})}), flush=True)
     ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
     if a.ipopt > 0:
         try:
@@ -138,9 +226,11 @@ def main(argv=None):
         except ImportError as e:
             ipopt_note = f"casadi does not import here: {e}"
         else:
-            scn = load_scenario(bundled_path(a.scenario))
             opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
-            ipopt = ipopt_looped(scn, opts, np.linspace(lo, hi, a.ipopt))
+            if paths:
+                ipopt = ipopt_each(held_out_batch(paths, max(batches), lo, hi, a.seed)[:a.ipopt], opts)
+            else:
+                ipopt = ipopt_looped(load_scenario(bundled_path(a.scenario)), opts, np.linspace(lo, hi, a.ipopt))
             print(json.dumps({"ipopt": ipopt}), flush=True)
 
     def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured
@@ -148,8 +238,12 @@ def main(argv=None):
                                      "rows": rows}, indent=1))
 
     save([])
-    save(run(a.scenario, a.variant, a.N, a.points, [int(b) for b in a.batches.split(",")], lo, hi,
-             on_row=save, ipopt=ipopt, devices=a.devices))
+    if paths:
+        save(run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=save, ipopt=ipopt,
+                          devices=a.devices))
+    else:
+        save(run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=save, ipopt=ipopt,
+                 devices=a.devices))
     print("written", a.out)
 
 

@@ -78,12 +78,17 @@ def one_case(scn, opts: OCPOptions, repeats: int) -> dict:
 def batch_case(scn, opts: OCPOptions, B: int) -> dict:
     mus = np.linspace(0.4, 0.7, B)
     batch = planner.broadcast_scenario(scn, B, mu=mus)
-    fn = planner._compiled(opts, planner._cfg_key(planner.SolverConfig()), True)
+    cfg = planner.SolverConfig()
     t0 = time.perf_counter()
-    compiled = fn.lower(batch, planner.SolverConfig()).compile()
-    t_compile = time.perf_counter() - t0
+    args = jax.block_until_ready(planner._core_args(batch.unlabelled(), opts, cfg, True))   # set-up, compiled
+    t_setup = time.perf_counter() - t0
+    fn = planner._core_fn(opts, planner._cfg_key(cfg), True)
     t0 = time.perf_counter()
-    sol = jax.block_until_ready(compiled(batch, planner.SolverConfig()))
+    compiled = fn.lower(*args).compile()
+    t_compile = time.perf_counter() - t0 + t_setup
+    t0 = time.perf_counter()
+    args = planner._core_args(batch.unlabelled(), opts, cfg, True)
+    sol = jax.block_until_ready(compiled(*args))
     t_jax = time.perf_counter() - t0
     sw = casadi_ref.mu_sweep(scn, mus, opts.variant, opts.formulation, opts.N, opts.constraint_points)
     t_ipopt = sw["total_time_s"]

@@ -55,33 +55,94 @@ def _coefficient_map() -> np.ndarray:
 _CMAP = _coefficient_map()
 
 
-def tabulate(f: Callable[[Array], Array], pieces: int, chunk: int = 16) -> Float[Array, "K 6 m"]:
+def tabulate(f: Callable[[Array], Array], pieces: int, chunk: int = 16, rows: int | None = None
+             ) -> Float[Array, "R 6 m"]:
     """Monomial coefficients (in the piece's local t in [0, 1]) of the quintic on each of the
     ``pieces`` uniform pieces of [0, 1]; see the module docstring.
 
-    The 2 ``pieces`` jets are computed ``chunk`` at a time (``lax.map``): a jet of the IK
-    keeps ~26 kB of intermediates, so all at once would hold ~13 MB per problem of a batch
-    (54 GB at 4,096 problems).
+    ``rows`` (>= ``pieces``, default ``pieces``) pads the table with zero rows, so that tables
+    of different piece counts share one shape (and one compiled solver); :func:`evaluate`
+    then needs the piece count. The 2 ``pieces`` jets are computed ``chunk`` at a time by one
+    ``lax.map`` (one traced copy of the jet): a jet of the IK keeps ~26 kB of intermediates,
+    so all at once would hold ~13 MB per problem of a batch (54 GB at 4,096 problems).
     """
+    rows = pieces if rows is None else rows
+    if rows < pieces:
+        raise ValueError(f"tabulate: rows = {rows} < pieces = {pieces}")
     h = 1.0 / pieces
     left = jnp.arange(pieces) * h
-    data = []
-    for t in _T_SAMPLE:
-        j = jax.lax.map(lambda x: jet2(f, x), left + t * h, batch_size=chunk)   # (K, 3, m)
-        data.append(j * jnp.array([1.0, h, h * h])[None, :, None])   # d/dt = h d/ds
-    data = jnp.concatenate(data, 1)                                    # (K, 6, m)
-    return jnp.einsum("ij,kjm->kim", jnp.asarray(_CMAP), data)
+    pts = jnp.concatenate([left + t * h for t in _T_SAMPLE])          # (2K,)
+    pad = (-pts.shape[0]) % chunk
+    pts = jnp.concatenate([pts, jnp.full((pad,), pts[-1])])           # whole chunks only
+    jets = jax.lax.map(jax.vmap(lambda x: jet2(f, x)), pts.reshape(-1, chunk))   # (2K/c, c, 3, m)
+    jets = jets.reshape((-1,) + jets.shape[2:])[: 2 * pieces]         # (2K, 3, m)
+    jets = jets * jnp.array([1.0, h, h * h])[None, :, None]            # d/dt = h d/ds
+    data = jnp.concatenate([jets[:pieces], jets[pieces:]], 1)          # (K, 6, m)
+    table = jnp.einsum("ij,kjm->kim", jnp.asarray(_CMAP), data)
+    return jnp.concatenate([table, jnp.zeros((rows - pieces,) + table.shape[1:], table.dtype)])
 
 
-def evaluate(table: Float[Array, "K 6 m"], s: Float[ArrayLike, ""]) -> Float[Array, "m"]:
+def _span_map(per_span: int, order: int) -> np.ndarray:
+    """(per_span, 6, order + 1) linear map from the values of f at the ``order + 1``
+    Chebyshev points of one span to the monomial coefficients of the quintic of each of its
+    ``per_span`` pieces (the data of :func:`_coefficient_map` taken from the span's
+    Chebyshev interpolant of degree ``order``)."""
+    C = np.polynomial.chebyshev
+    n = order + 1
+    x_nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+    to_coef = np.linalg.inv(C.chebvander(x_nodes, order))       # values -> Chebyshev coefficients
+    rows = []
+    for piece in range(per_span):
+        data = []
+        for t in _T_SAMPLE:
+            x = -1.0 + 2.0 * (piece + t) / per_span             # span-local x in [-1, 1]
+            for d in range(3):                                   # d/dt = (2 / per_span) d/dx
+                basis = [C.chebval(x, C.chebder(np.eye(n)[k], d)) if d else C.chebval(x, np.eye(n)[k])
+                         for k in range(n)]
+                data.append(np.asarray(basis) * (2.0 / per_span) ** d)
+        rows.append(_CMAP @ np.asarray(data) @ to_coef)           # (6, n)
+    return np.stack(rows)
+
+
+def tabulate_spans(f: Callable[[Array], Array], spans: int, per_span: int, order: int = 24, chunk: int = 16,
+                   rows: int | None = None) -> Float[Array, "R 6 m"]:
+    """The table of :func:`tabulate` for ``spans * per_span`` pieces from values of f alone.
+
+    On each of the ``spans`` equal spans of [0, 1], f is interpolated at ``order + 1``
+    Chebyshev points (first kind, inside the span) and the quintic data of its pieces are
+    read off that interpolant: no derivatives of f are traced (the planner's features hold
+    a derivative of the IK already), so the program is a fraction of the jet-based one.
+    For f analytic on each span (the IK and path geometry of a B-spline path between its
+    knots) the interpolant converges geometrically in ``order``; tests/test_hermite.py
+    checks the planner's table against the exact jets. ``rows`` pads with zero rows.
+    """
+    pieces = spans * per_span
+    rows = pieces if rows is None else rows
+    if rows < pieces:
+        raise ValueError(f"tabulate_spans: rows = {rows} < pieces = {pieces}")
+    n = order + 1
+    x_nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
+    pts = ((np.arange(spans)[:, None] + (x_nodes[None, :] + 1.0) / 2.0) / spans).reshape(-1)
+    pad = (-pts.size) % chunk
+    pts = np.concatenate([pts, np.full(pad, pts[-1])])
+    vals = jax.lax.map(jax.vmap(f), jnp.asarray(pts).reshape(-1, chunk))     # (P/c, c, m)
+    vals = vals.reshape((-1,) + vals.shape[2:])[: spans * n].reshape(spans, n, -1)
+    table = jnp.einsum("pin,snm->spim", jnp.asarray(_span_map(per_span, order)), vals)
+    table = table.reshape((pieces, 6, table.shape[-1]))
+    return jnp.concatenate([table, jnp.zeros((rows - pieces,) + table.shape[1:], table.dtype)])
+
+
+def evaluate(table: Float[Array, "R 6 m"], s: Float[ArrayLike, ""],
+             pieces: Float[ArrayLike, ""] | None = None) -> Float[Array, "m"]:
     """The piecewise quintic of ``table`` (from :func:`tabulate`) at the scalar s.
 
+    ``pieces``: the table's piece count when it is padded (may be traced); default its rows.
     Differentiable in s (a polynomial on each piece) and in the table.
     """
-    K = table.shape[0]
+    K = table.shape[0] if pieces is None else pieces
     s = jnp.asarray(s, dtype=table.dtype)
-    x = s * K
-    i = jnp.clip(jnp.floor(jax.lax.stop_gradient(x)), 0, K - 1).astype(jnp.int32)
+    x = s * jnp.asarray(K, dtype=table.dtype)
+    i = jnp.clip(jnp.floor(jax.lax.stop_gradient(x)), 0, jnp.asarray(K) - 1).astype(jnp.int32)
     t = x - i
     c = jax.lax.dynamic_index_in_dim(table, i, 0, keepdims=False)   # (6, m)
     out = c[5]

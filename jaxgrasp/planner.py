@@ -107,18 +107,25 @@ class Solution:
         return self.converged and self.verification.within()
 
 
-def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
+def _setup_one(scn: Scenario, opts: OCPOptions):
+    """The part of a solve that depends on the path's shape: initial guess, scales, feature
+    table (the IK and path geometry, tabulated once) and the static certificate."""
+    w0, p0, prm = problem.initial_guess(scn, opts)
+    return w0, p0, prm, problem.static_infeasible(scn, opts.eps)
+
+
+def _core_one(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverConfig) -> Solution:
+    """The iterations, from the set-up's output (for the reduced form with a feature table,
+    independent of the path's shape: :func:`problem.solver_params`)."""
     if cfg.second_order is None:
         # Gauss-Newton curvature in the constraints (see SolverConfig.second_order): fewer
         # Newton steps than the exact curvature on the reduced form, and the only one that
         # compiles in reasonable time on the full form (RK4 of J^-1 xi)
         cfg = dataclasses.replace(cfg, second_order=False)
     nlp = problem.build_nlp(opts)
-    w0, p0, prm = problem.initial_guess(scn, opts)
     fixed = jnp.asarray(problem.fixed_mask(opts))
     data = jnp.arange(opts.N + 1)
     # holding the box at rest at an end already needs more than fp_max: no iterations
-    certificate = problem.static_infeasible(scn, opts.eps)
     res = solve_nlp(nlp, w0, p0, fixed, data, prm, cfg, skip=certificate)
     sc = prm.scales
     w = res.w * sc.w
@@ -130,20 +137,31 @@ def _solve_one(scn: Scenario, opts: OCPOptions, cfg: SolverConfig) -> Solution:
         t_e=t_e, objective=res.objective * sc.J0, x=x, u=u,
         multipliers=res.mult, residuals=res.residuals, status=status,
         outer_iterations=res.outer_iterations, inner_iterations=res.inner_iterations,
-        rho=res.rho, pbm=res.pbm, params=dataclasses.replace(prm, features=None),
+        rho=res.rho, pbm=res.pbm, params=dataclasses.replace(prm, features=None, pieces=None),
         static_infeasible=certificate, options=opts,
     )
 
 
-@functools.lru_cache(maxsize=None)
-def _compiled(opts: OCPOptions, cfg_static: tuple, batched: bool):
-    def run(scn, cfg):
-        return _solve_one(scn, opts, cfg)
+def _setup_options(opts: OCPOptions) -> OCPOptions:
+    """The options the set-up depends on (not the variant nor the constraint points), so
+    const and vary plans on one path share a set-up program."""
+    return dataclasses.replace(opts, variant="const", constraint_points=1)
 
-    if batched:
-        run_b = jax.vmap(run, in_axes=(0, None))
-        return jax.jit(run_b)
-    return jax.jit(run)
+
+@functools.lru_cache(maxsize=None)
+def _setup_fn(opts: OCPOptions, batched: bool):
+    def run(scn):
+        return _setup_one(scn, opts)
+
+    return jax.jit(jax.vmap(run) if batched else run)
+
+
+@functools.lru_cache(maxsize=None)
+def _core_fn(opts: OCPOptions, cfg_static: tuple, batched: bool):
+    def run(w0, p0, prm, certificate, cfg):
+        return _core_one(w0, p0, prm, certificate, opts, cfg)
+
+    return jax.jit(jax.vmap(run, in_axes=(0, 0, 0, 0, None)) if batched else run)
 
 
 def _cfg_key(cfg: SolverConfig) -> tuple:
@@ -153,47 +171,73 @@ def _cfg_key(cfg: SolverConfig) -> tuple:
 
 log = logging.getLogger("jaxgrasp")
 
-# cold trace + XLA compile of one program on a 2-core CPU (benchmarks/results/end_to_end.md:
-# three reduced N = 100 programs in a 536 s sweep; solver_vs_casadi_full.md: 200-350 s)
-_COMPILE_ESTIMATE_S = {"reduced": 120.0, "full": 300.0}
+# cold trace + XLA compile of one program on a 2-core CPU (benchmarks/results/end_to_end.md)
+_COMPILE_ESTIMATE_S = {"setup": 30.0, "reduced": 30.0, "full": 300.0}
 
 
-def _announce(opts: OCPOptions, batched: bool):
+def _announce_core(opts: OCPOptions, batched: bool):
     def say():
         est = _COMPILE_ESTIMATE_S[opts.formulation]
-        log.info("compiling the N = %d %s %s program%s (first run only, ~%.0f s or more on a 2-core "
-                 "CPU; later runs load it from the cache)", opts.N, opts.formulation, opts.variant,
+        log.info("compiling the N = %d %s %s solver program%s (first run only, ~%.0f s or more on a "
+                 "2-core CPU; later runs load it from the cache)", opts.N, opts.formulation, opts.variant,
                  " (batched)" if batched else "", est)
     return say
 
 
-def _relabel(sol: Solution, scn: Scenario) -> Solution:
-    labelled = dataclasses.replace(sol.params.scn, name=scn.name, source=scn.source)
-    return dataclasses.replace(sol, params=dataclasses.replace(sol.params, scn=labelled))
+def _announce_setup(opts: OCPOptions, scn: Scenario, batched: bool):
+    def say():
+        log.info("compiling the problem set-up for paths of %d control points%s (first run only, "
+                 "~%.0f s or more on a 2-core CPU)", scn.n_ctrl, " (batched)" if batched else "",
+                 _COMPILE_ESTIMATE_S["setup"])
+    return say
 
 
-def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
-    """The solver program for these options and argument shapes: from the store of exported
-    programs when the compile cache is on (:mod:`jaxgrasp.programs`), else a plain jit."""
-    fn = _compiled(opts, _cfg_key(cfg), batched)
+def _through_store(name: str, fn, static, args: tuple, announce):
+    """``fn`` from the store of exported programs when the compile cache is on
+    (:mod:`jaxgrasp.programs`), else ``fn`` itself (a plain jit)."""
     if programs.enable_persistent_cache() is None:
         return fn
     programs.register_pytree_types(*_PYTREE_TYPES)
-    call, _ = programs.exported("solve_ocp_batch" if batched else "solve_ocp", fn,
-                                (opts, _cfg_key(cfg)), args, announce=_announce(opts, batched))
+    call, _ = programs.exported(name, fn, static, args, announce=announce)
     return call
 
 
+def _setup_program(opts: OCPOptions, batched: bool, scn: Scenario):
+    so = _setup_options(opts)
+    return _through_store("setup_batch" if batched else "setup", _setup_fn(so, batched), (so,), (scn,),
+                          _announce_setup(opts, scn, batched))
+
+
+def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
+    """The solver program for these options and argument shapes (``args`` = the set-up's
+    output with :func:`problem.solver_params`, then ``cfg``)."""
+    return _through_store("solve_ocp_batch" if batched else "solve_ocp", _core_fn(opts, _cfg_key(cfg), batched),
+                          (opts, _cfg_key(cfg)), args, _announce_core(opts, batched))
+
+
+def _core_args(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, batched: bool) -> tuple:
+    """Run the set-up program; the solver program's arguments."""
+    w0, p0, prm, certificate = _setup_program(opts, batched, scn)(scn)
+    return (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
+
+
+def _with_scenario(sol: Solution, scn: Scenario) -> Solution:
+    """The plan with the caller's scenario (labels and path) in its parameters."""
+    return dataclasses.replace(sol, params=dataclasses.replace(sol.params, scn=scn))
+
+
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
-    """Solve one OCP (compiled once per (options, shape), across processes with the cache on)."""
-    args = (scn.unlabelled(), cfg)
-    return _relabel(_program(opts, cfg, False, args)(*args), scn)
+    """Solve one OCP: a set-up program per path shape, a solver program per options (the
+    reduced form's serves paths of every shape); compiled once, across processes with the
+    cache on."""
+    args = _core_args(scn.unlabelled(), opts, cfg, False)
+    return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis."""
-    args = (scns.unlabelled(), cfg)
-    return _relabel(_program(opts, cfg, True, args)(*args), scns)
+    args = _core_args(scns.unlabelled(), opts, cfg, True)
+    return _with_scenario(_program(opts, cfg, True, args)(*args), scns)
 
 
 def batch_size(scns: Scenario) -> int:
@@ -206,11 +250,11 @@ def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple):
     mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
     P = jax.sharding.PartitionSpec
 
-    def run(scn, cfg):
-        return _solve_one(scn, opts, cfg)
+    def run(w0, p0, prm, certificate, cfg):
+        return _core_one(w0, p0, prm, certificate, opts, cfg)
 
-    run_b = jax.vmap(run, in_axes=(0, None))
-    return jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"), P()), out_specs=P("batch"),
+    run_b = jax.vmap(run, in_axes=(0, 0, 0, 0, None))
+    return jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"),) * 4 + (P(),), out_specs=P("batch"),
                                  check_vma=False))
 
 
@@ -218,10 +262,11 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
                       devices=None) -> Solution:
     """Solve a stacked batch split over ``devices`` (default: every local device).
 
-    Each device solves its share of the batch with its own vmapped loops
-    (``jax.shard_map`` over a one-axis mesh): no device waits on another's iterations. The
-    batch is padded to a multiple of the device count by repeating its last problem; the
-    pads are dropped from the result. With one device this is :func:`solve_ocp_batch`.
+    The set-up runs as one vmapped program; then each device solves its share of the batch
+    with its own vmapped loops (``jax.shard_map`` over a one-axis mesh): no device waits on
+    another's iterations. The batch is padded to a multiple of the device count by
+    repeating its last problem; the pads are dropped from the result. With one device this
+    is :func:`solve_ocp_batch`.
     """
     devices = tuple(jax.devices() if devices is None else devices)
     B = batch_size(scns)
@@ -229,12 +274,61 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
         with jax.default_device(devices[0]):
             return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg)
     pad = (-B) % len(devices)
+    padded = scns
     if pad:
-        scns = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), scns)
-    sol = _relabel(_sharded(opts, _cfg_key(cfg), devices)(scns.unlabelled(), cfg), scns)
+        padded = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), scns)
+    args = _core_args(padded.unlabelled(), opts, cfg, True)
+    sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
     if pad:
         sol = jax.tree_util.tree_map(lambda a: a[:B], sol)
-    return sol
+    return _with_scenario(sol, scns)
+
+
+def _shape_key(scn: Scenario):
+    leaves, tree = jax.tree_util.tree_flatten(scn)
+    return str(tree), tuple(jnp.shape(x) for x in leaves)
+
+
+def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
+                   devices=None) -> list[Solution]:
+    """Solve problems on paths of any shapes (control-point counts, degrees) as one batch.
+
+    The set-up runs once per path shape (a vmapped program each); the reduced form's solver
+    program, which does not depend on the path's shape, then solves every problem in one
+    batch, split over ``devices`` (default: every local device) as
+    :func:`solve_ocp_sharded` does. The full form solves each shape group as its own batch.
+    Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
+    """
+    devices = tuple(jax.devices() if devices is None else devices)
+    groups: dict[Any, list[int]] = {}
+    for i, scn in enumerate(scns):
+        groups.setdefault(_shape_key(scn.unlabelled()), []).append(i)
+    if opts.formulation == "full" or opts.feature_pieces == 0:
+        out: list[Solution | None] = [None] * len(scns)
+        for idx in groups.values():
+            sol = jax.device_get(solve_ocp_sharded(stack_scenarios([scns[i] for i in idx]), opts, cfg, devices))
+            for j, i in enumerate(idx):
+                out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
+        return out
+    order = [i for idx in groups.values() for i in idx]
+    parts = [_core_args(stack_scenarios([scns[i].unlabelled() for i in idx]), opts, cfg, True)[:4]
+             for idx in groups.values()]
+    batched = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
+    B = len(order)
+    pad = (-B) % len(devices)
+    if pad:
+        batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), batched)
+    args = (*batched, cfg)
+    if len(devices) == 1:
+        with jax.default_device(devices[0]):
+            sol = _program(opts, cfg, True, args)(*args)
+    else:
+        sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
+    sol = jax.device_get(sol)   # one transfer, then host slices
+    out = [None] * len(scns)
+    for j, i in enumerate(order):
+        out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
+    return out
 
 
 def stack_scenarios(scns: list[Scenario]) -> Scenario:
@@ -256,31 +350,41 @@ def broadcast_scenario(scn: Scenario, size: int, **fields: Any) -> Scenario:
 _EXECUTABLES: dict = {}
 
 
+def _executable(fn, static, args: tuple):
+    """``fn`` lowered and compiled for these arguments, kept per (static, argument shapes);
+    returns (executable, seconds spent compiling it now: 0 when kept)."""
+    key = (static, str(jax.tree_util.tree_structure(args)),
+           tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves(args)))
+    if key in _EXECUTABLES:
+        return _EXECUTABLES[key], 0.0
+    t0 = time.perf_counter()
+    _EXECUTABLES[key] = fn.lower(*args).compile()
+    return _EXECUTABLES[key], time.perf_counter() - t0
+
+
 def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
                 repeats: int = 1) -> tuple[Solution, float, float]:
     """Solve and time: returns (solution, compile seconds, median solve seconds).
 
-    The executable is kept per (options, solver statics, argument shapes): scenarios of
-    one shape (e.g. the four bundled ones) share one compilation, whose time is reported
-    for the first of them and as 0 for the others. With the compile cache on, the
-    "compile" of a later process is the load of the stored program.
+    The set-up and solver executables are kept per (options, solver statics, argument
+    shapes): problems that share them (the reduced form's solver program serves every path
+    shape) report their compile time once and 0 afterwards. With the compile cache on, the
+    "compile" of a later process is the load of the stored program. The solve time covers
+    both programs.
     """
-    args = (scn.unlabelled(), cfg)
-    key = (opts, _cfg_key(cfg), str(jax.tree_util.tree_structure(args)),
-           tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves(args)))
-    t_compile = 0.0
-    if key not in _EXECUTABLES:
-        t0 = time.perf_counter()
-        _EXECUTABLES[key] = _program(opts, cfg, False, args).lower(*args).compile()
-        t_compile = time.perf_counter() - t0
-    compiled = _EXECUTABLES[key]
+    scn_u = scn.unlabelled()
+    setup, t_setup = _executable(_setup_program(opts, False, scn_u), ("setup", _setup_options(opts)), (scn_u,))
+    w0, p0, prm, certificate = setup(scn_u)
+    args = (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
+    core, t_core = _executable(_program(opts, cfg, False, args), ("core", opts, _cfg_key(cfg)), args)
     times = []
     sol = None
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        sol = jax.block_until_ready(compiled(*args))
+        w0, p0, prm, certificate = setup(scn_u)
+        sol = jax.block_until_ready(core(w0, p0, problem.solver_params(prm, opts), certificate, cfg))
         times.append(time.perf_counter() - t0)
-    return _relabel(sol, scn), t_compile, float(np.median(times))
+    return _with_scenario(sol, scn), t_setup + t_core, float(np.median(times))
 
 
 def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, constraint_points: int = 4,

@@ -77,13 +77,15 @@ class OCPOptions:
     eps: float = 1e-3
     """N, smoothing of the friction-cone norm (conservative by eps/mu*)."""
     feature_pieces: int = 256
-    """Reduced form: pieces of the quintic Hermite table (:mod:`jaxgrasp.hermite`) of the
-    s-only point features (q'(s) of the IK, the pad wrench coefficients) that the solver evaluates
-    instead of the closed-form IK; rounded up to a multiple of the path's B-spline spans so
-    that no piece straddles a span. Its error on the bundled paths is <= 4e-10 of each
-    feature's range in value, <= 1e-7 in the first and <= 1.2e-5 in the second s-derivative
-    (which only shape the Newton model); plans are re-checked with the exact IK on the fine
-    grid. 0: the exact features at every point and iteration."""
+    """Reduced form: rows of the quintic Hermite table (:mod:`jaxgrasp.hermite`) of the s-only
+    point features (q'(s) of the IK, the pad wrench coefficients) that the solver evaluates
+    instead of the closed-form IK. The table has ``spans * (feature_pieces // spans)`` pieces
+    (no piece straddles one of the path's B-spline spans), padded to ``feature_pieces`` rows,
+    so paths of every control-point count share one solver program. Its error on the bundled
+    paths is <= 4e-10 of each feature's range in value, <= 1e-7 in the first and <= 1.2e-5 in
+    the second s-derivative (which only shape the Newton model; tests/test_hermite.py); plans
+    are re-checked with the exact IK on the fine grid. 0: the exact features at every point
+    and iteration."""
 
     def __post_init__(self):
         if self.variant not in ("const", "vary"):
@@ -128,8 +130,11 @@ class Params:
 
     scn: Scenario
     scales: Scales
-    features: Float[Array, "K 6 44"] | None = None
-    """Hermite table of :func:`point_features` (reduced form, ``feature_pieces`` > 0)."""
+    features: Float[Array, "R 6 44"] | None = None
+    """Hermite table of :func:`point_features` (reduced form, ``feature_pieces`` > 0), padded
+    to R rows."""
+    pieces: jax.Array | None = None
+    """() number of pieces of ``features`` (its rows beyond are padding)."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -233,7 +238,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
     def point_feature(s, k, prm: Params):
         if prm.features is None:
             return point_features(prm.scn, s)
-        return hermite.evaluate(prm.features, s)
+        return hermite.evaluate(prm.features, s, prm.pieces)
 
     def point_fn(z, phi, k, prm: Params):
         scn = prm.scn
@@ -291,13 +296,42 @@ def point_features(scn: Scenario, s) -> Float[Array, "44"]:
     return jnp.concatenate([dql, dqr, coef.reshape(-1)])
 
 
-def feature_table(scn: Scenario, opts: OCPOptions) -> Float[Array, "K 6 44"] | None:
-    """The Hermite table of :func:`point_features` (None for the full form or pieces = 0)."""
+FEATURE_ORDER = 32
+"""Degree of the per-span Chebyshev interpolant the feature table is read from: at 32 the
+table's error is the quintic's own on every bundled path (24 left 3D2's 20x above it)."""
+
+
+def feature_pieces(n_ctrl: int, degree: int, opts: OCPOptions) -> tuple[int, int]:
+    """(pieces, rows) of the feature table for a path of ``n_ctrl`` control points: a whole
+    number of pieces per B-spline span, at most ``opts.feature_pieces`` rows (more only when
+    the path has more spans than that)."""
+    spans = n_ctrl - degree
+    per_span = max(1, opts.feature_pieces // spans)
+    return spans * per_span, max(opts.feature_pieces, spans)
+
+
+def feature_table(scn: Scenario, opts: OCPOptions) -> tuple[Float[Array, "R 6 44"], jax.Array] | None:
+    """The Hermite table of :func:`point_features` and its piece count (None for the full
+    form or ``feature_pieces = 0``)."""
     if opts.formulation == "full" or opts.feature_pieces == 0:
         return None
-    spans = scn.position.shape[0] - scn.degree
-    pieces = spans * -(-opts.feature_pieces // spans)
-    return hermite.tabulate(lambda s: point_features(scn, s), pieces)
+    pieces, rows = feature_pieces(scn.n_ctrl, scn.degree, opts)
+    spans = scn.n_ctrl - scn.degree
+    table = hermite.tabulate_spans(lambda s: point_features(scn, s), spans, pieces // spans,
+                                   FEATURE_ORDER, rows=rows)
+    return table, jnp.asarray(pieces, dtype=jnp.float64)
+
+
+def solver_params(prm: Params, opts: OCPOptions) -> Params:
+    """The parameters as the solver program takes them: with a feature table (the reduced
+    form) the stage functions never evaluate the path, so its control points are dropped and
+    problems on paths of every shape share one program (their set-up programs differ)."""
+    if prm.features is None:
+        return prm
+    scn = prm.scn
+    core = dataclasses.replace(scn, position=scn.position[..., :0, :], euler_xyz=scn.euler_xyz[..., :0, :],
+                               degree=0, has_seeds=False, name="", source="")
+    return dataclasses.replace(prm, scn=core)
 
 
 def fixed_mask(opts: OCPOptions) -> np.ndarray:
@@ -400,7 +434,9 @@ def initial_guess(scn: Scenario, opts: OCPOptions):
     w = jnp.concatenate([jnp.stack(cols, -1)] + cols_q + [jnp.stack([v_s, z], -1)], -1)
     w = w.at[-1, 2].set(0.0).at[-1, 4].set(0.0).at[-1, 0].set(1.0)
     scales = make_scales(scn, opts, T0)
-    return w / scales.w, jnp.array([0.0]), Params(scn=scn, scales=scales, features=feature_table(scn, opts))
+    table = feature_table(scn, opts)
+    features, pieces = (None, None) if table is None else table
+    return w / scales.w, jnp.array([0.0]), Params(scn=scn, scales=scales, features=features, pieces=pieces)
 
 
 def static_infeasible(scn: Scenario, eps: float = 1e-3) -> jax.Array:

@@ -127,6 +127,8 @@ def _program_key(name: str, static: Any, args: tuple) -> str:
 _LOADED: dict[str, Callable] = {}
 STATS = {"loaded": 0, "exported": 0}
 """Programs this process took from the store ("loaded") or traced and stored ("exported")."""
+HISTORY: list[tuple[str, str]] = []
+"""(program name, "loaded" or "exported") of each of them, in order."""
 
 
 def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callable[[], None] | None = None
@@ -161,6 +163,7 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
             except ImportError as exc:  # serialisation needs flatbuffers (a dependency)
                 print(f"jaxgrasp: compiled programs are not stored ({exc})", file=sys.stderr)
     STATS["loaded" if found else "exported"] += 1
+    HISTORY.append((name, "loaded" if found else "exported"))
     call = jax.jit(exp.call)
     _LOADED[key] = call
     return call, found

@@ -57,18 +57,34 @@ def test_interpolant_of_a_spline_refining_its_spans():
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["3D1"])  # the largest error of the bundled paths (see OCPOptions)
+def test_table_from_span_values_equals_the_jet_table():
+    """tabulate_spans (values at Chebyshev points of each span) against tabulate (exact jets)
+    for a function analytic on each of its two spans and only C^2 across them."""
+    def g(s):
+        return jnp.stack([jnp.sin(3.0 * s) + jnp.abs(s - 0.5) ** 3, jnp.exp(s) * jnp.maximum(s - 0.5, 0.0) ** 3])
+
+    ref = hermite.tabulate(g, 16)
+    tab = hermite.tabulate_spans(g, spans=2, per_span=8, order=32, rows=20)
+    assert tab.shape == (20, 6, 2) and not np.any(np.asarray(tab[16:]))
+    np.testing.assert_allclose(tab[:16], ref, atol=1e-12)
+    s = jnp.linspace(0.0, 1.0, 101)
+    np.testing.assert_allclose(jax.vmap(lambda x: hermite.evaluate(tab, x, 16))(s), jax.vmap(g)(s), atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ["3D1", "3D2"])  # the largest errors of the bundled paths (see OCPOptions)
 def test_tabulated_point_features_match_the_exact_ik(name):
     """The planner's default table against the closed-form IK and path geometry, values and
     the two derivatives the solver's Taylor polynomial uses, at random s in [0, 1]."""
     scn = load_scenario(bundled_path(name))
     opts = problem.OCPOptions()
-    T = problem.feature_table(scn, opts)
+    T, pieces = problem.feature_table(scn, opts)
     spans = scn.position.shape[0] - scn.degree
-    assert T.shape[0] % spans == 0 and T.shape[0] >= opts.feature_pieces
+    K = int(pieces)
+    assert K % spans == 0 and opts.feature_pieces - spans < K <= opts.feature_pieces
+    assert T.shape[0] == opts.feature_pieces and not np.any(np.asarray(T[K:]))   # zero padding
     s = jnp.asarray(np.random.default_rng(0).uniform(0.0, 1.0, 200))
     exact = jax.vmap(lambda x: hermite.jet2(lambda y: problem.point_features(scn, y), x))(s)
-    tab = jax.vmap(lambda x: hermite.jet2(lambda y: hermite.evaluate(T, y), x))(s)
+    tab = jax.vmap(lambda x: hermite.jet2(lambda y: hermite.evaluate(T, y, pieces), x))(s)
     scale = np.abs(np.asarray(exact)).max(axis=(0, 2))            # per derivative order
     err = np.abs(np.asarray(tab - exact)).max(axis=(0, 2))
     assert err[0] <= 1e-9 * scale[0], (err, scale)

@@ -79,8 +79,24 @@ def test_small_mu_is_infeasible(scn, sol):
     # the program of the fixture's solve, traced once (through the store of exported
     # programs when the compile cache is on, else a plain jit)
     assert programs.STATS == stored
-    prog = planner._program(OPTS, cfg, False, (bad.unlabelled(), cfg))
-    assert prog._cache_size() == 1
+    args = planner._core_args(bad.unlabelled(), OPTS, cfg, False)
+    assert planner._program(OPTS, cfg, False, args)._cache_size() == 1
+    assert planner._setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
+
+
+def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
+    """solve_ocp_many: 3D1 (10 control points) and 6D2 (8) in one batch of the solver
+    program give the single solves' statuses, iterations and optima."""
+    other = load_scenario(bundled_path("6D2"))
+    softer = dataclasses.replace(scn, mu=np.float64(0.5) + 0.0 * scn.mu)
+    many = planner.solve_ocp_many([scn, other, softer], OPTS)
+    singles = [sol, planner.solve_ocp(other, OPTS), planner.solve_ocp(softer, OPTS)]
+    for got, want, src in zip(many, singles, [scn, other, softer]):
+        assert got.scenario is src and got.status_enum == want.status_enum == Status.CONVERGED
+        assert int(got.inner_iterations) == int(want.inner_iterations)
+        assert float(got.objective) == pytest.approx(float(want.objective), rel=1e-9)
+        np.testing.assert_allclose(np.asarray(got.x), np.asarray(want.x), rtol=1e-7, atol=1e-9)
+    assert float(many[1].t_e) != pytest.approx(float(many[0].t_e), rel=1e-3)
 
 
 def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):

@@ -25,7 +25,7 @@ SCRIPT = textwrap.dedent("""
     from jaxgrasp import planner, programs
     from jaxgrasp.problem import OCPOptions
     sol = planner.solve_ocp(jaxgrasp.load_scenario(sys.argv[1]), OCPOptions(N=10, constraint_points=1))
-    print("RESULT" + json.dumps({"stats": programs.STATS, "hits": len(hits), "status": sol.status_enum.label,
+    print("RESULT" + json.dumps({"stats": programs.STATS, "history": programs.HISTORY, "hits": len(hits), "status": sol.status_enum.label,
                                  "t_e": float(sol.t_e), "name": sol.scenario.name}))
 """)
 
@@ -41,17 +41,21 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
 
 def test_second_process_loads_the_stored_program(tmp_path):
     first = _solve_in_new_process("3D2", tmp_path)
-    assert first["stats"] == {"loaded": 0, "exported": 1}
+    assert first["history"] == [["setup", "exported"], ["solve_ocp", "exported"]]
     assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
     # another scenario of the same shapes (6D2: 8 control points as 3D2; numeric values and
-    # labels differ) in a new process: no trace (the exported program is found) and the
-    # executable from the compilation cache
+    # labels differ) in a new process: no trace (both exported programs are found) and the
+    # executables from the compilation cache
     second = _solve_in_new_process("6D2", tmp_path)
-    assert second["stats"] == {"loaded": 1, "exported": 0}
-    assert second["hits"] >= 1
-    assert second["name"] == "6D2" and first["name"] == "3D2"
-    assert first["status"] == second["status"] == "converged"
-    assert first["t_e"] != second["t_e"]
+    assert second["history"] == [["setup", "loaded"], ["solve_ocp", "loaded"]]
+    assert second["hits"] >= 2
+    # a path of another shape (3D1: 10 control points) needs its own set-up program only:
+    # the reduced form's solver program does not depend on the path's shape
+    third = _solve_in_new_process("3D1", tmp_path)
+    assert third["history"] == [["setup", "exported"], ["solve_ocp", "loaded"]]
+    assert [second["name"], first["name"], third["name"]] == ["6D2", "3D2", "3D1"]
+    assert first["status"] == second["status"] == third["status"] == "converged"
+    assert len({first["t_e"], second["t_e"], third["t_e"]}) == 3
 
 
 def test_cache_folder_from_the_environment(monkeypatch, tmp_path):
