@@ -17,7 +17,8 @@ Transcription
   q_dot = q_j'(s) s_dot with q_j' the exact derivative of the closed-form IK. Its point
   rows depend on s only through :func:`point_features` (q'(s) and the pad wrench
   coefficients); inside the solver these come from a quintic Hermite table
-  (``OCPOptions.feature_pieces``, :mod:`jaxgrasp.hermite`) built once per solve.
+  (``OCPOptions.feature_pieces``, :mod:`jaxgrasp.hermite`) built once per solve by the
+  set-up program, so the solver program never evaluates the path (:func:`solver_params`).
 * **full** formulation (the paper's): q_l, q_r are states obeying q_dot = J(q)^-1 xi(s, s_dot),
   integrated by M classical RK4 steps per interval along the exact cubic s(t) (multiple
   shooting); the defect q_{k+1} - RK4(q_k) = 0 is an equality constraint. Only these

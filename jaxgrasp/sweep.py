@@ -8,7 +8,13 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
 * numeric scenario fields by dotted name: mu, safety, mass, size.0-2, com_offset.0-1,
   pad_radius, pad_offset, qdot_max (all joints) or qdot_max.0-5, fp_min, fp_max,
   jerk_max.0-1, k1, k2;
+* path control points: ``path.position.I.J`` and ``path.euler_xyz.I.J`` (control point I,
+  coordinate J of r(s) or theta(s));
 * ``scenario=`` bundled names (3D1,3D2,6D1,6D2; default all four) or TOML paths;
+* ``paths=random:K`` (K random scenarios of the generator, :mod:`jaxgrasp.generate`, stream
+  ``seed=S``, default 2026) or ``paths=FOLDER`` (every ``*.toml`` in it), instead of
+  ``scenario=``; a sweep over many paths runs as one batch where it runs batches (paths of
+  every shape share the solver program);
 * solver options: ``variant=const|vary|both`` (default const), ``formulation=reduced|full``,
   ``N=100``, ``node_only=true|false``, ``solver=jax|casadi`` (default jax: the project's
   solver, one compiled program per problem shape, kept across processes by the compile
@@ -22,6 +28,8 @@ Examples::
     python -m jaxgrasp.sweep mu=0.4:0.6
     python -m jaxgrasp.sweep scenario=3D1,6D2 variant=both mu=0.1:0.6:11 mass=1.5,2.0,2.5
     python -m jaxgrasp.sweep scenario=my_path.toml com_offset.0=-0.03:0.03:7 --out runs/offset
+    python -m jaxgrasp.sweep paths=random:64 seed=0 mu=0.5
+    python -m jaxgrasp.sweep scenario=3D1 path.position.3.2=0.40:0.50:5
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
@@ -62,7 +70,8 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 # simple validity rules, mirroring the scenario loader's
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
-OPTION_KEYS = ("scenario", "variant", "formulation", "N", "node_only", "solver", "execution")
+OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution")
+PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
 
@@ -71,7 +80,17 @@ def valid_keys() -> list[str]:
     for f, n in FIELD_SHAPES.items():
         keys.append(f)
         keys += [f"{f}.{i}" for i in range(n)]
-    return keys + list(OPTION_KEYS)
+    return keys + [f"path.{f}.I.J" for f in PATH_FIELDS] + list(OPTION_KEYS)
+
+
+def _path_key(key: str) -> tuple[str, int, int] | None:
+    """(field, control point, coordinate) of a ``path.FIELD.I.J`` key, else None."""
+    parts = key.split(".")
+    if len(parts) != 4 or parts[0] != "path" or parts[1] not in PATH_FIELDS:
+        return None
+    if not (parts[2].isdigit() and parts[3].isdigit()) or int(parts[3]) > 2:
+        raise SweepError(f"{key}: expected path.{parts[1]}.I.J with I a control point and J in 0, 1, 2")
+    return parts[1], int(parts[2]), int(parts[3])
 
 
 class SweepError(ValueError):
@@ -85,6 +104,10 @@ class SweepConfig:
     values: dict[str, tuple[float, ...]]
     """Swept numeric keys (dotted names) and their values; cartesian product."""
     scenarios: tuple[str, ...] = BUNDLED
+    paths: str | None = None
+    """``random:K`` or a folder of scenario files: the sweep's scenarios instead of ``scenarios``."""
+    seed: int = 2026
+    """Stream of ``paths=random:K`` (:func:`jaxgrasp.generate.random_scenarios`)."""
     variants: tuple[str, ...] = ("const",)
     formulation: str = "reduced"
     N: int = 100
@@ -174,7 +197,7 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if "=" not in a:
             raise SweepError(f"{a}: expected KEY=VALUE (valid keys: {', '.join(valid_keys())})")
         key, text = a.split("=", 1)
-        if key not in valid_keys():
+        if key not in valid_keys() and _path_key(key) is None:
             raise SweepError(f"{key}: unknown key (valid keys: {', '.join(valid_keys())})")
         if not text:
             raise SweepError(f"{key}=: empty value")
@@ -193,6 +216,19 @@ def parse_args(argv: list[str]) -> SweepConfig:
         cfg["scenarios"] = tuple(s for s in opts["scenario"].split(",") if s)
         if not cfg["scenarios"]:
             raise SweepError("scenario=: no scenario given")
+    if "paths" in opts:
+        if "scenario" in opts:
+            raise SweepError("paths= and scenario= both given: choose one")
+        kind, sep, k = opts["paths"].partition(":")
+        if sep and (kind != "random" or not k.isdigit() or int(k) < 1):
+            raise SweepError(f"paths={opts['paths']}: expected random:K (K >= 1) or a folder of scenario files")
+        if not sep and not Path(opts["paths"]).is_dir():
+            raise SweepError(f"paths={opts['paths']}: not a folder (expected random:K or a folder of .toml files)")
+        cfg["paths"] = opts["paths"]
+    if "seed" in opts:
+        if not opts["seed"].isdigit():
+            raise SweepError(f"seed={opts['seed']}: expected a non-negative integer")
+        cfg["seed"] = int(opts["seed"])
     if "variant" in opts:
         v = opts["variant"]
         if v not in ("const", "vary", "both"):
@@ -236,8 +272,21 @@ def parse_args(argv: list[str]) -> SweepConfig:
 def apply_point(base: Scenario, point: dict[str, float]) -> Scenario:
     """The scenario with the point's values set (dotted names index into vector fields)."""
     changes: dict[str, np.ndarray] = {}
+    kinematic = False
     for key, v in point.items():
+        pk = _path_key(key)
+        if pk is not None:
+            field, i, j = pk
+            if i >= base.n_ctrl:
+                raise ScenarioError(base.source, key, v, f"control point {i} out of range "
+                                    f"(the path has {base.n_ctrl} control points)")
+            arr = changes.get(field, np.array(getattr(base, field), dtype=float)).copy()
+            arr[i, j] = v
+            changes[field] = arr
+            kinematic = True
+            continue
         field, _, idx = key.partition(".")
+        kinematic |= field in _KINEMATIC
         arr = changes.get(field, np.array(getattr(base, field), dtype=float)).copy()
         if idx:
             arr[int(idx)] = v
@@ -248,7 +297,7 @@ def apply_point(base: Scenario, point: dict[str, float]) -> Scenario:
     if float(scn.fp_min) >= float(scn.fp_max):
         raise ScenarioError(base.source, "limits.fp_min", float(scn.fp_min),
                             f"must be < limits.fp_max = {float(scn.fp_max):g}")
-    if any(k.split(".")[0] in _KINEMATIC for k in point):
+    if kinematic:
         from jaxgrasp.arms import resolve_ik
 
         scn = resolve_ik(scn)
@@ -313,8 +362,13 @@ class _CasadiBackend:
             sol = self.ref.solve_casadi(scn, *args, built=self.built[key])
         return sol.status, sol.message, sol.t_e, sol.x, sol.u, sol.objective, sol.iterations, sol.solve_time_s
 
-    def solve_many(self, scns, variant):
-        return [self.solve(s, variant) for s in scns]
+    def solve_many(self, scns, variant, on_result=None):
+        out = []
+        for s in scns:
+            out.append(self.solve(s, variant))
+            if on_result is not None:
+                on_result(out[-1][0] == "converged")
+        return out
 
 
 class _JaxSingleBackend:
@@ -328,7 +382,7 @@ class _JaxSingleBackend:
     def __init__(self, cfg: SweepConfig):
         self.cfg = cfg
 
-    def solve_many(self, scns, variant):
+    def solve_many(self, scns, variant, on_result=None):
         import jax
 
         from jaxgrasp import planner
@@ -343,11 +397,14 @@ class _JaxSingleBackend:
             if cert.infeasible:  # no plan exists: nothing to compile or solve
                 out.append(("infeasible", cert.reason, float("nan"), None, None, float("nan"), 0,
                             time.perf_counter() - t0))
-                continue
-            sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
-            dt = time.perf_counter() - t0
-            st = sol.status_enum
-            out.append((st.label, st.message, sol.t_e, sol.x, sol.u, sol.objective, int(sol.inner_iterations), dt))
+            else:
+                sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
+                dt = time.perf_counter() - t0
+                st = sol.status_enum
+                out.append((st.label, st.message, sol.t_e, sol.x, sol.u, sol.objective, int(sol.inner_iterations),
+                            dt))
+            if on_result is not None:
+                on_result(out[-1][0] == "converged")
         return out
 
 
@@ -368,9 +425,7 @@ class _JaxBackend:
         want = max(1, min(chunk, n_points if n_points is not None else chunk))
         self.width = -(-want // nd) * nd            # want rounded up to a multiple of nd
 
-    def solve_many(self, scns, variant):
-        import jax
-
+    def solve_many(self, scns, variant, on_result=None):
         from jaxgrasp import planner
 
         opts = _opts(self.cfg, variant)
@@ -380,15 +435,14 @@ class _JaxBackend:
             n_real = len(part)
             part += [part[-1]] * (self.width - n_real)
             t0 = time.perf_counter()
-            sol = jax.block_until_ready(planner.solve_ocp_sharded(planner.stack_scenarios(part), opts,
-                                                                  devices=self.devices))
+            sols = planner.solve_ocp_many(part, opts, devices=self.devices)   # any mix of path shapes
             dt = (time.perf_counter() - t0) / n_real
-            sol = jax.tree_util.tree_map(np.asarray, sol)
-            for j in range(n_real):
-                one = jax.tree_util.tree_map(lambda a: a[j], sol)
+            for one in sols[:n_real]:
                 st = one.status_enum
                 out.append((st.label, one.message, one.t_e, one.x, one.u, one.objective,
                             int(one.inner_iterations), dt))
+                if on_result is not None:
+                    on_result(st.label == "converged")
         return out
 
 
@@ -458,56 +512,83 @@ def _verify_converged(scns, results, opts) -> list:
     return out
 
 
-def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, Any]:
+def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
+    """The sweep's scenarios by name: ``cfg.paths`` (random or a folder) or ``cfg.scenarios``.
+    Raises ScenarioError (file, key, value) or SweepError before anything is solved."""
+    if cfg.paths is None:
+        return {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
+    kind, sep, k = cfg.paths.partition(":")
+    if sep:
+        from jaxgrasp.generate import random_scenarios
+
+        scns = random_scenarios(int(k), cfg.seed)
+    else:
+        files = sorted(Path(cfg.paths).glob("*.toml"))
+        if not files:
+            raise SweepError(f"paths={cfg.paths}: no .toml scenario files in the folder")
+        scns = [load_scenario(f) for f in files]
+    bases: dict[str, Scenario] = {}
+    for scn in scns:
+        name = scn.name if scn.name not in bases else Path(scn.source).stem
+        bases[name] = scn if name == scn.name else dataclasses.replace(scn, name=name)
+    return bases
+
+
+def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str, Scenario] | None = None
+          ) -> dict[str, Any]:
     """Run the sweep; returns {"rows": [...], "min_mu": {...}, "out": folder}.
 
     ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: all local
-    devices — the CPU here, every GPU of a GPU machine).
+    devices — the CPU here, every GPU of a GPU machine). ``bases``: the scenarios, when the
+    caller has loaded them already (:func:`load_bases`). Each variant's points of every
+    scenario go to the back end at once (one batch, or one chunked stream of batches).
     """
     check_output_folder(cfg)
-    bases = {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
+    bases = load_bases(cfg) if bases is None else bases
     out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     points = cfg.points
-    backend = _backend(cfg, devices=devices, n_points=len(points))
+    backend = _backend(cfg, devices=devices, n_points=len(points) * len(bases))
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
     rows, min_mu = [], {}
-    for name, base in bases.items():
-        for variant in cfg.variants:
-            scns, good = [], []
+    for variant in cfg.variants:
+        cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
+        for name, base in bases.items():
             for pt in points:
                 try:
-                    scns.append(apply_point(base, pt))
-                    good.append(True)
+                    cases.append((name, pt, apply_point(base, pt)))
                 except ScenarioError as exc:
-                    scns.append(exc)
-                    good.append(False)
-            ok_scns = [s for s, g in zip(scns, good) if g]
-            results = backend.solve_many(ok_scns, variant) if ok_scns else []
-            checks = iter(_verify_converged(ok_scns, results, _opts(cfg, variant)))
-            results = iter(results)
-            for pt, s, g in zip(points, scns, good):
-                row = {"scenario": base.name, "variant": variant, "solver": cfg.solver, **pt}
-                if not g:
-                    row.update(status="invalid", message=str(s))
-                else:
-                    status, message, t_e, x, u, obj, iters, t_solve = next(results)
-                    ver = next(checks)
-                    row.update(status=status, message=message, iterations=iters, solve_time_s=t_solve)
-                    if ver is not None:
-                        row.update(_record(ver))
-                rows.append(row)
-                if prog:
-                    prog.step(row["status"] == "converged")
-            if "mu" in cfg.values and len(cfg.values) == 1:
-                mine = [r for r in rows if r["scenario"] == base.name and r["variant"] == variant]
+                    cases.append((name, pt, exc))
+        ok_scns = [c[2] for c in cases if isinstance(c[2], Scenario)]
+        step = prog.step if prog else None
+        results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
+        checks = iter(_verify_converged(ok_scns, results, _opts(cfg, variant)))
+        results = iter(results)
+        for name, pt, s in cases:
+            row = {"scenario": name, "variant": variant, "solver": cfg.solver, **pt}
+            if not isinstance(s, Scenario):
+                row.update(status="invalid", message=str(s))
+            else:
+                status, message, t_e, x, u, obj, iters, t_solve = next(results)
+                ver = next(checks)
+                row.update(status=status, message=message, iterations=iters, solve_time_s=t_solve)
+                if ver is not None:
+                    row.update(_record(ver))
+            rows.append(row)
+            if prog and row["status"] == "invalid":
+                prog.step(False)
+        if "mu" in cfg.values and len(cfg.values) == 1:
+            for name, base in bases.items():
+                mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
                 feas = [r["mu"] for r in mine if r["status"] == "converged"]
                 infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
                 if feas and infeas:
                     lo, hi = max(infeas), min(feas)
-                    min_mu[f"{base.name}/{variant}"] = min_feasible_mu(backend, base, variant, lo, hi)
+                    min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, lo, hi)
                 elif feas:
-                    min_mu[f"{base.name}/{variant}"] = None
+                    min_mu[f"{name}/{variant}"] = None
+    order = {name: i for i, name in enumerate(bases)}
+    rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
     _write(out, cfg, rows, min_mu)
     return {"rows": rows, "min_mu": min_mu, "out": out}
 
@@ -611,13 +692,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = parse_args(argv)
         check_output_folder(cfg)
-        for s in cfg.scenarios:     # every scenario loads (and reaches its path) before any solve
-            load_scenario(bundled_path(s))
+        bases = load_bases(cfg)     # every scenario loads (and reaches its path) before any solve
     except (SweepError, ScenarioError) as exc:
         print(f"jaxgrasp.sweep: {exc}", file=sys.stderr)
         return 2
     try:
-        res = sweep(cfg)
+        res = sweep(cfg, bases=bases)
     except OSError as exc:          # an output folder or file that cannot be written
         print(f"jaxgrasp.sweep: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
         return 2

@@ -117,25 +117,30 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
 def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> list[Verification]:
     """:func:`verify_plan` for many plans of one shape, the fine grid vmapped over them.
 
-    ``scns``: a list of scenarios (one per plan, same array shapes); ``t_e``, ``objective``
-    (B,), ``x`` (B, N+1, n_x), ``u`` (B, N, 2). The plans go through in chunks of
-    ``BATCH_WIDTH`` (the last padded with copies), one compiled program for any B.
+    ``scns``: a list of scenarios (one per plan; paths of different shapes go through as
+    separate groups); ``t_e``, ``objective`` (B,), ``x`` (B, N+1, n_x), ``u`` (B, N, 2).
+    The plans go through in chunks of ``BATCH_WIDTH`` (the last of each group padded with
+    copies), one compiled program per path shape for any B.
     """
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
     t_e, x, u, objective = (np.asarray(a) for a in (t_e, x, u, objective))
-    B = len(scns)
-    out: list[Verification] = []
-    for i in range(0, B, BATCH_WIDTH):
-        idx = list(range(i, min(i + BATCH_WIDTH, B)))
-        pad = idx + [idx[-1]] * (BATCH_WIDTH - len(idx))
-        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[scns[j].unlabelled() for j in pad])
-        g = jax.device_get(_fine_grid_batch(stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]),
-                                            jnp.asarray(u[pad]), n_samples))
-        for k, j in enumerate(idx):
-            gk = {key: v[k] for key, v in g.items()}
-            out.append(_report(scns[j], opts, jnp.asarray(t_e[j]), jnp.asarray(x[j]), jnp.asarray(u[j]),
-                               objective[j], gk, n_samples))
+    groups: dict = {}
+    for j, scn in enumerate(scns):
+        leaves, tree = jax.tree_util.tree_flatten(scn.unlabelled())
+        groups.setdefault((str(tree), tuple(np.shape(a) for a in leaves)), []).append(j)
+    out: list = [None] * len(scns)
+    for members in groups.values():
+        for i in range(0, len(members), BATCH_WIDTH):
+            idx = members[i:i + BATCH_WIDTH]
+            pad = idx + [idx[-1]] * (BATCH_WIDTH - len(idx))
+            stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[scns[j].unlabelled() for j in pad])
+            g = jax.device_get(_fine_grid_batch(stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]),
+                                                jnp.asarray(u[pad]), n_samples))
+            for k, j in enumerate(idx):
+                gk = {key: v[k] for key, v in g.items()}
+                out[j] = _report(scns[j], opts, jnp.asarray(t_e[j]), jnp.asarray(x[j]), jnp.asarray(u[j]),
+                                 objective[j], gk, n_samples)
     return out
 
 

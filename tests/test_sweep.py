@@ -37,6 +37,11 @@ def test_cartesian_product_and_options():
     (["mu=0.4:0.6:0"], ">= 1"),
     (["N=abc", "mu=0.5"], "integer"),
     (["com_offset.7=0.1"], "unknown key"),
+    (["path.position.1.5=0.1"], "J in 0, 1, 2"),
+    (["paths=random:x", "mu=0.5"], "random:K"),
+    (["paths=random:4", "scenario=3D1", "mu=0.5"], "choose one"),
+    (["paths=/no/such/folder", "mu=0.5"], "not a folder"),
+    (["seed=-1", "mu=0.5"], "non-negative integer"),
 ])
 def test_invalid_arguments_are_one_line_errors(args, match):
     with pytest.raises(SweepError, match=match) as err:
@@ -67,6 +72,39 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
     assert len(data["rows"]) == 2 and "minimal feasible mu" in (tmp_path / "summary.md").read_text()
 
 
+def test_paths_and_control_point_keys(tmp_path):
+    cfg = parse_args(["paths=random:3", "seed=7", "path.position.2.1=0.1,0.2", "variant=vary"])
+    assert cfg.paths == "random:3" and cfg.seed == 7
+    assert cfg.points == [{"path.position.2.1": 0.1}, {"path.position.2.1": 0.2}]
+    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.sweep import apply_point
+
+    base = load_scenario(bundled_path("3D1"))
+    moved = apply_point(base, {"path.position.3.2": float(base.position[3, 2]) + 0.01})
+    assert float(moved.position[3, 2]) == pytest.approx(float(base.position[3, 2]) + 0.01)
+    assert np.array_equal(np.delete(np.asarray(moved.position).ravel(), 3 * 3 + 2),
+                          np.delete(np.asarray(base.position).ravel(), 3 * 3 + 2))
+    from jaxgrasp.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match="out of range"):
+        apply_point(base, {"path.position.40.0": 0.1})
+
+
+def test_sweep_over_a_folder_of_paths_of_two_shapes(tmp_path):
+    """paths=FOLDER: every scenario file in it (3D1: 10 control points, 6D2: 8), one row each."""
+    import shutil
+
+    from jaxgrasp.scenario import bundled_path
+
+    folder = tmp_path / "paths"
+    folder.mkdir()
+    for name in ("3D1", "6D2"):
+        shutil.copy(bundled_path(name), folder / f"{name}.toml")
+    cfg = parse_args([f"paths={folder}", "mu=0.5", "N=10", "solver=casadi", "--out", str(tmp_path / "o")])
+    res = sweep(cfg, progress=False)
+    assert [(r["scenario"], r["status"]) for r in res["rows"]] == [("3D1", "converged"), ("6D2", "converged")]
+
+
 class _FakeBackend:
     """Feasible exactly for mu >= MU_MIN; records the batches it was asked to solve."""
 
@@ -75,7 +113,7 @@ class _FakeBackend:
     def __init__(self, width):
         self.width, self.calls = width, []
 
-    def solve_many(self, scns, variant):
+    def solve_many(self, scns, variant, on_result=None):
         mus = [float(s.mu) for s in scns]
         self.calls.append(mus)
         return [("converged" if m >= self.MU_MIN else "infeasible",) for m in mus]

@@ -1,0 +1,68 @@
+"""Block cyclic reduction against the sequential block Cholesky and a dense solve."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgrasp import blocktri
+from jaxgrasp.cyclic import block_tridiag_solve_cr
+
+
+def _random_spd(rng, K, n, cond):
+    """A random SPD block-tridiagonal matrix with condition number about ``cond``."""
+    A = np.zeros((K * n, K * n))
+    for i in range(K):
+        M = rng.normal(size=(n, n))
+        A[i * n:(i + 1) * n, i * n:(i + 1) * n] = M @ M.T
+        if i + 1 < K:
+            A[i * n:(i + 1) * n, (i + 1) * n:(i + 2) * n] = rng.normal(size=(n, n))
+    A = (A + A.T) / 2
+    w = np.linalg.eigvalsh(A)
+    # shift the spectrum to [lam_max / cond, ...]: SPD with the asked-for conditioning
+    A += np.eye(K * n) * (max(w[-1], 1.0) / cond - w[0])
+    D = np.stack([A[i * n:(i + 1) * n, i * n:(i + 1) * n] for i in range(K)])
+    E = np.stack([A[i * n:(i + 1) * n, (i + 1) * n:(i + 2) * n] for i in range(K - 1)]) if K > 1 \
+        else np.zeros((0, n, n))
+    return A, D, E
+
+
+@pytest.mark.parametrize("K", [1, 2, 3, 7, 8, 21, 101])
+@pytest.mark.parametrize("cond", [1e2, 1e10])
+def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond):
+    rng = np.random.default_rng(K * 7 + int(np.log10(cond)))
+    n, r = 8, 3
+    A, D, E = _random_spd(rng, K, n, cond)
+    b = rng.normal(size=(K, n, r))
+    x_cr = np.asarray(jax.jit(block_tridiag_solve_cr)(jnp.asarray(D), jnp.asarray(E), jnp.asarray(b)))
+    L, C = blocktri.block_tridiag_factor(jnp.asarray(D), jnp.asarray(E))
+    x_seq = np.asarray(blocktri.block_tridiag_solve(L, C, jnp.asarray(b)))
+    x_dense = np.linalg.solve(A, b.reshape(K * n, r)).reshape(K, n, r)
+    scale = np.abs(x_dense).max()
+    # both are backward stable: forward errors within cond * eps of each other and of the dense LU
+    tol = max(1e-12, cond * 1e-15) * 50
+    np.testing.assert_allclose(x_cr, x_dense, atol=tol * scale, rtol=0)
+    np.testing.assert_allclose(x_cr, x_seq, atol=tol * scale, rtol=0)
+    resid = np.abs(A @ x_cr.reshape(K * n, r) - b.reshape(K * n, r)).max()
+    assert resid <= 1e-10 * np.abs(A).max() * scale
+
+
+def test_not_positive_definite_gives_non_finite():
+    rng = np.random.default_rng(0)
+    _, D, E = _random_spd(rng, 9, 4, 1e3)
+    D = D.copy()
+    D[5] = -np.eye(4)
+    x = block_tridiag_solve_cr(jnp.asarray(D), jnp.asarray(E), jnp.ones((9, 4, 1)))
+    assert not np.all(np.isfinite(np.asarray(x)))
+
+
+def test_batched_under_vmap():
+    rng = np.random.default_rng(1)
+    mats = [_random_spd(rng, 11, 5, 1e4) for _ in range(4)]
+    D = jnp.asarray(np.stack([m[1] for m in mats]))
+    E = jnp.asarray(np.stack([m[2] for m in mats]))
+    b = jnp.asarray(rng.normal(size=(4, 11, 5, 2)))
+    xs = jax.jit(jax.vmap(block_tridiag_solve_cr))(D, E, b)
+    for i, (A, _, _) in enumerate(mats):
+        np.testing.assert_allclose(np.asarray(xs[i]).reshape(-1, 2), np.linalg.solve(A, np.asarray(b[i]).reshape(-1, 2)),
+                                   rtol=1e-8, atol=1e-10)
