@@ -15,7 +15,7 @@ its jerk limits and the k2 u'u cost are dropped. Its optimum is therefore a lowe
 the NLP's t_e* and J*, and its primal infeasibility (with clarabel's Farkas certificate,
 checked here) proves that no plan exists on this path at any speed.
 
-Discretisation (``grid`` = n nodes s_k = k/(n-1)): b is piecewise linear in s, so a is
+Discretisation (``grid`` = n cosine-spaced nodes s_k, :func:`make_grid`): b is piecewise linear in s, so a is
 constant on each segment and the segment time 2 ds / (sqrt(b_k) + sqrt(b_k+1)) is exact for
 it; the contact rows are imposed at the segment midpoints (b_k + b_k+1)/2, a_k and at the
 two ends at rest (b = a = 0, the NLP's boundary conditions), the joint speeds at nodes and
@@ -30,15 +30,14 @@ only) is not a convex function of (b, f_p): f_p t is bilinear. Two valid relaxat
   fixed f_p) is non-increasing in f_p, so on any bracket [f_i, f_i+1],
   J >= T*(f_i+1) (1 + k1 f_i); a one-dimensional branch and bound over f_p refines the
   brackets until that bound is within ``j_rtol`` of the best value found.
-* ``vary``: f_p(s) >= f_lo(s), the smallest f_p that holds the box at s at any (b, a)
-  (one separable SOCP), so J >= min int (1 + k1 f_lo(s)) ds / sqrt(b), itself an SOCP.
-  This bound ignores that a fast motion needs more squeeze than f_lo, so it is looser.
+* ``vary``: the McCormick envelope of f_p tau (tau = dt/ds = 1/sqrt(b)) with f_p >= fp_min
+  and tau >= tau* of the minimum-time profile (:func:`_vary_objective`), itself an SOCP.
+  It is exact only where f_p = fp_min or the plan runs at minimum time, so it is looser.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from typing import Any, Literal
@@ -49,17 +48,16 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 
-from jaxgrasp import problem
+from jaxgrasp import arms, kinematics, problem
 from jaxgrasp.scenario import GRAVITY, Scenario
 
 Variant = Literal["const", "vary"]
 
 DEFAULT_GRID = 500
 """Nodes of the s-grid; the t_e bound's discretisation error there is ~1e-4 relative."""
-MIN_FEATURE_BATCH = 512
-"""The feature call is padded to a power of two >= this, so grids share compiled programs."""
-BINDING_RTOL = 1e-6
-"""A constraint binds where its slack is below this fraction of its scale."""
+FEATURE_BATCH = 1024
+"""Points per call of the feature program: every grid size shares one compiled program (the
+default grid's 1001 points take one call)."""
 _JOINTS = tuple(f"joint_{arm}_{i}" for arm in ("left", "right") for i in range(1, 7))
 
 
@@ -68,30 +66,46 @@ _JOINTS = tuple(f"joint_{arm}_{i}" for arm in ("left", "right") for i in range(1
 # ---------------------------------------------------------------------------------------
 
 
-@functools.partial(jax.jit)
+REACH_TOL = 1e-6
+"""m: a flange farther than this from its target after FK(IK) is an unreachable pose."""
+
+
+def _point_data(scn: Scenario, s: jax.Array) -> jax.Array:
+    """(45,) point_features at s, then the worst flange position error |FK(q(s)) - target|:
+    the closed-form IK clips out-of-reach poses to finite angles, so only FK shows them."""
+    ql, qr = arms.joint_path(scn, s)
+    Tl, Tr = arms.flange_targets(scn, s)
+    err = jnp.maximum(jnp.linalg.norm(kinematics.forward_kinematics(ql)[:3, 3] - Tl[:3, 3]),
+                      jnp.linalg.norm(kinematics.forward_kinematics(qr)[:3, 3] - Tr[:3, 3]))
+    return jnp.concatenate([problem.point_features(scn, s), err[None]])
+
+
+@jax.jit
 def _features_batch(scn: Scenario, s: jax.Array) -> jax.Array:
-    """(B, 44) :func:`jaxgrasp.problem.point_features` at every s (one vmapped program)."""
-    return jax.vmap(problem.point_features, in_axes=(None, 0))(scn, s)
+    """(B, 45) :func:`_point_data` at every s (one vmapped program)."""
+    return jax.vmap(_point_data, in_axes=(None, 0))(scn, s)
 
 
 def grid_features(scn: Scenario, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q'(s) (B, 12) and the pad-wrench coefficients (B, 8, 4) in [b, a, 1, f_p] at ``s``.
 
-    One jitted call, padded to a power of two so that nearby grid sizes share a program.
-    Raises ValueError when the model is not finite there (the IK has no solution).
+    Calls of one jitted, vmapped program on batches of :data:`FEATURE_BATCH` points (the last
+    one padded), so no grid size compiles another. Raises ValueError where a pose is out of
+    reach or the model is not finite.
     """
     from jaxgrasp import programs
 
     programs.enable_persistent_cache()
     s = np.asarray(s, dtype=float)
-    size = max(MIN_FEATURE_BATCH, 1 << (len(s) - 1).bit_length())
-    padded = np.concatenate([s, np.full(size - len(s), s[-1])])
-    phi = np.asarray(_features_batch(scn, jnp.asarray(padded)))[: len(s)]
-    bad = ~np.isfinite(phi).all(-1)
+    size = -(-len(s) // FEATURE_BATCH) * FEATURE_BATCH
+    padded = np.concatenate([s, np.full(size - len(s), s[-1])]).reshape(-1, FEATURE_BATCH)
+    phi = np.concatenate([np.asarray(_features_batch(scn, jnp.asarray(c))) for c in padded])[: len(s)]
+    bad = ~np.isfinite(phi).all(-1) | ~(phi[:, -1] <= REACH_TOL)
     if bad.any():
-        raise ValueError(f"{scn.source}: path: the IK or the pad wrenches are not finite at "
-                         f"s = {s[bad][0]:.4g} (unreachable pose)")
-    return phi[:, :12], phi[:, 12:].reshape(-1, 8, 4)
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{scn.source}: path.position = s = {s[i]:.4g}: pose unreachable (flange "
+                         f"{phi[i, -1]:.3g} m from its target after IK)")
+    return phi[:, :12], phi[:, 12:44].reshape(-1, 8, 4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +113,7 @@ class Grid:
     """The path sampled for the SOCP: nodes, constraint points and their model data."""
 
     s: np.ndarray
-    """(n,) nodes s_k = k / (n - 1)."""
+    """(n,) nodes s_k = (1 - cos(pi k / (n - 1))) / 2, clustered at the ends (see make_grid)."""
     s_points: np.ndarray
     """(n + 1,) contact constraint points: s = 0 (rest), the n - 1 midpoints, s = 1 (rest)."""
     dq_nodes: np.ndarray
@@ -113,12 +127,23 @@ class Grid:
     def n(self) -> int:
         return len(self.s)
 
+    @property
+    def ds(self) -> np.ndarray:
+        """(n - 1,) segment lengths."""
+        return np.diff(self.s)
+
 
 def make_grid(scn: Scenario, n: int = DEFAULT_GRID) -> Grid:
-    """Evaluate the model on n nodes and the n + 1 constraint points (one JAX call)."""
+    """Evaluate the model on n nodes and the n + 1 constraint points (one JAX call).
+
+    The nodes are cosine-spaced: the joint-speed ceiling is low at the ends (3D1: s_dot <=
+    0.05 at s = 0) and the first segment starts at b = 0, so its time 2 ds_0 / sqrt(b_1) is
+    an O(ds_0) over-estimate; with ds_0 ~ ds^2 the whole bound converges at second order.
+    """
     if not isinstance(n, (int, np.integer)) or n < 3:
         raise ValueError(f"grid = {n!r}: expected an integer >= 3")
-    s = np.linspace(0.0, 1.0, int(n))
+    s = 0.5 * (1.0 - np.cos(np.pi * np.arange(int(n)) / (int(n) - 1)))
+    s[0], s[-1] = 0.0, 1.0
     pts = np.concatenate([[0.0], 0.5 * (s[1:] + s[:-1]), [1.0]])
     dq, coef = grid_features(scn, np.concatenate([s, pts]))
     return Grid(s=s, s_points=pts, dq_nodes=dq[:n], dq_points=dq[n:], coef=coef[n:])
@@ -165,7 +190,10 @@ class _Program:
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
-    """Indices of the decision vector: b (n), c <= sqrt(b) (n), dt (n - 1), f_p (1 or n + 1)."""
+    """Indices of the decision vector: b (n), c <= sqrt(b) (n), tau (n - 1), a (n - 1), f_p
+    (1 or n + 1). tau_k = dt_k / ds_k (s per unit s) and a_k as variables keep every
+    coefficient O(1) on the clustered grid (clarabel stalls with a = (b_k+1 - b_k) / (2 ds_k)
+    written out)."""
 
     n: int
     n_f: int
@@ -179,28 +207,30 @@ class _Layout:
         return self.n + np.arange(self.n)
 
     @property
-    def dt(self):
+    def tau(self):
         return 2 * self.n + np.arange(self.n - 1)
 
     @property
+    def a(self):
+        return 3 * self.n - 1 + np.arange(self.n - 1)
+
+    @property
     def f(self):
-        return 3 * self.n - 1 + np.arange(self.n_f)
+        return 4 * self.n - 2 + np.arange(self.n_f)
 
     @property
     def size(self):
-        return 3 * self.n - 1 + self.n_f
+        return 4 * self.n - 2 + self.n_f
 
 
 def _point_maps(grid: Grid, lay: _Layout) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
     """Sparse maps x -> b, a, f_p at the n + 1 constraint points (rest at both ends)."""
     n, m = grid.n, grid.n + 1
-    ds = 1.0 / (n - 1)
     k = np.arange(n - 1)
     rows = k + 1
     Bm = sp.coo_matrix((np.full(2 * (n - 1), 0.5), (np.r_[rows, rows], np.r_[lay.b[k], lay.b[k + 1]])),
                        shape=(m, lay.size))
-    Am = sp.coo_matrix((np.r_[np.full(n - 1, -0.5 / ds), np.full(n - 1, 0.5 / ds)],
-                        (np.r_[rows, rows], np.r_[lay.b[k], lay.b[k + 1]])), shape=(m, lay.size))
+    Am = sp.coo_matrix((np.ones(n - 1), (rows, lay.a)), shape=(m, lay.size))
     fcols = np.full(m, lay.f[0]) if lay.n_f == 1 else lay.f
     Fm = sp.coo_matrix((np.ones(m), (np.arange(m), fcols)), shape=(m, lay.size))
     return Bm.tocsr(), Am.tocsr(), Fm.tocsr()
@@ -268,6 +298,8 @@ def _build(grid: Grid, num: dict, variant: Variant, *, timed: bool, f_fixed: flo
     I = sp.identity(lay.size, format="csr")
     # rest at both ends, b >= 0, joint speeds at nodes and points
     prog.add("zero", I[[lay.b[0], lay.b[-1]]], np.zeros(2))
+    # b_k+1 - b_k = 2 ds_k a_k
+    prog.add("zero", I[lay.b[1:]] - I[lay.b[:-1]] - 2.0 * sp.diags(grid.ds) @ I[lay.a], np.zeros(n - 1))
     bmax_n, _ = _b_max(grid.dq_nodes, num["qdot_max"])
     bmax_p, _ = _b_max(grid.dq_points, num["qdot_max"])
     fin_n, fin_p = np.isfinite(bmax_n), np.isfinite(bmax_p)
@@ -283,26 +315,25 @@ def _build(grid: Grid, num: dict, variant: Variant, *, timed: bool, f_fixed: flo
     _add_contact_rows(prog, num, grid.coef, Bm, Am, Fm)
     q = np.zeros(lay.size)
     if timed:
-        ds = 1.0 / (n - 1)
         # c_k^2 <= b_k:  ||(2 c_k, b_k - 1)|| <= b_k + 1
         k = np.arange(n)
         G = sp.coo_matrix((np.r_[np.ones(n), np.full(n, 2.0), np.ones(n)],
                            (np.r_[3 * k, 3 * k + 1, 3 * k + 2], np.r_[lay.b, lay.c, lay.b])),
                           shape=(3 * n, lay.size))
         prog.add("soc3", -G.tocsr(), np.tile([1.0, 0.0, -1.0], n))
-        # dt_k (c_k + c_k+1) >= 2 ds:  ||(2 sqrt(2 ds), dt - u)|| <= dt + u,  u = c_k + c_k+1
+        # tau_k (c_k + c_k+1) >= 2:  ||(2 sqrt(2), tau - u)|| <= tau + u,  u = c_k + c_k+1
         j = np.arange(n - 1)
         r0, r2 = 3 * j, 3 * j + 2
         vals = np.r_[np.ones(n - 1), np.ones(n - 1), np.ones(n - 1), np.ones(n - 1),
                      -np.ones(n - 1), -np.ones(n - 1)]
         rows = np.r_[r0, r0, r0, r2, r2, r2]
-        cols = np.r_[lay.dt[j], lay.c[j], lay.c[j + 1], lay.dt[j], lay.c[j], lay.c[j + 1]]
+        cols = np.r_[lay.tau[j], lay.c[j], lay.c[j + 1], lay.tau[j], lay.c[j], lay.c[j + 1]]
         G = sp.coo_matrix((vals, (rows, cols)), shape=(3 * (n - 1), lay.size))
         h = np.zeros(3 * (n - 1))
-        h[3 * j + 1] = 2.0 * math.sqrt(2.0 * ds)
+        h[3 * j + 1] = 2.0 * math.sqrt(2.0)
         prog.add("soc3", -G.tocsr(), h)
         prog.add("nonneg", -I[lay.c], np.zeros(n))
-        q[lay.dt] = 1.0 if weights is None else weights
+        q[lay.tau] = grid.ds * (1.0 if weights is None else weights)
     A, rhs, cones = prog.assemble()
     P = sp.csc_matrix((lay.size, lay.size))
     return P, q, A, rhs, cones, lay, prog
@@ -316,6 +347,8 @@ class Certificate:
     """rhs' y / ||y|| (< 0 for a valid certificate)."""
     residual: float
     """||A' y|| / ||y|| (~0 for a valid certificate)."""
+    cone_residual: float
+    """Distance of y / ||y|| from the dual cone K* (~0 for a valid certificate)."""
     s: float
     """Path parameter of the contact row with the largest weight in y."""
     row: str
@@ -323,7 +356,8 @@ class Certificate:
 
     @property
     def valid(self) -> bool:
-        return self.rhs_dot_y < 0 and self.residual < 1e-6 * max(1.0, -self.rhs_dot_y)
+        tol = 1e-6 * max(1.0, -self.rhs_dot_y)
+        return self.rhs_dot_y < 0 and self.residual < tol and self.cone_residual < tol
 
 
 @dataclasses.dataclass(frozen=True)
@@ -352,10 +386,26 @@ def _solve(P, q, A, rhs, cones) -> _Solve:
     return _Solve(status, np.asarray(sol.x), np.asarray(sol.z), np.asarray(sol.s), float(sol.obj_val), dt, raw)
 
 
+def _dual_cone_residual(prog: _Program, y: np.ndarray) -> float:
+    """How far y is from K* (zero cone: free; R+: y >= 0; SOC: ||y_1:|| <= y_0)."""
+    worst, i = 0.0, 0
+    for kind, m, _, _, _ in prog.blocks:
+        w = y[i:i + m]
+        if kind == "nonneg":
+            worst = max(worst, float(np.max(-w, initial=0.0)))
+        elif kind.startswith("soc"):
+            v = w.reshape(-1, int(kind[3:]))
+            worst = max(worst, float(np.max(np.linalg.norm(v[:, 1:], axis=1) - v[:, 0], initial=0.0)))
+        i += m
+    return worst
+
+
 def _certificate(A, rhs, prog: _Program, grid: Grid, y: np.ndarray) -> Certificate:
+    """Re-check clarabel's Farkas vector y and locate it on the path."""
     ny = max(np.linalg.norm(y), 1e-300)
     res = float(np.linalg.norm(A.T @ y) / ny)
     val = float(rhs @ y / ny)
+    cone_res = _dual_cone_residual(prog, y) / ny
     # heaviest tagged block entry -> its constraint point
     best, where = -1.0, ("", 0.0)
     for tag, sl in prog.offsets().items():
@@ -374,7 +424,7 @@ def _certificate(A, rhs, prog: _Program, grid: Grid, y: np.ndarray) -> Certifica
         else:
             s = grid.s_points[i % m]
         where = (tag, float(s))
-    return Certificate(rhs_dot_y=val, residual=res, s=where[1], row=where[0])
+    return Certificate(rhs_dot_y=val, residual=res, cone_residual=cone_res, s=where[1], row=where[0])
 
 
 # ---------------------------------------------------------------------------------------
@@ -455,7 +505,7 @@ def _binding(sol: _Solve, prog: _Program, grid: Grid, num: dict, variant: Varian
     rows have slack ~ mu / dual, the inactive ones a dual ~ mu / slack)."""
     offs = prog.offsets()
     sl, y = sol.slack, sol.y
-    ds = 1.0 / (grid.n - 1)
+    ds = float(grid.ds.max())
     m = grid.n + 1
     out: dict[str, list] = {}
     for side in ("left", "right"):
@@ -594,7 +644,7 @@ def _vary_objective(scn, grid, num, dt_star: np.ndarray):
     is feasible), so every plan has tau >= tau*. Returns (bound, clarabel time)."""
     k1, f_lo = num["k1"], num["fp_min"]
     P, q, A, rhs, cones, lay, _ = _build(grid, num, "vary", timed=True)
-    q[lay.dt] = 1.0 + k1 * f_lo
+    q[lay.tau] = grid.ds * (1.0 + k1 * f_lo)
     q[lay.f[1:-1]] = k1 * dt_star
     sol = _solve(P, q, A, rhs, cones)
     if sol.status != "optimal":
@@ -622,6 +672,13 @@ def bound(scn: Scenario, variant: Variant = "const", grid: int | Grid = DEFAULT_
                            f_p=np.full(n + 1, np.nan), binding={}, solve_time_s=spent, n_solves=solves,
                            certificate=cert)
 
+    for where, dq in ((g.s[1:-1], g.dq_nodes[1:-1]), (g.s_points[1:-1], g.dq_points[1:-1])):
+        ceil, joint = _b_max(dq, num["qdot_max"])
+        if (ceil <= 0.0).any():
+            i = int(np.flatnonzero(ceil <= 0.0)[0])
+            return empty("infeasible", f"{_JOINTS[joint[i]]} must move at s = {where[i]:.4g} but its "
+                         f"qdot_max is {num['qdot_max'][joint[i] % 6]:g} rad/s: the path cannot be "
+                         "travelled in finite time", math.inf, 0.0, 0)
     ok, spent, cert = feasible(scn, g)
     if not ok:
         msg = (f"no motion at any speed holds the box (clarabel certificate: {cert.row} at s = {cert.s:.4g}, "
@@ -639,15 +696,15 @@ def bound(scn: Scenario, variant: Variant = "const", grid: int | Grid = DEFAULT_
         return empty("failed", f"clarabel ended {sol.raw}", math.nan, spent, solves)
     x = sol.x
     b = np.maximum(x[lay.b], 0.0)
-    a = np.diff(b) * (n - 1) / 2.0
+    a = x[lay.a]
     f = x[lay.f] if variant == "vary" else np.full(n + 1, x[lay.f][0])
-    t_e = float(np.sum(x[lay.dt]))
+    t_e = float(np.sum(g.ds * x[lay.tau]))
     J, f_obj = math.nan, math.nan
     if objective:
         if variant == "const":
             J, f_obj, k, dt = _const_objective(scn, g, num, t_e, j_rtol, max_solves)
         else:
-            J, dt = _vary_objective(scn, g, num, x[lay.dt])
+            J, dt = _vary_objective(scn, g, num, g.ds * x[lay.tau])
             k = 1
         spent += dt
         solves += k

@@ -1,0 +1,222 @@
+"""The SOCP bound (jaxgrasp.bound) against independent references: the model's own no-slip
+rows and joint speeds at its profile, the CasADi + IPOPT NLP (its optima must lie above the
+bound), the static certificate and the sweep's NLP bisection for the minimal mu.
+
+The NLP runs at small N (the CasADi reference takes seconds there); its optimum is that of
+an N-interval transcription with jerk limits, which the continuous, jerk-free bound must
+undercut on every case.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgrasp import bound, casadi_ref, sweep
+from jaxgrasp.certificate import static_certificate
+from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
+
+SCENARIOS = ("3D1", "3D2", "6D1", "6D2")
+GRID = 200
+"""Grid of the tests: coarse enough for seconds per bound, fine enough that its discretisation
+error (~1e-3 relative, test_bound_converges) is far below the jerk gap (>10 %)."""
+N_NLP = 40
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return {name: load_scenario(name) for name in SCENARIOS}
+
+
+@pytest.fixture(scope="module")
+def grids(scenarios):
+    return {name: bound.make_grid(scn, GRID) for name, scn in scenarios.items()}
+
+
+@pytest.fixture(scope="module")
+def bounds(scenarios, grids):
+    return {(n, v): bound.bound(scenarios[n], v, grids[n]) for n in SCENARIOS for v in ("const", "vary")}
+
+
+# ---------------------------------------------------------------------------------------
+# The bound's own profile, checked in the model's rows
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("variant", ["const", "vary"])
+def test_profile_feasible_in_model_rows(scenarios, bounds, variant):
+    """The SOCP's (b, a, f_p) meet the no-slip rows and the joint speeds of the independent
+    CasADi model (casadi_ref, eps = 0: the exact cone), and its t_e is the exact time of
+    its piecewise-linear b."""
+    scn = scenarios["6D2"]
+    res = bounds[("6D2", variant)]
+    assert res.status == "optimal"
+    fns = casadi_ref.casadi_model_functions(scn, eps=0.0)
+    m = res.grid + 1
+    b_pts = np.r_[0.0, 0.5 * (res.b[1:] + res.b[:-1]), 0.0]
+    a_pts = np.r_[0.0, res.a, 0.0]
+    rows = np.asarray(fns["no_slip"].map(m)(res.s_points, np.sqrt(b_pts), a_pts, res.f_p))
+    assert rows.shape == (8, m)
+    assert rows.max() < 1e-5 * float(scn.fp_max)
+    assert (res.f_p >= float(scn.fp_min) - 1e-6).all() and (res.f_p <= float(scn.fp_max) + 1e-6).all()
+    qd = np.asarray(fns["joint_velocities_ik"].map(res.grid)(res.s, np.sqrt(res.b)))
+    ratio = np.abs(qd) / np.r_[scn.qdot_max, scn.qdot_max][:, None]
+    assert ratio.max() < 1 + 1e-6
+    assert ratio.max() > 0.999                      # a minimum-time profile rides a joint limit
+    t_exact = np.sum(2 * np.diff(res.s) / (np.sqrt(res.b[1:]) + np.sqrt(res.b[:-1])))
+    assert res.t_e == pytest.approx(t_exact, rel=1e-6)
+    assert np.allclose(np.diff(res.b), 2 * np.diff(res.s) * res.a, atol=1e-9)
+
+
+def test_bound_converges():
+    """The t_e bound converges as the s-grid refines (second order: each halving of ds
+    shrinks the change by about 4)."""
+    scn = load_scenario("3D1")
+    ts = [bound.bound(scn, "const", n, objective=False).t_e for n in (101, 201, 401, 801)]
+    d = np.abs(np.diff(ts))
+    rates = np.log2(d[:-1] / d[1:])
+    assert (rates > 1.5).all(), (ts, rates)
+    assert d[-1] < 1e-3 * ts[-1]
+
+
+# ---------------------------------------------------------------------------------------
+# Below the NLP
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def nlp(scenarios):
+    """IPOPT optima of the eight campaign cases at N = 40 (4 constraint points per interval)."""
+    return {(n, v): casadi_ref.solve_casadi(scenarios[n], v, "reduced", N_NLP, 4)
+            for n in SCENARIOS for v in ("const", "vary")}
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+@pytest.mark.parametrize("variant", ["const", "vary"])
+def test_bound_below_nlp(bounds, nlp, name, variant):
+    res, sol = bounds[(name, variant)], nlp[(name, variant)]
+    assert sol.status == "converged"
+    assert res.status == "optimal"
+    assert 0.5 * sol.t_e < res.t_e < sol.t_e
+    assert 0.5 * sol.objective < res.objective < sol.objective
+    assert res.binding                               # something limits the motion
+
+
+def test_bound_below_nlp_perturbed():
+    """20 seeded draws (mass, mu, COM offset) over the four paths: a bound below every
+    converged NLP optimum (N = 20), and an NLP that never converges where the bound is
+    infeasible."""
+    rng = np.random.default_rng(16)
+    checked = 0
+    for name in SCENARIOS:
+        base = load_scenario(name)
+        built = casadi_ref.build_casadi_ocp(base, "const", "reduced", 20, 2)
+        grid = bound.make_grid(base, GRID)
+        for _ in range(5):
+            scn = base.replace(mass=float(base.mass) * rng.uniform(0.7, 1.4), mu=rng.uniform(0.18, 0.8),
+                               com_offset=np.asarray(base.com_offset) + rng.uniform(-0.03, 0.03, 2))
+            res = bound.bound(scn, "const", grid, j_rtol=1e-3)
+            sol = casadi_ref.solve_casadi(scn, "const", "reduced", 20, 2, built=built)
+            if res.status == "infeasible":
+                assert sol.status != "converged"
+                continue
+            assert res.status == "optimal"
+            if sol.status == "converged":
+                assert res.t_e < sol.t_e and res.objective < sol.objective
+                checked += 1
+    assert checked >= 10
+
+
+# ---------------------------------------------------------------------------------------
+# Infeasibility and the minimal mu
+# ---------------------------------------------------------------------------------------
+
+
+def test_infeasible_at_mu_015(grids, scenarios):
+    scn = scenarios["3D1"].replace(mu=0.15)
+    res = bound.bound(scn, "const", grids["3D1"])
+    assert res.status == "infeasible" and math.isinf(res.t_e)
+    cert = res.certificate
+    assert cert is not None and cert.valid
+    assert cert.row.startswith("cone") and cert.s in (0.0, 1.0)   # the box at rest at an end
+    assert casadi_ref.solve_casadi(scn, "const", "reduced", N_NLP, 4).status != "converged"
+
+
+class _CasadiBackend:
+    """The NLP feasibility test of the sweep's bisection (sweep.min_feasible_mu), IPOPT at N = 40."""
+
+    def __init__(self, scn):
+        self.built = casadi_ref.build_casadi_ocp(scn, "const", "reduced", N_NLP, 4)
+
+    def solve_many(self, scns, variant):
+        return [(casadi_ref.solve_casadi(s, variant, "reduced", N_NLP, 4, built=self.built).status,)
+                for s in scns]
+
+
+def test_min_mu_matches_sweep(grids, scenarios):
+    """3D1 const: the SOCP's minimal mu against the sweep's NLP bisection (to 2e-3), and
+    never below the static certificate's mu for the ends at rest (exact cone)."""
+    scn = scenarios["3D1"]
+    mu_socp, _ = bound.min_mu(scn, grids["3D1"])
+    assert mu_socp >= static_certificate(scn, eps=0.0).mu_needed - 1e-4
+    mu_nlp = sweep.min_feasible_mu(_CasadiBackend(scn), scn, "const", mu_socp - 2e-3, mu_socp + 2e-3, tol=5e-4)
+    assert mu_nlp is not None and mu_nlp != mu_socp - 2e-3          # bracketed
+    assert abs(mu_nlp - mu_socp) <= 2e-3
+
+
+def test_zero_joint_speed_is_infeasible(grids, scenarios):
+    scn = scenarios["3D1"]
+    res = bound.bound(scn.replace(qdot_max=jnp.zeros(6)), "const", grids["3D1"])
+    assert res.status == "infeasible" and "qdot_max is 0" in res.message and math.isinf(res.t_e)
+    # one joint at zero speed that the path moves: the same
+    res = bound.bound(scn.replace(qdot_max=jnp.asarray(scn.qdot_max).at[0].set(0.0)), "const", grids["3D1"])
+    assert res.status == "infeasible" and "joint_" in res.message
+
+
+def test_unreachable_path_is_a_clear_error(scenarios):
+    scn = scenarios["3D1"]
+    far = scn.replace(position=jnp.asarray(scn.position) + jnp.array([0.0, 0.0, 5.0]))
+    with pytest.raises(ValueError, match="unreachable"):
+        bound.make_grid(far, 50)
+
+
+def test_bad_input(scenarios):
+    with pytest.raises(ValueError, match="variant"):
+        bound.bound(scenarios["3D1"], "both", 50)
+    with pytest.raises(ValueError, match="grid"):
+        bound.make_grid(scenarios["3D1"], 2)
+
+
+# ---------------------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------------------
+
+
+def test_cli(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert bound.main(["3D1", "--grid", str(GRID), "--variant", "vary", "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["status"] == "optimal" and rec["t_e"] > 0 and rec["objective"] > rec["t_e"]
+    assert set(rec) >= {"status", "t_e", "objective", "solve_time_s", "binding"}
+    assert bound.main(["3D1", "--grid", str(GRID), "--mu", "0.15"]) == 1
+    assert "infeasible" in capsys.readouterr().err
+    for bad in (["3D1", "--mu", "-1"], ["3D1", "--grid", "two"], ["nope"]):
+        assert bound.main(bad) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:")
+
+
+def test_cli_unreachable_file(tmp_path, capsys):
+    text = bundled_path("3D1").read_text().replace("xyz = [-0.75, 0.0, 0.0]", "xyz = [-5.0, 0.0, 0.0]")
+    f = tmp_path / "far.toml"
+    f.write_text(text)
+    with pytest.raises(ScenarioError):
+        load_scenario(f)
+    assert bound.main([str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "far.toml" in err[0]
