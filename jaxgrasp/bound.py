@@ -375,9 +375,15 @@ _OPTIMAL = {"Solved", "AlmostSolved"}
 _INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible"}
 
 
+CLARABEL_TOL = 1e-7
+"""Relative and absolute gap tolerance: at clarabel's default 1e-8 the bound SOCPs end
+AlmostSolved after twice the iterations; 1e-7 of t_e is far below the discretisation error."""
+
+
 def _solve(P, q, A, rhs, cones) -> _Solve:
     st = clarabel.DefaultSettings()
     st.verbose = False
+    st.tol_gap_rel = st.tol_gap_abs = CLARABEL_TOL
     t0 = time.perf_counter()
     sol = clarabel.DefaultSolver(P, q, A, rhs, cones, st).solve()
     dt = time.perf_counter() - t0
@@ -613,7 +619,15 @@ def _const_objective(scn, grid, num, t_best: float, j_rtol: float, max_solves: i
 
     if k1 == 0.0 or hi == lo:
         return t_best * (1.0 + k1 * hi), hi, 0, 0.0
-    for f in np.linspace(lo, hi, 5)[:-1]:
+    # below the least f_p that holds the box at all (feasibility SOCP, min f_p) T* is infinite
+    P, q, A, rhs, cones, lay, _ = _build(grid, num, "const", timed=False)
+    q[lay.f] = 1.0
+    sol = _solve(P, q, A, rhs, cones)
+    spent[0] += sol.time_s
+    if sol.status == "optimal":
+        lo = min(max(lo, float(sol.x[lay.f][0])), hi)
+        cache[lo] = cache.get(lo, math.inf)
+    for f in np.linspace(lo, hi, 5)[1:-1]:
         T(float(f))
     while True:
         fs = sorted(cache)
