@@ -108,6 +108,21 @@ def grid_features(scn: Scenario, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return phi[:, :12], phi[:, 12:44].reshape(-1, 8, 4)
 
 
+_NOT_IN_FEATURES = ("mu", "safety", "fp_min", "fp_max", "jerk_max", "k1", "k2", "qdot_max")
+"""Scenario fields the grid's model data do not depend on: a grid serves every value of them
+(a bisection on mu evaluates the model once)."""
+
+
+def _model_key(scn: Scenario) -> tuple:
+    """The values of every other field, to refuse a grid made for another scenario."""
+    out = []
+    for f in dataclasses.fields(scn):
+        if f.name not in _NOT_IN_FEATURES:
+            v = getattr(scn, f.name)
+            out.append((f.name, np.asarray(v).tobytes() if hasattr(v, "shape") else v))
+    return tuple(out)
+
+
 @dataclasses.dataclass(frozen=True)
 class Grid:
     """The path sampled for the SOCP: nodes, constraint points and their model data."""
@@ -122,6 +137,8 @@ class Grid:
     """(n + 1, 12) q'(s) at the constraint points."""
     coef: np.ndarray
     """(n + 1, 8, 4) pad wrench components (friction.LOCAL_NAMES) in [b, a, 1, f_p]."""
+    made_for: tuple
+    """The scenario values the model data depend on (:func:`_model_key`)."""
 
     @property
     def n(self) -> int:
@@ -146,7 +163,18 @@ def make_grid(scn: Scenario, n: int = DEFAULT_GRID) -> Grid:
     s[0], s[-1] = 0.0, 1.0
     pts = np.concatenate([[0.0], 0.5 * (s[1:] + s[:-1]), [1.0]])
     dq, coef = grid_features(scn, np.concatenate([s, pts]))
-    return Grid(s=s, s_points=pts, dq_nodes=dq[:n], dq_points=dq[n:], coef=coef[n:])
+    return Grid(s=s, s_points=pts, dq_nodes=dq[:n], dq_points=dq[n:], coef=coef[n:], made_for=_model_key(scn))
+
+
+def _grid_for(scn: Scenario, grid: "int | Grid") -> Grid:
+    """``grid`` itself when it was made for ``scn``'s model data, a new grid for an int."""
+    if not isinstance(grid, Grid):
+        return make_grid(scn, grid)
+    if grid.made_for != _model_key(scn):
+        diff = next(a[0] for a, b in zip(grid.made_for, _model_key(scn)) if a != b)
+        raise ValueError(f"{scn.source}: {diff}: differs from the scenario the grid was made for "
+                         "(make a new grid: only mu, safety and the limits and weights may change)")
+    return grid
 
 
 # ---------------------------------------------------------------------------------------
@@ -675,7 +703,7 @@ def bound(scn: Scenario, variant: Variant = "const", grid: int | Grid = DEFAULT_
     result with status 'infeasible', never an exception.
     """
     num = _check(scn, variant)
-    g = grid if isinstance(grid, Grid) else make_grid(scn, grid)
+    g = _grid_for(scn, grid)
     n = g.n
     nan_n = np.full(n, np.nan)
     bmax = _b_max(g.dq_nodes, num["qdot_max"])[0]
@@ -736,7 +764,7 @@ def min_mu(scn: Scenario, grid: int | Grid = DEFAULT_GRID, *, lo: float = 1e-3, 
     The pad wrench coefficients do not depend on mu, so the grid is evaluated once.
     Returns (mu_min, total clarabel time); mu_min is inf when ``hi`` is infeasible.
     """
-    g = grid if isinstance(grid, Grid) else make_grid(scn, grid)
+    g = _grid_for(scn, grid)
     spent = 0.0
 
     def ok(mu):
@@ -814,6 +842,23 @@ def format_result(scn: Scenario, res: BoundResult, mu_min: float | None) -> str:
     return "\n".join(lines)
 
 
+def gap_record(res: BoundResult, t_e: float, objective: float) -> dict[str, Any]:
+    """A plan's gap to its bound: (t_e - t_bound) / t_bound and (J - J_bound) / J_bound."""
+    rel = lambda v, lb: (v - lb) / lb if math.isfinite(lb) and lb > 0 else math.nan  # noqa: E731
+    return {"status": res.status, "grid": res.grid, "t_e": res.t_e, "objective": res.objective,
+            "gap_t_e": rel(float(t_e), res.t_e), "gap_objective": rel(float(objective), res.objective),
+            "solve_time_s": res.solve_time_s}
+
+
+def format_gap(rec: dict[str, Any]) -> str:
+    """One line for a plan's gap record."""
+    if rec["status"] != "optimal":
+        return f"  SOCP bound: {rec['status']}"
+    return (f"  SOCP bound (grid {rec['grid']}): t_e >= {rec['t_e']:.5g} s (plan {100 * rec['gap_t_e']:+.2f} %), "
+            f"J >= {rec['objective']:.6g} (plan {100 * rec['gap_objective']:+.2f} %), "
+            f"clarabel {rec['solve_time_s']:.2f} s")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m jaxgrasp.bound SCENARIO [--variant const|vary] [--mu X] [--grid n]
     [--min-mu] [--json OUT] [--plot OUT.png]``: 0 bound found, 1 infeasible or failed, 2 bad input."""
@@ -877,7 +922,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["BoundResult", "Certificate", "DEFAULT_GRID", "Grid", "bound", "feasible", "make_grid", "min_mu",
+__all__ = ["BoundResult", "Certificate", "DEFAULT_GRID", "Grid", "bound", "feasible", "format_gap", "gap_record",
+           "make_grid", "min_mu",
            "min_time", "sweep_min_mu"]
 
 

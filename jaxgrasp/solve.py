@@ -150,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", choices=("jax", "casadi"), default="jax")
     ap.add_argument("--json", type=Path, help="write the plan and metrics as JSON")
     ap.add_argument("--plot", type=Path, help="write the paper's figures of the plan (PNG)")
+    ap.add_argument("--bound", action="store_true",
+                    help="also the SOCP lower bound (jaxgrasp.bound) and the plan's gap to it")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
@@ -172,6 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     rec, ver = (run_jax if args.solver == "jax" else run_casadi)(scn, opts)
     rec["status"], rec["message"] = outcome.verified_status(rec["status"], rec["message"], ver)
     print(format_table(rec))
+    if args.bound:
+        from jaxgrasp import bound
+
+        rec["bound"] = bound.gap_record(bound.bound(scn, opts.variant), rec["t_e"], rec["objective"])
+        print(bound.format_gap(rec["bound"]))
     if args.json and not _write_json(args.json, rec):
         return 2
     if args.plot:

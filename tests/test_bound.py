@@ -40,7 +40,7 @@ def grids(scenarios):
 
 @pytest.fixture(scope="module")
 def bounds(scenarios, grids):
-    return {(n, v): bound.bound(scenarios[n], v, grids[n], j_rtol=1e-3) for n in SCENARIOS for v in ("const", "vary")}
+    return {(n, v): bound.bound(scenarios[n], v, grids[n], j_rtol=1e-2) for n in SCENARIOS for v in ("const", "vary")}
 
 
 # ---------------------------------------------------------------------------------------
@@ -116,11 +116,10 @@ def test_bound_below_nlp_perturbed():
     for name in SCENARIOS:
         base = load_scenario(name)
         built = casadi_ref.build_casadi_ocp(base, "const", "reduced", 20, 2)
-        grid = bound.make_grid(base, GRID)
         for _ in range(5):
             scn = base.replace(mass=float(base.mass) * rng.uniform(0.7, 1.4), mu=rng.uniform(0.18, 0.8),
                                com_offset=np.asarray(base.com_offset) + rng.uniform(-0.03, 0.03, 2))
-            res = bound.bound(scn, "const", grid, j_rtol=1e-3)
+            res = bound.bound(scn, "const", 120, j_rtol=0.05)   # a valid bound at any tolerance
             sol = casadi_ref.solve_casadi(scn, "const", "reduced", 20, 2, built=built)
             if res.status == "infeasible":
                 assert sol.status != "converged"
@@ -183,6 +182,15 @@ def test_unreachable_path_is_a_clear_error(scenarios):
     far = scn.replace(position=jnp.asarray(scn.position) + jnp.array([0.0, 0.0, 5.0]))
     with pytest.raises(ValueError, match="unreachable"):
         bound.make_grid(far, 50)
+
+
+def test_grid_of_another_scenario_is_refused(grids, scenarios):
+    """The pad-wrench coefficients depend on mass and COM offset (not on mu): a grid made for
+    one mass must not serve another."""
+    scn = scenarios["3D1"]
+    bound.bound(scn.replace(mu=0.4), "const", grids["3D1"], objective=False)
+    with pytest.raises(ValueError, match="mass"):
+        bound.bound(scn.replace(mass=3.0), "const", grids["3D1"])
 
 
 def test_bad_input(scenarios):
