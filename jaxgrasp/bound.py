@@ -13,23 +13,27 @@ NLP (:mod:`jaxgrasp.problem`) is feasible for it: the NLP has the same mu* = saf
 its cone rows are the eps-smoothed ones, which lie inside the exact cones used here, and
 its jerk limits and the k2 u'u cost are dropped. Its optimum is therefore a lower bound on
 the NLP's t_e* and J*, and its primal infeasibility (with clarabel's Farkas certificate,
-checked here) proves that no plan exists on this path at any speed.
+re-checked here: A'y = 0, rhs'y < 0, y in K*) says that no plan exists on this path at any
+speed, exactly when the certificate rests on the rows at the two ends at rest (b = a = 0,
+met exactly by every plan), up to the discretisation below otherwise.
 
 Discretisation (``grid`` = n cosine-spaced nodes s_k, :func:`make_grid`): b is piecewise linear in s, so a is
 constant on each segment and the segment time 2 ds / (sqrt(b_k) + sqrt(b_k+1)) is exact for
 it; the contact rows are imposed at the segment midpoints (b_k + b_k+1)/2, a_k and at the
 two ends at rest (b = a = 0, the NLP's boundary conditions), the joint speeds at nodes and
-midpoints. This is a consistent second-order discretisation, **not** a certified bound at
-finite n: it converges to the continuous bound as n grows (tests/test_bound.py measures the
-rate); at the default n = 500 its error is far below the gap from the dropped jerk limits.
+midpoints. This is a consistent discretisation, **not** a certified bound at finite n: its
+t_e converges to the continuous bound from above, at second order on the cosine grid
+(tests/test_bound.py::test_bound_converges); at the default n = 500 it is ~2e-4 above the
+limit (3D1), far below the 15-25 % that the dropped jerk limits are worth.
 
 The J bound (weighted cost 1 + k1 f_p; the k2 u'u term is dropped, so it is a lower bound
 only) is not a convex function of (b, f_p): f_p t is bilinear. Two valid relaxations:
 
-* ``const``: J = t_e (1 + k1 f_p) with one f_p, and T*(f_p) (the SOCP's minimal time at
-  fixed f_p) is non-increasing in f_p, so on any bracket [f_i, f_i+1],
-  J >= T*(f_i+1) (1 + k1 f_i); a one-dimensional branch and bound over f_p refines the
-  brackets until that bound is within ``j_rtol`` of the best value found.
+* ``const``: J = t_e (1 + k1 f_p) with one f_p; T*(f_p), the SOCP's minimal time at fixed
+  f_p, is non-increasing and convex in f_p, which bounds J from below on every bracket of
+  f_p values solved (:func:`_const_objective`); a one-dimensional branch and bound refines
+  the brackets until the bound is within ``j_rtol`` of the best value found. The result is
+  a valid lower bound at any ``j_rtol``.
 * ``vary``: the McCormick envelope of f_p tau (tau = dt/ds = 1/sqrt(b)) with f_p >= fp_min
   and tau >= tau* of the minimum-time profile (:func:`_vary_objective`), itself an SOCP.
   It is exact only where f_p = fp_min or the plan runs at minimum time, so it is looser.
@@ -54,7 +58,7 @@ from jaxgrasp.scenario import GRAVITY, Scenario
 Variant = Literal["const", "vary"]
 
 DEFAULT_GRID = 500
-"""Nodes of the s-grid; the t_e bound's discretisation error there is ~1e-4 relative."""
+"""Nodes of the s-grid; the t_e bound's discretisation error there is ~2e-4 relative (3D1)."""
 FEATURE_BATCH = 1024
 """Points per call of the feature program: every grid size shares one compiled program (the
 default grid's 1001 points take one call)."""
@@ -783,12 +787,14 @@ def min_mu(scn: Scenario, grid: int | Grid = DEFAULT_GRID, *, lo: float = 1e-3, 
     return hi, spent
 
 
-def sweep_min_mu(scn: Scenario, variant: Variant = "const", grid: int = DEFAULT_GRID) -> dict[str, Any]:
-    """For the sweep's summary: the SOCP's minimal mu of ``scn`` (both variants agree) with
-    the NLP bracket it implies: below ``mu_min`` no plan exists (certified), so an NLP
-    bisection needs only [mu_min, first feasible swept mu]."""
-    m, t = min_mu(scn, grid)
-    return {"scenario": scn.name, "variant": variant, "min_mu_bound": m, "grid": grid, "solve_time_s": t}
+def sweep_min_mu(scn: Scenario, grid: int = DEFAULT_GRID, tol: float = 1e-5) -> dict[str, Any]:
+    """For the sweep (called by its lead, not from here): the SOCP's minimal mu of ``scn``,
+    the same for both variants (f_p = fp_max is always best for feasibility), whatever mu
+    range is swept. No plan exists below it, so an NLP bisection needs only
+    [min_mu_bound, first feasible swept mu]; on 3D1 the NLP's own minimum lies within 2e-3
+    of it (tests/test_bound.py::test_min_mu_matches_sweep)."""
+    m, t = min_mu(scn, grid, tol=tol)
+    return {"min_mu_bound": m if math.isfinite(m) else None, "grid": int(grid), "solve_time_s": t}
 
 
 # ---------------------------------------------------------------------------------------
