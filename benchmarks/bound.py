@@ -23,8 +23,6 @@ import statistics
 import time
 from pathlib import Path
 
-import numpy as np
-
 from jaxgrasp import bound, casadi_ref
 from jaxgrasp.provenance import provenance
 from jaxgrasp.scenario import load_scenario
@@ -80,24 +78,24 @@ def markdown(out: dict) -> str:
              f"Machine: {m['platform']}, {m['cpus']} CPUs, load average at start {m['load_average']}. "
              "`python benchmarks/bound.py` " + " ".join(out["argv"]), "",
              "## SOCP time per grid size", "",
-             "| scenario | grid | features [s] | min-time SOCP [s] | t_e bound [s] | bound const: J, solves, clarabel [s] "
-             "| bound vary: J, solves, clarabel [s] |", "|---|---|---|---|---|---|---|"]
+             ("| scenario | grid | features [s] | min-time SOCP [s] | t_e bound [s] | bound const: J, solves, clarabel [s] "
+             "| bound vary: J, solves, clarabel [s] |"), "|---|---|---|---|---|---|---|"]
     for r in out["grid_rows"]:
         c, v = r["const"], r["vary"]
         lines.append(f"| {r['scenario']} | {r['grid']} | {r['features_s']:.3f} | {r['socp_min_time_s']:.3f} | "
                      f"{c['t_e']:.5f} | {c['objective']:.2f}, {c['n_solves']}, {c['clarabel_s']:.2f} | "
                      f"{v['objective']:.2f}, {v['n_solves']}, {v['clarabel_s']:.2f} |")
     lines += ["", "## Campaign plans against their bounds (IPOPT, same run)", "",
-              "| scenario | variant | IPOPT status | t_e* [s] | t_e bound [s] | gap t_e | J* | J bound | gap J "
-              "| IPOPT solve [s] | bound clarabel [s] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              ("| scenario | variant | IPOPT status | t_e* [s] | t_e bound [s] | gap t_e | J* | J bound | gap J "
+              "| IPOPT solve [s] | bound clarabel [s] |"), "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["cases"]:
         lines.append(f"| {r['scenario']} | {r['variant']} | {r['ipopt_status']} | {r['ipopt_t_e']:.4f} | "
                      f"{r['t_bound']:.4f} | {100 * r['gap_t_e']:.1f} % | {r['ipopt_objective']:.2f} | "
                      f"{r['J_bound']:.2f} | {100 * r['gap_J']:.1f} % | {r['ipopt_solve_s']:.3f} | "
                      f"{r['bound_wall_clarabel_s']:.3f} |")
-    lines += ["", "t_e bound: minimum time with the jerk limits dropped (no weights); J bound: k2 u'u dropped, "
+    lines += ["", ("t_e bound: minimum time with the jerk limits dropped (no weights); J bound: k2 u'u dropped, "
               "const by branch and bound over f_p, vary by the McCormick envelope of f_p dt (looser). "
-              "The gap is the price of the jerk limits plus, for J, the looseness of the relaxation.", ""]
+              "The gap is the price of the jerk limits plus, for J, the looseness of the relaxation."), ""]
     return "\n".join(lines)
 
 

@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from jaxgrasp import arms, kinematics, problem
-from jaxgrasp.scenario import GRAVITY, Scenario
+from jaxgrasp.scenario import Scenario
 
 Variant = Literal["const", "vary"]
 
@@ -170,7 +170,7 @@ def make_grid(scn: Scenario, n: int = DEFAULT_GRID) -> Grid:
     return Grid(s=s, s_points=pts, dq_nodes=dq[:n], dq_points=dq[n:], coef=coef[n:], made_for=_model_key(scn))
 
 
-def _grid_for(scn: Scenario, grid: "int | Grid") -> Grid:
+def _grid_for(scn: Scenario, grid: int | Grid) -> Grid:
     """``grid`` itself when it was made for ``scn``'s model data, a new grid for an int."""
     if not isinstance(grid, Grid):
         return make_grid(scn, grid)
@@ -310,10 +310,10 @@ def _add_contact_rows(prog: _Program, scn_num: dict, coef: np.ndarray, Bm, Am, F
 
 
 def _numbers(scn: Scenario) -> dict[str, Any]:
-    f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
-    return dict(mu=float(f(scn.mu)), mu_star=float(f(scn.mu_star)), torsion=float(f(scn.torsion_coeff)),
-                fp_min=float(f(scn.fp_min)), fp_max=float(f(scn.fp_max)), k1=float(f(scn.k1)),
-                qdot_max=f(scn.qdot_max), mass=float(f(scn.mass)))
+    f = lambda v: np.asarray(v, dtype=float)
+    return {"mu": float(f(scn.mu)), "mu_star": float(f(scn.mu_star)), "torsion": float(f(scn.torsion_coeff)),
+            "fp_min": float(f(scn.fp_min)), "fp_max": float(f(scn.fp_max)), "k1": float(f(scn.k1)),
+            "qdot_max": f(scn.qdot_max), "mass": float(f(scn.mass))}
 
 
 def _build(grid: Grid, num: dict, variant: Variant, *, timed: bool, f_fixed: float | None = None,
@@ -599,7 +599,7 @@ def feasible(scn: Scenario, grid: Grid) -> tuple[bool, float, Certificate | None
     feasibility SOCP, b = 0 allowed; f_p = fp_max is always best, so both variants agree).
     Returns (feasible, clarabel time, certificate when infeasible)."""
     num = _check(scn, "const")
-    P, q, A, rhs, cones, lay, prog = _build(grid, num, "const", timed=False)
+    P, q, A, rhs, cones, _lay, prog = _build(grid, num, "const", timed=False)
     sol = _solve(P, q, A, rhs, cones)
     if sol.status == "infeasible":
         return False, sol.time_s, _certificate(A, rhs, prog, grid, sol.y)
@@ -850,7 +850,7 @@ def format_result(scn: Scenario, res: BoundResult, mu_min: float | None) -> str:
 
 def gap_record(res: BoundResult, t_e: float, objective: float) -> dict[str, Any]:
     """A plan's gap to its bound: (t_e - t_bound) / t_bound and (J - J_bound) / J_bound."""
-    rel = lambda v, lb: (v - lb) / lb if math.isfinite(lb) and lb > 0 else math.nan  # noqa: E731
+    rel = lambda v, lb: (v - lb) / lb if math.isfinite(lb) and lb > 0 else math.nan
     return {"status": res.status, "grid": res.grid, "t_e": res.t_e, "objective": res.objective,
             "gap_t_e": rel(float(t_e), res.t_e), "gap_objective": rel(float(objective), res.objective),
             "solve_time_s": res.solve_time_s}
@@ -928,9 +928,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["BoundResult", "Certificate", "DEFAULT_GRID", "Grid", "bound", "feasible", "format_gap", "gap_record",
-           "make_grid", "min_mu",
-           "min_time", "sweep_min_mu"]
+__all__ = [
+    "DEFAULT_GRID",
+    "BoundResult",
+    "Certificate",
+    "Grid",
+    "bound",
+    "feasible",
+    "format_gap",
+    "gap_record",
+    "make_grid",
+    "min_mu",
+    "min_time",
+    "sweep_min_mu",
+]
 
 
 if __name__ == "__main__":
