@@ -199,6 +199,22 @@ def test_bad_input(scenarios):
         bound.make_grid(scenarios["3D1"], 2)
 
 
+def test_front_slope_matches_finite_difference(grids, scenarios, bounds):
+    """The bound's time-squeeze front: decreasing in the cap, its dual slope equal to the
+    central difference of its neighbours, its end at fp_max the t_e bound."""
+    scn = scenarios["3D1"]
+    caps = [23.0, 23.5, 24.0, 35.0, 35.5, 36.0, float(scn.fp_max)]
+    pts = bound.front(scn, caps, grids["3D1"])
+    assert all(p.status == "optimal" for p in pts)
+    t = [p.t_e for p in pts]
+    assert all(np.diff(t) < 0)
+    for i in (1, 4):
+        fd = (t[i + 1] - t[i - 1]) / (caps[i + 1] - caps[i - 1])
+        assert pts[i].slope == pytest.approx(fd, rel=0.05)
+    assert t[-1] == pytest.approx(bounds[("3D1", "vary")].t_e, rel=1e-6)
+    assert bound.front(scn, [10.0], grids["3D1"])[0].status == "infeasible"   # below m g / (2 mu*)
+
+
 # ---------------------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------------------
