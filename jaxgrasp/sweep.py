@@ -35,8 +35,10 @@ Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and r
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
 f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations),
 summary.md, and plots of t_e, f_p,max and f_p,med against each swept key. When mu is swept,
-the minimal feasible friction coefficient of each scenario and variant is found by
-bisection on feasibility (to 1e-3), reported in summary.md and marked on the plots.
+the convex bound (:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no
+plan exists, whatever range is swept; where the swept range brackets the plans' own
+minimum, it is found by bisection on feasibility (to 1e-3, starting at the bound's value).
+Both are reported in summary.md; the plans' minimum is marked on the plots.
 Infeasible or non-converged points are recorded with their status; the sweep goes on.
 Every scenario is loaded and checked before the first solve (exit 2 with the loader's
 one-line error), and a DIR that holds another sweep's results is refused unless
@@ -550,7 +552,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     points = cfg.points
     backend = _backend(cfg, devices=devices, n_points=len(points) * len(bases))
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
-    rows, min_mu = [], {}
+    rows, min_mu, min_mu_bound = [], {}, {}
     for variant in cfg.variants:
         cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
         for name, base in bases.items():
@@ -579,18 +581,33 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
                 prog.step(False)
         if "mu" in cfg.values and len(cfg.values) == 1:
             for name, base in bases.items():
+                if name not in min_mu_bound:
+                    min_mu_bound[name] = _bound_min_mu(base)
                 mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
                 feas = [r["mu"] for r in mine if r["status"] == "converged"]
                 infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
                 if feas and infeas:
-                    lo, hi = max(infeas), min(feas)
-                    min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, lo, hi)
+                    # no plan exists below the bound's minimum: the bisection starts there
+                    lo, hi = max(max(infeas), min_mu_bound[name] or 0.0), min(feas)
+                    min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
                 elif feas:
                     min_mu[f"{name}/{variant}"] = None
     order = {name: i for i, name in enumerate(bases)}
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
-    _write(out, cfg, rows, min_mu)
-    return {"rows": rows, "min_mu": min_mu, "out": out}
+    _write(out, cfg, rows, min_mu, min_mu_bound)
+    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
+
+
+def _bound_min_mu(base: Scenario) -> float | None:
+    """The convex bound's minimal mu (:func:`jaxgrasp.bound.sweep_min_mu`): no plan exists
+    below it at any speed, whatever range is swept; None when the bound cannot say."""
+    from jaxgrasp import bound
+
+    try:
+        return bound.sweep_min_mu(base, tol=1e-4)["min_mu_bound"]
+    except ValueError as exc:          # e.g. a pose the bound's grid cannot reach
+        print(f"jaxgrasp.sweep: {base.name}: no convex bound on mu ({exc})", file=sys.stderr)
+        return None
 
 
 RESULT_FILES = ("results.json", "results.csv", "summary.md")
@@ -610,7 +627,8 @@ def check_output_folder(cfg: SweepConfig) -> None:
                          "choose another folder or pass --overwrite")
 
 
-def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
+def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_bound: dict | None = None):
+    min_mu_bound = min_mu_bound or {}
     keys = list(cfg.values)
     cols = ["scenario", "variant", *keys, "solver", "status"] + list(ROW_METRICS)
     extra = sorted({k for r in rows for k in r if k not in cols and k != "message"})
@@ -624,17 +642,21 @@ def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
 
     (out / "results.json").write_text(json.dumps({"config": {**dataclasses.asdict(cfg), "out": str(out)},
                                                   "jaxgrasp": provenance(),
-                                                  "rows": rows, "min_mu": min_mu}, indent=1, default=str))
+                                                  "rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound},
+                                                 indent=1, default=str))
     lines = [f"# Sweep over {', '.join(keys)}", "", f"solver {cfg.solver}, formulation {cfg.formulation}, N = {cfg.N}, "
              f"{'node-only' if cfg.node_only else '4 constraint points per interval'}", ""]
     for scn in dict.fromkeys(r["scenario"] for r in rows):
         for variant in cfg.variants:
             mine = [r for r in rows if r["scenario"] == scn and r["variant"] == variant]
             lines += [f"## {scn} ({variant})", ""]
+            if min_mu_bound.get(scn) is not None:
+                lines += [f"minimal mu of the convex bound (SOCP, any speed): {min_mu_bound[scn]:.4f} "
+                          "(no plan exists below it)", ""]
             if f"{scn}/{variant}" in min_mu:
                 m = min_mu[f"{scn}/{variant}"]
-                lines += [f"minimal feasible mu (bisection to 1e-3): {m:.4f}" if m is not None
-                          else "minimal feasible mu: not bracketed (every swept mu feasible)", ""]
+                lines += [f"minimal feasible mu of the plans (bisection to 1e-3): {m:.4f}" if m is not None
+                          else "minimal feasible mu of the plans: not bracketed (every swept mu feasible)", ""]
             lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]) + " |")
             lines.append("|" + "---|" * (len(keys) + 5))
             for r in mine:
@@ -703,6 +725,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     n_ok = sum(r["status"] == "converged" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} points converged; results in {res['out']}/")
+    for name, m in res["min_mu_bound"].items():
+        if m is not None:
+            print(f"{name}: no plan exists below mu = {m:.4f} (convex bound)")
     for k, m in res["min_mu"].items():
         print(f"minimal feasible mu for {k}: {m:.4f}" if m is not None else f"{k}: every swept mu feasible")
     return 0

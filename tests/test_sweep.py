@@ -66,10 +66,15 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
     # the path is upright: holding the box at rest needs f_p = m g / (2 safety mu) <= fp_max
     mu_static = 2.022 * GRAVITY / (2 * 0.9 * 50.0)
     assert 0.15 < mu_static <= m <= mu_static + 5e-3
+    # the convex bound's minimum (no plan below it) lies below the plans' and close to it
+    mb = res["min_mu_bound"]["3D1"]
+    assert mb is not None and mb <= m + 1e-4 and m - mb < 5e-3
     for f in ("results.csv", "results.json", "summary.md", "sweep_mu.png"):
         assert (tmp_path / f).exists()
     data = json.loads((tmp_path / "results.json").read_text())
-    assert len(data["rows"]) == 2 and "minimal feasible mu" in (tmp_path / "summary.md").read_text()
+    summary = (tmp_path / "summary.md").read_text()
+    assert len(data["rows"]) == 2 and "minimal feasible mu" in summary and "convex bound" in summary
+    assert data["min_mu_bound"]["3D1"] == pytest.approx(mb)
 
 
 def test_paths_and_control_point_keys(tmp_path):
