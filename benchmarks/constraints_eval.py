@@ -107,7 +107,8 @@ def main() -> None:
     fns = functions()
     rows = []
     for name in BUNDLED:
-        scn = load_scenario(bundled_path(name), resolve_ik=arms is not None)
+        scn = load_scenario(bundled_path(name))
+        scn = scn if arms is None else arms.resolve_ik(scn)
         for fname, fn in fns.items():
             r = time_fn(fn, (scn, s, sd, sdd, fp), args.repeats)
             rows.append(dict(scenario=name, function=fname, **r))

@@ -8,13 +8,13 @@ On a GPU machine (leave JAX_PLATFORMS unset; jax picks the GPU)::
     python benchmarks/rollout_speed.py --batch 1024,4096 --seconds 1.0 \
         --out benchmarks/results/rollout_speed_gpu.json
 
-The cell is the scenario's (jaxgrasp.sim_scene: 1 ms simulation steps), the controller the
-admittance of jaxgrasp.admittance at 500 Hz. The rollout is a static squeeze (the same work
+The cell is the scenario's (jaxgrasp.sim.scene: 1 ms simulation steps), the controller the
+admittance of jaxgrasp.sim.admittance at 500 Hz. The rollout is a static squeeze (the same work
 per step as a motion: contacts, sensors, controller, feed-forward) of ``--seconds``
 simulated seconds, starting the squeeze-up at once. Compilation and execution are timed
 separately (``jax.jit(...).lower(...).compile()``, then a blocked call), as are the C back
 end's first call (it compiles the jitted controller step) and a repeat. MJX batches return
-only the metrics (:func:`jaxgrasp.rollout.batch_metrics_fn`), as the robustness study
+only the metrics (:func:`jaxgrasp.sim.batch_metrics_fn`), as the robustness study
 does. Writes the JSON and a Markdown table next to it (same stem, .md).
 """
 
@@ -32,7 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import rollout as ro
+from jaxgrasp import arms
+from jaxgrasp import sim as ro
 from jaxgrasp.scenario import bundled_path, load_scenario
 
 HERE = Path(__file__).resolve().parent
@@ -49,7 +50,7 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
           skip_mjx1: bool = False, on_row=None) -> dict:
     """Time the back ends; ``on_row(out)`` after each measured row (a run stopped by a time
     limit keeps what it measured)."""
-    scn = load_scenario(bundled_path(name))
+    scn = arms.resolve_ik(load_scenario(bundled_path(name)))
     cfg = ro.RolloutConfig(t_squeeze=max(seconds - 0.2, 0.2), t_after=0.0)
     plan = ro.static_plan(24.0, 0.2)
     n = cfg.n_steps(float(plan.t_e))
@@ -96,7 +97,7 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
         t0 = time.perf_counter()
         met = jax.block_until_ready(comp(*bargs))
         r_s = time.perf_counter() - t0
-        ok = bool(np.all(np.isfinite(np.asarray(met["slip_max_mm"]))))
+        ok = bool(np.all(np.isfinite(np.asarray(met.slip_max_mm))))
         out["rows"].append({"backend": "MJX vmap", "worlds": B, "compile_s": c_s, "run_s": r_s,
                             "sim_s_per_wall_s": sim_s / r_s, "world_sim_s_per_wall_s": B * sim_s / r_s,
                             "all_finite": ok})

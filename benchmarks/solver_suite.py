@@ -34,7 +34,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxgrasp import casadi_ref, generate, planner
+from jaxgrasp import arms, casadi_ref, generate, planner
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
 from jaxgrasp.solver import SolverConfig
@@ -60,7 +60,7 @@ def commit() -> str:
 def problems(a) -> list[tuple[int, str, str, object]]:
     """(index, kind, half, scenario) of the selected problems' scenarios."""
     if a.bundled:
-        return [(i, "bundled", "campaign", load_scenario(bundled_path(n))) for i, n in enumerate(BUNDLED)]
+        return [(i, "bundled", "campaign", arms.resolve_ik(load_scenario(bundled_path(n)))) for i, n in enumerate(BUNDLED)]
     idx = range(a.n) if a.only is None else [int(x) for x in a.only.split(",")]
     out = []
     for i in idx:

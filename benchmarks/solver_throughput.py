@@ -37,7 +37,7 @@ import jaxgrasp  # noqa: F401  (float64)
 import jax
 import numpy as np
 
-from jaxgrasp import planner
+from jaxgrasp import arms, planner
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
@@ -73,7 +73,7 @@ def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
         on_row=None, ipopt: dict | None = None, devices: int = 0) -> list[dict]:
-    scn = load_scenario(bundled_path(scenario))
+    scn = arms.resolve_ik(load_scenario(bundled_path(scenario)))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     if devices > len(jax.devices()):
         raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
@@ -138,7 +138,7 @@ def main(argv=None):
         except ImportError as e:
             ipopt_note = f"casadi does not import here: {e}"
         else:
-            scn = load_scenario(bundled_path(a.scenario))
+            scn = arms.resolve_ik(load_scenario(bundled_path(a.scenario)))
             opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
             ipopt = ipopt_looped(scn, opts, np.linspace(lo, hi, a.ipopt))
             print(json.dumps({"ipopt": ipopt}), flush=True)

@@ -28,7 +28,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxgrasp import casadi_ref, planner
+from jaxgrasp import arms, casadi_ref, planner
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.verify import verify_plan
@@ -125,7 +125,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     res = {"machine": machine(), "rows": [], "batch": []}
     for name in a.scenarios.split(","):
-        scn = load_scenario(bundled_path(name))
+        scn = arms.resolve_ik(load_scenario(bundled_path(name)))
         for form in a.formulations.split(",") if a.single else ():
             for variant in a.variants.split(","):
                 opts = OCPOptions(variant=variant, formulation=form, N=a.N, constraint_points=a.points)
@@ -133,7 +133,7 @@ def main(argv=None):
                 res["rows"].append(row)
                 print(json.dumps(row), flush=True)
     if a.batch:
-        scn = load_scenario(bundled_path(a.scenarios.split(",")[0]))
+        scn = arms.resolve_ik(load_scenario(bundled_path(a.scenarios.split(",")[0])))
         for variant in a.variants.split(","):
             opts = OCPOptions(variant=variant, formulation="reduced", N=a.N, constraint_points=a.points)
             b = batch_case(scn, opts, a.batch)

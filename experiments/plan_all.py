@@ -20,10 +20,11 @@ import logging
 import sys
 from pathlib import Path
 
+from jaxgrasp import arms
 from jaxgrasp.plots import plot_plan
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
-from jaxgrasp.solve import run_casadi, run_jax
+from jaxgrasp.plan_record import run_casadi, run_jax
 
 
 def main(argv=None) -> int:
@@ -39,7 +40,7 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     rows, ok = [], True
     for name in args.scenarios.split(","):
-        scn = load_scenario(bundled_path(name))
+        scn = arms.resolve_ik(load_scenario(bundled_path(name)))
         for variant in ("const", "vary"):
             opts = OCPOptions(variant=variant, formulation=args.formulation, N=args.N,
                               constraint_points=1 if args.node_only else 4)

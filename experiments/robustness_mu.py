@@ -12,7 +12,7 @@ The same plan is executed in the simulated cell for each world of the grid mu_tr
 COM offset (``--mass`` in kg, default the scenario's; ``--com-dx``: offsets in m added to
 the scenario's e_x, default 0), MJX: vmapped, jitted chunks of ``--batch`` worlds (one
 compile; the last chunk is padded), ``--backend c``: a C MuJoCo loop. Expected: no slip
-beyond the cell's mu-independent floor (0.1-0.4 mm, jaxgrasp.rollout) for mu_true at and
+beyond the cell's mu-independent floor (0.1-0.4 mm, jaxgrasp.sim.metrics) for mu_true at and
 above the plan's mu; slip setting in below, between mu* and the static requirement
 m g / (2 f_p(0)) and below. On a GPU (>= 1024 worlds)::
 
@@ -36,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import rollout as ro
+from jaxgrasp import arms
+from jaxgrasp import sim as ro
 from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
 
 HERE = Path(__file__).resolve().parent
@@ -93,7 +94,7 @@ def sweep_grid(scn, plan: ro.Plan, mus, masses, coms, backend: str,
                 f = f.lower(*args).compile()
                 compile_s = time.perf_counter() - tc
             met = jax.tree.map(np.asarray, jax.block_until_ready(f(*args)))
-            rows += [ro.metrics_to_json({kk: v[j] for kk, v in met.items()}) for j in range(k)]
+            rows += [ro.metrics_to_json({kk: v[j] for kk, v in met.as_dict().items()}) for j in range(k)]
             print(f"  chunk {i // B + 1}/{-(-W // B)} done, {time.perf_counter() - t0:.1f} s", flush=True)
         info.update(batch=B, compile_s=compile_s)
     else:
@@ -169,7 +170,7 @@ def plot_sweep(scn, plan, mus, table, out: Path, thr_mm: float) -> Path:
 def run_campaign(out_dir: Path, mu_high: float = 3.0) -> Path:
     rows = []
     for name in ("3D1", "3D2", "6D1", "6D2"):
-        scn = load_scenario(bundled_path(name))
+        scn = arms.resolve_ik(load_scenario(bundled_path(name)))
         for variant in ("const", "vary"):
             plan = campaign_plan(scn, variant)
             res = ro.rollout(scn, plan)
@@ -194,7 +195,7 @@ def run_campaign(out_dir: Path, mu_high: float = 3.0) -> Path:
     md = ["Campaign plans (CasADi reference, experiments/results/plans) executed in the simulated "
           "cell (C MuJoCo) at their own mu; slip = tangential displacement of the box on the pads "
           f"after the squeeze-up; 'floor' = the same at mu_true = {mu_high:g} (mu-independent drift "
-          "of MuJoCo's soft friction, jaxgrasp.rollout); use = max |f_T| / (mu |f_N|) sensed "
+          "of MuJoCo's soft friction, jaxgrasp.sim.metrics); use = max |f_T| / (mu |f_N|) sensed "
           "during the motion (plan: <= mu*/mu = 0.9).", "",
           "| plan | t_e [s] | f_p(0) [N] | slip [mm] | floor [mm] | rot [deg] | track [mm] | use l/r | eps_l max/med [%] | eps_r max/med [%] | slip started [s] |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -257,7 +258,7 @@ def main(argv=None) -> int:
         print(run_campaign(out_dir))
         return 0
     p = Path(args.scenario)
-    scn = load_scenario(p if p.exists() else bundled_path(args.scenario))
+    scn = arms.resolve_ik(load_scenario(p if p.exists() else bundled_path(args.scenario)))
     plan = campaign_plan(scn, args.variant, args.plan)
     mus = parse_range(args.mu)
     masses = parse_range(args.mass) if args.mass else np.array([float(scn.mass)])

@@ -16,7 +16,7 @@ rejects otherwise). Its s-derivative is the exact derivative of the IK branch, s
 reduced formulation's joint speeds are q_j'(s) s_dot (:func:`joint_speeds_path`); the full
 formulation's are J(q)^-1 xi (:func:`joint_velocities`, eq. 34).
 
-Everything but :func:`resolve_ik` is pure JAX: jit-able, vmappable over ``s`` (any leading
+Everything but the branch choice (:func:`resolve_ik`) is pure JAX: jit-able, vmappable over ``s`` (any leading
 batch shape ``*b``) and over a batch of scenarios (``jax.vmap`` over the pytree).
 """
 
@@ -158,6 +158,7 @@ def joint_path_derivative(
 
 def _branch_ik(scn, s: Array) -> Array:
     """(2, *b, 6): the IK solution of the seeded branch of each arm at s (in (-pi, pi])."""
+    _require_ik(scn)
     batch = s.shape
     T = jnp.stack(flange_targets(scn, s.reshape(-1)))                  # (2, B, 4, 4)
     q = kinematics.inverse_kinematics_branch(T, scn.ik_branch.reshape(2, 1))  # (2, B, 6)
@@ -305,7 +306,46 @@ def _path_problem(
     return min(found, key=lambda t: t[0]) if found else None
 
 
+@dataclasses.dataclass(frozen=True)
+class IKBranches:
+    """The IK branch choice of both arms for one scenario (:func:`choose_ik_branches`)."""
+
+    branch: tuple[int, int]
+    """closed-form IK branch (:mod:`jaxgrasp.kinematics` order) followed by [left, right]."""
+    wrap: np.ndarray
+    """(2, 6) rad, multiples of 2 pi added to the IK angles so q(0) lies nearest the seed."""
+    notes: tuple[str, ...]
+    """how each arm's branch was chosen (what :func:`resolve_ik` logs)."""
+
+    def apply(self, scn: Scenario) -> Scenario:
+        """``scn`` with these branches (``ik_resolved`` set)."""
+        return scn.replace(ik_branch=jnp.asarray(self.branch, dtype=jnp.int32),
+                           ik_wrap=np.asarray(self.wrap), ik_resolved=True)
+
+
 def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
+    """``scn`` with its IK branches chosen and its path checked (:func:`choose_ik_branches`);
+    the step between :func:`jaxgrasp.scenario.load_scenario` and anything that needs the
+    joint path. Raises :class:`ScenarioError` naming the s of the first path problem."""
+    res = choose_ik_branches(scn, n_grid=n_grid)
+    log.info("%s: IK %s", scn.name, "; ".join(res.notes))
+    return res.apply(scn)
+
+
+def ensure_ik(scn: Scenario) -> Scenario:
+    """``scn`` if its IK branches are chosen, else :func:`resolve_ik` of it (the planner's
+    entry points call this, so a freshly loaded scenario plans as before)."""
+    return scn if scn.ik_resolved else resolve_ik(scn)
+
+
+def _require_ik(scn) -> None:
+    """ValueError before tracing when the joint path is asked of a scenario without branches."""
+    if not scn.ik_resolved:
+        raise ValueError(f"{scn.source}: the IK branches are not chosen: call "
+                         "jaxgrasp.arms.resolve_ik(scn) after load_scenario")
+
+
+def choose_ik_branches(scn: Scenario, *, n_grid: int = N_GRID) -> IKBranches:
     """Choose the IK branch and 2 pi offsets of each arm and check the whole path.
 
     With seeds (``scn.has_seeds``) each arm takes, at s = 0, the valid branch nearest its
@@ -321,7 +361,7 @@ def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
     :class:`ScenarioError` with key ``path.position`` and value ``s = ...`` (or
     ``ik.q0_<side>`` when the seed itself puts a joint beyond its limit).
 
-    Returns ``scn.replace(ik_branch=int32 [left, right], ik_wrap=(2, 6))``.
+    Returns the :class:`IKBranches` (host code, NumPy; the flange targets are jitted).
     """
     s = np.linspace(0.0, 1.0, n_grid)
     canon = _canonical(scn)
@@ -361,8 +401,6 @@ def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
                          f"min sigma_min {_branch_score(valid_all[:, b], sig_all[:, b]):.3g})")
         branches.append(b)
         wraps.append(wrap)
-    out = scn.replace(ik_branch=jnp.asarray(branches, dtype=jnp.int32),
-                      ik_wrap=np.stack(wraps))
     for j, side in enumerate(SIDES):
         b = branches[j]
         problem = _path_problem(
@@ -373,8 +411,8 @@ def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
         if problem is not None:
             i, reason = problem
             raise ScenarioError(scn.source, "path.position", f"s = {s[i]:.4f}", reason)
-    log.info("%s: IK %s", scn.name, "; ".join(notes))
-    return out
+    return IKBranches(branch=(int(branches[0]), int(branches[1])), wrap=np.stack(wraps),
+                      notes=tuple(notes))
 
 
 def _branch_score(valid: np.ndarray, sig: np.ndarray) -> float:
@@ -390,6 +428,7 @@ def path_report(scn: Scenario, *, n_grid: int = N_GRID) -> dict[str, np.ndarray]
     with xi the flange twist for s_dot = 1 (eq. 34); ``sigma_min_left``,
     ``sigma_min_right`` (n,) m/rad.
     """
+    _require_ik(scn)
     s = np.linspace(0.0, 1.0, n_grid)
     canon = _canonical(scn)
     T = np.asarray(jax.device_get(_grid_targets(canon, jnp.asarray(s))))
@@ -419,6 +458,9 @@ __all__ = [
     "joint_speeds_path",
     "joint_velocities",
     "branch_label",
+    "IKBranches",
+    "choose_ik_branches",
     "resolve_ik",
+    "ensure_ik",
     "path_report",
 ]

@@ -151,7 +151,7 @@ class CampaignConfig:
 def verdict(rows: list[dict[str, Any]]) -> tuple[bool, list[str]]:
     """(all good, reasons) over the per-plan rows: converged, fine-grid check passed,
     IPOPT cross-check within CROSSCHECK_TOL (where run), box held (where rolled out): not
-    dropped, and no slip start (tangential slip on a pad beyond rollout.py's 1 mm threshold
+    dropped, and no slip start (tangential slip on a pad beyond the rollout's 1 mm threshold
     or a rotation beyond 1 deg; MuJoCo's soft-friction floor over a campaign motion is
     0.1-0.6 mm)."""
     reasons = []
@@ -188,9 +188,10 @@ def verdict(rows: list[dict[str, Any]]) -> tuple[bool, list[str]]:
 
 
 def _load(name: str):
+    from jaxgrasp import arms
     from jaxgrasp.scenario import bundled_path, load_scenario
 
-    return load_scenario(bundled_path(name))
+    return arms.resolve_ik(load_scenario(bundled_path(name)))
 
 
 def _opts(variant: str, N: int, points: int):
@@ -202,15 +203,15 @@ def _opts(variant: str, N: int, points: int):
 def warm_worker() -> float:
     """Import what the jobs need (JAX, MuJoCo, CasADi); returns the seconds it took."""
     t0 = time.perf_counter()
-    import jaxgrasp.rollout  # noqa: F401
-    import jaxgrasp.solve  # noqa: F401
+    import jaxgrasp.sim  # noqa: F401
+    import jaxgrasp.plan_record  # noqa: F401
 
     return time.perf_counter() - t0
 
 
 def crosscheck_job(name: str, variant: str, N: int, points: int) -> dict[str, Any]:
     """IPOPT's plan of one case: its record (JSON keys of ``jaxgrasp.solve``) and wall time."""
-    from jaxgrasp.solve import run_casadi
+    from jaxgrasp.plan_record import run_casadi
 
     t0, c0 = time.perf_counter(), time.process_time()
     rec, ver = run_casadi(_load(name), _opts(variant, N, points))
@@ -219,15 +220,15 @@ def crosscheck_job(name: str, variant: str, N: int, points: int) -> dict[str, An
 
 
 def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: float) -> dict[str, Any]:
-    """One C MuJoCo rollout of ``plan`` at the scenario's mu: rollout.py's metrics, the
+    """One C MuJoCo rollout of ``plan`` at the scenario's mu: :mod:`jaxgrasp.sim.metrics`, the
     eq. 36-37 indices recomputed by :func:`force_accuracy`, and the pad-force traces of
     Figs. 14-15 (|f_N| and |f_T| per pad, simulated and modelled)."""
-    from jaxgrasp import rollout as ro
+    from jaxgrasp import sim
 
     scn = _load(name)
     t0, c0 = time.perf_counter(), time.process_time()
-    res = ro.rollout(scn, plan, cfg=ro.RolloutConfig(t_squeeze=t_squeeze, t_after=t_after))
-    f_loc, _ = ro.local_forces(scn, res.rec)
+    res = sim.rollout(scn, plan, cfg=sim.RolloutConfig(t_squeeze=t_squeeze, t_after=t_after))
+    f_loc, _ = sim.local_forces(scn, res.rec)
     f_sim, f_mod = np.asarray(f_loc), np.asarray(res.ref.f_model)
     t = np.asarray(res.ref.t)
     mot = np.asarray(res.ref.in_motion) > 0
@@ -365,7 +366,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
 
         t_plan0 = time.perf_counter()
         from jaxgrasp.plots import plot_plan
-        from jaxgrasp.solve import run_casadi, run_jax
+        from jaxgrasp.plan_record import run_casadi, run_jax
 
         compiled = set()
         vers = {}
@@ -711,6 +712,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--t-squeeze", type=float, default=3.0, help="s, squeeze-up before each rollout (default 3)")
     ap.add_argument("--t-after", type=float, default=0.5, help="s, hold after each rollout's motion (default 0.5)")
     args = ap.parse_args(argv)
+    from jaxgrasp.extras import MissingExtra, require
     from jaxgrasp.scenario import ScenarioError
 
     out = args.out or Path("runs") / datetime.datetime.now().strftime("campaign-%Y%m%d-%H%M%S")
@@ -722,7 +724,11 @@ def main(argv: list[str] | None = None) -> int:
                              crosscheck=not args.no_crosscheck, rollout=not args.no_rollout,
                              t_squeeze=args.t_squeeze, t_after=args.t_after)
         scns = prepare(cfg)
-    except (ScenarioError, ValueError) as exc:
+        if cfg.rollout:
+            require("mujoco", "sim", "the campaign's rollouts (--no-rollout skips them)")
+        if cfg.crosschecked or cfg.solver == "casadi":
+            require("casadi", "reference", "the IPOPT reference (--no-crosscheck skips the cross-check)")
+    except (ScenarioError, ValueError, MissingExtra) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summary = run_campaign(cfg, scns=scns)

@@ -76,13 +76,15 @@ import math
 import time
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from jaxgrasp import frames as _frames
 from jaxgrasp.certificate import StaticCertificate, static_certificate
+from jaxgrasp.extras import require
 from jaxgrasp.limits import DEFAULT_LIMITS, IPOPT_STATUS, SolveLimits
 from jaxgrasp.scenario import GRAVITY
+
+ca = require("casadi", "reference", "jaxgrasp.casadi_ref (the IPOPT reference)")
 
 # ---------------------------------------------------------------------------------------
 # Constants
@@ -1406,7 +1408,7 @@ def benchmark(names=("3D1", "3D2", "6D1", "6D2"), variants=VARIANTS, formulation
 
     rows = []
     for name in names:
-        scn = load_scenario(bundled_path(name), resolve_ik=False)
+        scn = load_scenario(bundled_path(name))
         for form in formulations:
             for M in substeps:
                 for var in variants:
@@ -1482,7 +1484,7 @@ if __name__ == "__main__":
 
         lo, hi, n = a.mu_sweep.split(":")
         mus = np.linspace(float(lo), float(hi), int(n))
-        scn0 = load_scenario(bundled_path(a.scenarios.split(",")[0]), resolve_ik=False)
+        scn0 = load_scenario(bundled_path(a.scenarios.split(",")[0]))
         res["mu_sweep"] = []
         for var in a.variants.split(","):
             for warm in (False, True):

@@ -151,7 +151,7 @@ def _scenario_dict(template: Scenario, name: str, pos, eul, mass, mu, com, pad_o
 def _seeded(scn: Scenario, data: dict, rep: dict) -> Scenario:
     """The scenario again with the resolved branches' start angles as IK seeds."""
     data = dict(data, ik={"q0_left": rep["q_left"][0].tolist(), "q0_right": rep["q_right"][0].tolist()})
-    return scenario_from_dict(data, source=scn.source)
+    return arms.resolve_ik(scenario_from_dict(data, source=scn.source))
 
 
 def random_scenario(seed: int, i: int, kind: str = "mixed") -> Scenario:
@@ -169,7 +169,7 @@ def random_scenario(seed: int, i: int, kind: str = "mixed") -> Scenario:
         pad = rng.uniform(*PAD_OFFSET_RANGE)
         data = _scenario_dict(_template(base), name, pos, eul, mass, mu, com, pad)
         try:
-            scn = scenario_from_dict(data, source=f"<generated {name}>")
+            scn = arms.resolve_ik(scenario_from_dict(data, source=f"<generated {name}>"))
         except ScenarioError as exc:
             last = str(exc)
             continue

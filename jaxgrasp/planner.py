@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import problem, programs
+from jaxgrasp import arms, problem, programs
 from jaxgrasp.problem import OCPOptions, Params, Scales
 from jaxgrasp.scenario import Scenario
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
@@ -186,6 +186,7 @@ def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
 
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve one OCP (compiled once per (options, shape), across processes with the cache on)."""
+    scn = arms.ensure_ik(scn)
     args = (scn.unlabelled(), cfg)
     return _relabel(_program(opts, cfg, False, args)(*args), scn)
 
@@ -265,6 +266,7 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     for the first of them and as 0 for the others. With the compile cache on, the
     "compile" of a later process is the load of the stored program.
     """
+    scn = arms.ensure_ik(scn)
     args = (scn.unlabelled(), cfg)
     key = (opts, _cfg_key(cfg), str(jax.tree_util.tree_structure(args)),
            tuple((jnp.shape(a), jnp.result_type(a).name) for a in jax.tree_util.tree_leaves(args)))

@@ -101,6 +101,10 @@ class Scenario:
     """B-spline degree d >= 3 (static)."""
     has_seeds: bool = dataclasses.field(default=False, metadata=dict(static=True))
     """Whether ``[ik]`` gave seeds (static)."""
+    ik_resolved: bool = dataclasses.field(default=False, metadata=dict(static=True))
+    """Whether ``ik_branch`` and ``ik_wrap`` were chosen and the path checked
+    (:func:`jaxgrasp.arms.resolve_ik`; static, so the joint path refuses a scenario
+    without them before tracing)."""
 
     # -- derived quantities -------------------------------------------------------------
     @property
@@ -141,7 +145,7 @@ class Scenario:
         return dataclasses.replace(self, name="", source="")
 
 
-_STATIC = {"name", "source", "degree", "has_seeds"}
+_STATIC = {"name", "source", "degree", "has_seeds", "ik_resolved"}
 
 NUMERIC_FIELDS: tuple[str, ...] = tuple(
     f.name
@@ -234,14 +238,14 @@ def _shape_text(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("n" if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
 
 
-def load_scenario(path: str | Path, *, resolve_ik: bool = True) -> Scenario:
+def load_scenario(path: str | Path) -> Scenario:
     """Read, validate and build a :class:`Scenario` from a TOML file or a bundled name.
 
     ``path`` is a file path or the name of a bundled scenario (``"3D1"``, see
-    :func:`bundled_path`); an existing file wins over a bundled name. With ``resolve_ik``
-    (default) the IK branch of each arm is chosen (docs/model.md, "IK branch") and the
-    whole path is checked for reachability, singularities and branch switches; any problem
-    raises :class:`ScenarioError` naming the s where it happens.
+    :func:`bundled_path`); an existing file wins over a bundled name. Loading is validation
+    only (nothing is traced or compiled): the IK branch of each arm is chosen, and the path
+    checked for reachability, singularities and branch switches, by the separate step
+    :func:`jaxgrasp.arms.resolve_ik` (the planner and the command lines call it).
     """
     path = bundled_path(path)
     source = str(path)
@@ -253,12 +257,12 @@ def load_scenario(path: str | Path, *, resolve_ik: bool = True) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(source, "<toml>", str(exc), "not valid TOML") from None
-    return scenario_from_dict(data, source=source, resolve_ik=resolve_ik)
+    return scenario_from_dict(data, source=source)
 
 
-def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>",
-                       resolve_ik: bool = True) -> Scenario:
-    """Validate a parsed TOML mapping (same layout as the file) into a :class:`Scenario`."""
+def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Scenario:
+    """Validate a parsed TOML mapping (same layout as the file) into a :class:`Scenario`
+    (IK branches not chosen yet: :func:`jaxgrasp.arms.resolve_ik`)."""
     rd = _Reader(source)
     if not isinstance(data, dict):
         raise rd.fail("<root>", data, "expected a table")
@@ -369,10 +373,6 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>",
         ik_branch=jnp.zeros(2, dtype=jnp.int32), ik_wrap=jnp.zeros((2, 6), dtype=jnp.float64),
         name=data["name"], source=source, degree=degree, has_seeds=has_left,
     )
-    if resolve_ik:
-        from jaxgrasp.arms import resolve_ik as _resolve
-
-        scn = _resolve(scn)
     return scn
 
 

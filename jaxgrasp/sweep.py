@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxgrasp import arms
 from jaxgrasp.scenario import BUNDLED, Scenario, ScenarioError, bundled_path, load_scenario
 
 # numeric scenario fields a sweep may set, with the shape of the field (0 = scalar)
@@ -465,7 +466,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None) -> dict[str, An
     devices — the CPU here, every GPU of a GPU machine).
     """
     check_output_folder(cfg)
-    bases = {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
+    bases = {name: arms.resolve_ik(load_scenario(bundled_path(name))) for name in cfg.scenarios}
     out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     points = cfg.points
@@ -612,7 +613,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = parse_args(argv)
         check_output_folder(cfg)
         for s in cfg.scenarios:     # every scenario loads (and reaches its path) before any solve
-            load_scenario(bundled_path(s))
+            arms.resolve_ik(load_scenario(bundled_path(s)))
     except (SweepError, ScenarioError) as exc:
         print(f"jaxgrasp.sweep: {exc}", file=sys.stderr)
         return 2

@@ -27,7 +27,7 @@ def _data(name: str) -> dict:
 @pytest.fixture(scope="module")
 def scn():
     """6D2: position and orientation both vary; both arms cross +-pi in a raw IK angle."""
-    return load_scenario(bundled_path("6D2"))
+    return arms.resolve_ik(load_scenario(bundled_path("6D2")))
 
 
 @jax.jit
@@ -55,7 +55,7 @@ def ev(scn):
 
 @pytest.mark.parametrize("name", BUNDLED)
 def test_bundled_scenarios_resolve(name):
-    scn = load_scenario(bundled_path(name))
+    scn = arms.resolve_ik(load_scenario(bundled_path(name)))
     assert scn.ik_branch.dtype == jnp.int32 and scn.ik_branch.shape == (2,)
     assert scn.ik_wrap.shape == (2, 6)
     np.testing.assert_allclose(np.asarray(scn.ik_wrap) / (2 * np.pi),
@@ -203,7 +203,7 @@ def test_vmap_over_scenarios_and_jit_once(scn):
 def test_no_seeds_picks_elbow_up_best_branch():
     d = _data("3D1")
     d.pop("ik")
-    scn = scenario_from_dict(d, source="noseed.toml")
+    scn = arms.resolve_ik(scenario_from_dict(d, source="noseed.toml"))
     assert not scn.has_seeds
     s = np.linspace(0.0, 1.0, 1001)
     T = np.asarray(arms._grid_targets(arms._canonical(scn), jnp.asarray(s)))
@@ -224,18 +224,18 @@ def test_no_seeds_picks_elbow_up_best_branch():
         u = (W - S_) / np.linalg.norm(W - S_)
         assert ((E - S_) - ((E - S_) @ u) * u)[2] > 0
     # for 3D1 the seeds were elbow-up too: same branches
-    assert list(np.asarray(scn.ik_branch)) == list(np.asarray(load_scenario(bundled_path("3D1")).ik_branch))
+    assert list(np.asarray(scn.ik_branch)) == list(np.asarray(arms.resolve_ik(load_scenario(bundled_path("3D1"))).ik_branch))
 
 
 def test_seed_two_pi_offset():
     d = _data("3D1")
     d["ik"]["q0_left"][3] += 2 * np.pi          # 2.42 + 2 pi = 8.7 rad, beyond +-2 pi
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(d, source="wrap.toml")
+        arms.resolve_ik(scenario_from_dict(d, source="wrap.toml"))
     assert err.value.key == "ik.q0_left" and "limit" in err.value.reason
     d = _data("3D1")
     d["ik"]["q0_left"][0] -= 2 * np.pi          # 2.11 - 2 pi = -4.17; the path stays in limits
-    scn = scenario_from_dict(d, source="wrap.toml")
+    scn = arms.resolve_ik(scenario_from_dict(d, source="wrap.toml"))
     np.testing.assert_allclose(np.asarray(scn.ik_wrap[0]), [-2 * np.pi, 0, 0, 0, 0, 0], atol=1e-12)
     q0 = arms.path_report(scn)["q_left"][0]
     assert abs(q0[0] - d["ik"]["q0_left"][0]) < 1e-6
@@ -243,7 +243,7 @@ def test_seed_two_pi_offset():
     d = _data("3D1")
     d["ik"]["q0_right"][0] -= 2 * np.pi
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(d, source="wrap.toml")
+        arms.resolve_ik(scenario_from_dict(d, source="wrap.toml"))
     assert err.value.key == "path.position" and "joint 1" in err.value.reason
 
 
@@ -256,7 +256,7 @@ def _moved(dy: float) -> dict:
 
 def test_out_of_reach_raises_naming_s():
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(_moved(1.5), source="moved.toml")
+        arms.resolve_ik(scenario_from_dict(_moved(1.5), source="moved.toml"))
     e = err.value
     assert e.source == "moved.toml" and e.key == "path.position"
     assert e.value.startswith("s = ") and "unreachable" in e.reason
@@ -264,7 +264,7 @@ def test_out_of_reach_raises_naming_s():
     s_bad = float(e.value.split("=")[1])
     assert 0.0 < s_bad < 1.0
     # independent look: the followed branch is valid just before s_bad and not at s_bad
-    scn = scenario_from_dict(_moved(1.5), source="moved.toml", resolve_ik=False)
+    scn = scenario_from_dict(_moved(1.5), source="moved.toml")
     side = 0 if e.reason.startswith("left") else 1
     seed = np.asarray((scn.q0_left, scn.q0_right)[side])
     T = np.asarray(arms._grid_targets(arms._canonical(scn), jnp.asarray(np.linspace(0, 1, 1001))))
@@ -279,7 +279,7 @@ def test_start_out_of_reach():
     for p in d["path"]["position"]:
         p[2] += 1.2
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(d, source="up.toml")
+        arms.resolve_ik(scenario_from_dict(d, source="up.toml"))
     assert err.value.key == "path.position" and err.value.value == "s = 0.0000"
     assert "start pose" in err.value.reason
 
@@ -291,12 +291,12 @@ def test_wrist_singularity_raises():
     n = len(d["path"]["position"])
     d["path"]["position"] = [[-0.45 * i / (n - 1), -0.3, 0.6] for i in range(n)]
     with pytest.raises(ScenarioError) as err:
-        scenario_from_dict(d, source="sing.toml")
+        arms.resolve_ik(scenario_from_dict(d, source="sing.toml"))
     e = err.value
     assert e.key == "path.position" and "singular" in e.reason and "wrist" in e.reason
     assert e.reason.startswith("left arm")
     s_bad = float(e.value.split("=")[1])
-    scn = scenario_from_dict(d, source="sing.toml", resolve_ik=False)
+    scn = scenario_from_dict(d, source="sing.toml")
     r, R = path.object_pose(scn, s_bad)
     # left flange x in the left base frame is within a few cm of d4 + d6 = 0.2907 m
     x_flange = float(r[0]) - 0.5 * float(scn.width) - float(scn.pad_offset) + 0.75

@@ -9,6 +9,7 @@ import pytest
 from scipy.interpolate import BSpline
 
 import jaxgrasp  # noqa: F401  (float64)
+from jaxgrasp import arms
 from jaxgrasp import casadi_ref as cr
 from jaxgrasp.scenario import BUNDLED, GRAVITY, bundled_path, load_scenario
 
@@ -16,7 +17,8 @@ TOL = 1e-9
 
 
 def _load(name, resolve=False):
-    return load_scenario(bundled_path(name), resolve_ik=resolve)
+    scn = load_scenario(bundled_path(name))
+    return arms.resolve_ik(scn) if resolve else scn
 
 
 def _np(x):

@@ -20,7 +20,7 @@ from jaxgrasp.solver import SolverConfig
 
 @pytest.fixture(scope="module")
 def s3d1():
-    return load_scenario(bundled_path("3D1"), resolve_ik=False)
+    return load_scenario(bundled_path("3D1"))
 
 
 def test_low_mu_is_certified_with_its_reason(s3d1):
@@ -50,7 +50,7 @@ def test_required_fp_matches_the_casadi_rows(s3d1):
 
 @pytest.mark.parametrize("name", ["3D1", "6D2"])
 def test_mu_needed_is_the_threshold(name):
-    scn = load_scenario(bundled_path(name), resolve_ik=False)
+    scn = load_scenario(bundled_path(name))
     need = static_certificate(scn.replace(mu=0.05)).mu_needed
     assert 0.05 < need < float(scn.mu)
     assert static_certificate(scn.replace(mu=need * (1 - 1e-7))).infeasible

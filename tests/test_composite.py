@@ -9,14 +9,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import problem, solver
+from jaxgrasp import arms, problem, solver
 from jaxgrasp.scenario import bundled_path, load_scenario
 
 
 @pytest.mark.parametrize("M", [2])
 def test_point_derivatives_match_generic(M):
     N = 2
-    scn = load_scenario(bundled_path("3D1"))
+    scn = arms.resolve_ik(load_scenario(bundled_path("3D1")))
     opts = problem.OCPOptions(N=N, constraint_points=M)
     nlp = problem.build_nlp(opts)
     assert nlp.point_feature is not None

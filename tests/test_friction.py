@@ -22,7 +22,7 @@ contact_wrenches = jax.jit(grasp.contact_wrenches)
 
 @pytest.fixture(scope="module")
 def scn():
-    return load_scenario(bundled_path("6D2"), resolve_ik=False)
+    return load_scenario(bundled_path("6D2"))
 
 
 def _upright(scn, **kw):

@@ -184,10 +184,11 @@ def mutate_scenario(rnd: random.Random) -> tuple[str, str]:
 
 def check_load(path: Path) -> str:
     """'loaded' or 'rejected' (a clear ScenarioError); raises AssertionError otherwise."""
+    from jaxgrasp import arms
     from jaxgrasp.scenario import ScenarioError, load_scenario
 
     try:
-        scn = load_scenario(path)
+        scn = arms.resolve_ik(load_scenario(path))      # what a planning command does
     except ScenarioError as exc:
         msg = str(exc)
         assert "\n" not in msg, f"multi-line error: {msg!r}"

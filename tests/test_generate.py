@@ -19,7 +19,7 @@ def scns():
 
 @pytest.fixture(scope="module")
 def bundled():
-    return {n: load_scenario(bundled_path(n)) for n in BUNDLED}
+    return {n: arms.resolve_ik(load_scenario(bundled_path(n))) for n in BUNDLED}
 
 
 def _arrays(scn):
@@ -89,7 +89,7 @@ def test_shapes_and_statics_agree_with_the_bundled(scns, bundled):
 
 def test_write_scenario_round_trip(scns, tmp_path):
     for scn in scns[:3]:
-        back = load_scenario(generate.write_scenario(scn, tmp_path / f"{scn.name}.toml"))
+        back = arms.resolve_ik(load_scenario(generate.write_scenario(scn, tmp_path / f"{scn.name}.toml")))
         assert back.name == scn.name and back.has_seeds
         for k, v in _arrays(scn).items():
             np.testing.assert_array_equal(np.asarray(getattr(back, k)), v, err_msg=k)

@@ -13,7 +13,7 @@ from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
 
 @pytest.fixture(scope="module")
 def scn():
-    return load_scenario(bundled_path("6D2"), resolve_ik=False)
+    return load_scenario(bundled_path("6D2"))
 
 
 def _random_state(seed, k=16):

@@ -61,7 +61,7 @@ def test_interpolant_of_a_spline_refining_its_spans():
 def test_tabulated_point_features_match_the_exact_ik(name):
     """The planner's default table against the closed-form IK and path geometry, values and
     the two derivatives the solver's Taylor polynomial uses, at random s in [0, 1]."""
-    scn = load_scenario(bundled_path(name))
+    scn = arms.resolve_ik(load_scenario(bundled_path(name)))
     opts = problem.OCPOptions()
     T = problem.feature_table(scn, opts)
     spans = scn.position.shape[0] - scn.degree
@@ -79,7 +79,7 @@ def test_tabulated_point_features_match_the_exact_ik(name):
 def test_point_rows_from_features_equal_the_model_functions():
     """point_fn fed with the exact features gives friction.no_slip_constraints and
     arms.joint_speeds_path (the functions the verifier and CasADi cross-check use)."""
-    scn = load_scenario(bundled_path("6D2"))
+    scn = arms.resolve_ik(load_scenario(bundled_path("6D2")))
     opts = problem.OCPOptions(N=4, constraint_points=2, feature_pieces=0)
     nlp = problem.build_nlp(opts)
     prm = problem.Params(scn=scn, scales=problem.make_scales(scn, opts, jnp.asarray(5.0)))
@@ -105,7 +105,7 @@ def test_point_rows_from_features_equal_the_model_functions():
 def test_feature_table_setup_memory_per_problem_stays_small():
     """Building the table for a vmapped batch must not hold every IK jet at once (it did:
     ~13 MB per problem, 54 GB at 4,096 problems, an out-of-memory at that batch on a CPU)."""
-    scn = load_scenario(bundled_path("3D1"))
+    scn = arms.resolve_ik(load_scenario(bundled_path("3D1")))
     opts = problem.OCPOptions(N=4, constraint_points=1)
     B = 4
     scns = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (B,) + jnp.shape(x)), scn)

@@ -32,18 +32,18 @@ def test_string_control_point_is_rejected_like_a_string_scalar():
     d = _data()
     d["path"]["position"][0] = ["0.2", -0.5, 0.45]
     with pytest.raises(ScenarioError) as exc:
-        scenario_from_dict(d, source="f.toml", resolve_ik=False)
+        scenario_from_dict(d, source="f.toml")
     msg = str(exc.value)
     assert msg.startswith("f.toml: path.position = ") and "path.position[0][0] = '0.2'" in msg
     d = _data()
     d["contact"]["mu"] = "0.5"
     with pytest.raises(ScenarioError, match="contact.mu = '0.5': expected a number"):
-        scenario_from_dict(d, source="f.toml", resolve_ik=False)
+        scenario_from_dict(d, source="f.toml")
     for key, val in (("size", [0.2, "0.1", 0.2]), ("com_offset", [True, 0.0])):
         d = _data()
         d["object"][key] = val
         with pytest.raises(ScenarioError, match=f"object.{key}"):
-            scenario_from_dict(d, source="f.toml", resolve_ik=False)
+            scenario_from_dict(d, source="f.toml")
 
 
 def test_sweep_of_a_missing_scenario_exits_2_before_any_folder(tmp_path, capsys, monkeypatch):
@@ -138,10 +138,10 @@ def test_a_path_that_does_not_move_is_rejected():
     d = _data()
     d["path"]["position"] = [list(d["path"]["position"][0]) for _ in d["path"]["position"]]
     with pytest.raises(ScenarioError, match="path.position = .*the box does not move"):
-        scenario_from_dict(d, source="f.toml", resolve_ik=False)
+        scenario_from_dict(d, source="f.toml")
     d = _data("6D2")            # a pure rotation is a motion
     d["path"]["position"] = [list(d["path"]["position"][0]) for _ in d["path"]["position"]]
-    scenario_from_dict(d, source="f.toml", resolve_ik=False)
+    scenario_from_dict(d, source="f.toml")
 
 
 def test_json_safe_writes_no_nan():

@@ -66,7 +66,7 @@ def test_omega_and_omega_dot_vs_finite_differences_random_theta():
 
 
 def test_omega_along_6D1_path_with_smooth_motion_law():
-    scn = load_scenario(bundled_path("6D1"), resolve_ik=False)
+    scn = load_scenario(bundled_path("6D1"))
     # smooth motion law s(t) inside (0, 1)
     s_of_t = lambda t: 0.5 + 0.35 * jnp.sin(1.7 * t + 0.3) + 0.05 * t**2  # noqa: E731
     sd_of_t = lambda t: 0.35 * 1.7 * jnp.cos(1.7 * t + 0.3) + 0.1 * t  # noqa: E731

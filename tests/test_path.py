@@ -12,7 +12,7 @@ from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
 
 @pytest.fixture(scope="module")
 def scenarios():
-    return {n: load_scenario(bundled_path(n), resolve_ik=False) for n in BUNDLED}
+    return {n: load_scenario(bundled_path(n)) for n in BUNDLED}
 
 
 def test_path_ends_interpolate_control_points(scenarios):

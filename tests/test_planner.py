@@ -11,7 +11,7 @@ import jax
 import numpy as np
 import pytest
 
-from jaxgrasp import planner, problem, programs
+from jaxgrasp import arms, planner, problem, programs
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
@@ -28,7 +28,7 @@ OPTS = OCPOptions(variant="const", formulation="reduced", N=20, constraint_point
 
 @pytest.fixture(scope="module")
 def scn():
-    return load_scenario(bundled_path("3D1"))
+    return arms.resolve_ik(load_scenario(bundled_path("3D1")))
 
 
 @pytest.fixture(scope="module")

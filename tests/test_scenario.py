@@ -1,7 +1,10 @@
 """Scenario loading: bundled files load; malformed files give one clear line naming file, key, value."""
 
 import dataclasses
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -9,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxgrasp import arms
 from jaxgrasp.scenario import (
     BUNDLED,
     BUNDLED_DIR,
@@ -35,7 +39,7 @@ def test_bundled_scenarios_load(name):
 
 
 def test_scenario_is_a_pytree_with_static_shapes():
-    scn = load_scenario(SCENARIOS / "3D1.toml", resolve_ik=False)
+    scn = load_scenario(SCENARIOS / "3D1.toml")
     leaves, treedef = jax.tree_util.tree_flatten(scn)
     assert len(leaves) == len(NUMERIC_FIELDS) + 2  # + ik_branch, ik_wrap
     again = jax.tree_util.tree_unflatten(treedef, leaves)
@@ -43,7 +47,7 @@ def test_scenario_is_a_pytree_with_static_shapes():
     # a numeric field is a leaf: vmap over mu works and keeps static metadata
     batch = dataclasses.replace(scn, mu=jnp.linspace(0.3, 0.6, 4))
     out = jax.vmap(lambda s: s.mu_star, in_axes=(Scenario(**{
-        **{f.name: None for f in dataclasses.fields(Scenario) if f.name not in ("name", "source", "degree", "has_seeds")},
+        **{f.name: None for f in dataclasses.fields(Scenario) if not f.metadata.get("static")},
         "mu": 0}, name=scn.name, source=scn.source, degree=scn.degree, has_seeds=scn.has_seeds),))(batch)
     np.testing.assert_allclose(out, 0.9 * np.linspace(0.3, 0.6, 4))
 
@@ -80,7 +84,7 @@ def test_malformed_scenario_errors(tmp_path, label, make, key, reason):
     path = tmp_path / "bad.toml"
     path.write_text(make())
     with pytest.raises(ScenarioError) as err:
-        load_scenario(path, resolve_ik=False)
+        load_scenario(path)
     msg = str(err.value)
     assert "\n" not in msg
     assert msg.startswith(str(path)), msg
@@ -92,8 +96,9 @@ def test_unreachable_start_pose(tmp_path):
     text = BASE.replace("[0.0, -0.5, 0.45]", "[3.0, -0.5, 0.45]", 1)
     path = tmp_path / "far.toml"
     path.write_text(text)
+    scn = load_scenario(path)                   # loading validates the file only
     with pytest.raises(ScenarioError) as err:
-        load_scenario(path)
+        arms.resolve_ik(scn)
     msg = str(err.value)
     assert msg.startswith(str(path)) and "\n" not in msg
     assert "s = 0" in msg, msg
@@ -122,8 +127,8 @@ def test_shipped_copies_are_identical_to_the_package_data(name):
 
 
 def test_load_by_bundled_name_equals_load_by_path():
-    by_name = load_scenario("6D1", resolve_ik=False)
-    by_path = load_scenario(SCENARIOS / "6D1.toml", resolve_ik=False)
+    by_name = load_scenario("6D1")
+    by_path = load_scenario(SCENARIOS / "6D1.toml")
     assert by_name.name == "6D1"
     assert Path(by_name.source) == BUNDLED_DIR / "6D1.toml"
     for a, b in zip(jax.tree_util.tree_leaves(by_name), jax.tree_util.tree_leaves(by_path)):
@@ -135,7 +140,7 @@ def test_existing_file_wins_over_a_bundled_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     Path("3D1").write_text(BASE.replace('name = "3D1"', 'name = "mine"', 1))
     assert bundled_path("3D1") == Path("3D1")
-    assert load_scenario("3D1", resolve_ik=False).name == "mine"
+    assert load_scenario("3D1").name == "mine"
     monkeypatch.chdir(SCENARIOS.parent)
     assert bundled_path("3D1") == BUNDLED_DIR / "3D1.toml"
 
@@ -143,7 +148,7 @@ def test_existing_file_wins_over_a_bundled_name(tmp_path, monkeypatch):
 def test_unknown_name_lists_the_bundled_ones(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ScenarioError) as err:
-        load_scenario("7D1", resolve_ik=False)
+        load_scenario("7D1")
     msg = str(err.value)
     assert "\n" not in msg
     assert "'7D1'" in msg and "no such bundled scenario" in msg
@@ -155,4 +160,34 @@ def test_a_path_is_never_taken_for_a_bundled_name(tmp_path, monkeypatch):
     # a missing path (folder part or .toml suffix) reports the file, not the bundled list
     for missing in (tmp_path / "3D1", tmp_path / "3D1.toml", "3D1.toml"):
         with pytest.raises(ScenarioError, match="cannot read"):
-            load_scenario(missing, resolve_ik=False)
+            load_scenario(missing)
+
+
+def test_load_scenario_is_validation_only():
+    """Loading neither imports the arm model nor compiles its IK grid (issue 19): a fresh
+    interpreter loads every bundled scenario and has no jaxgrasp.arms or kinematics, and
+    the scenarios are marked unresolved."""
+    code = ("import sys, jaxgrasp\n"
+            "from jaxgrasp.scenario import BUNDLED, load_scenario\n"
+            "scns = [load_scenario(n) for n in BUNDLED]\n"
+            "mods = sorted(m for m in sys.modules if m in ('jaxgrasp.arms', 'jaxgrasp.kinematics'))\n"
+            "print(mods, [s.ik_resolved for s in scns])\n")
+    root = str(Path(__file__).resolve().parent.parent)
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=root, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[] [False, False, False, False]", p.stdout
+
+
+def test_joint_path_refuses_an_unresolved_scenario():
+    """The IK branches are a separate step: asking the joint path before it is one clear
+    error naming the step, not branch 0 in silence."""
+    scn = load_scenario("3D1")
+    with pytest.raises(ValueError, match=r"arms\.resolve_ik"):
+        arms.joint_path(scn, 0.5)
+    res = arms.choose_ik_branches(scn)
+    again = res.apply(scn)
+    assert again.ik_resolved and tuple(int(b) for b in again.ik_branch) == res.branch
+    assert arms.ensure_ik(again) is again
+    np.testing.assert_array_equal(np.asarray(arms.resolve_ik(scn).ik_wrap), np.asarray(again.ik_wrap))

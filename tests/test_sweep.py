@@ -86,7 +86,7 @@ def test_minimal_mu_search_brackets_the_threshold(width):
     from jaxgrasp.scenario import bundled_path, load_scenario
     from jaxgrasp.sweep import min_feasible_mu
 
-    scn = load_scenario(bundled_path("3D1"), resolve_ik=False)
+    scn = load_scenario(bundled_path("3D1"))
     be = _FakeBackend(width)
     m = min_feasible_mu(be, scn, "const", 0.1, 0.6, tol=1e-3)
     assert _FakeBackend.MU_MIN <= m <= _FakeBackend.MU_MIN + 1e-3
