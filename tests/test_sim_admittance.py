@@ -11,26 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import pytest
 
 from jaxgrasp import arms, frames, grasp, path
-from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.sim import admittance
 from jaxgrasp.sim.admittance import AdmittanceGains, AdmittanceState, ControlReference, Robots
 
-
-def _resolved(name):
-    return arms.resolve_ik(load_scenario(bundled_path(name)))
-
-
-@pytest.fixture(scope="module")
-def scn():
-    return _resolved("3D1")
-
-
-@pytest.fixture(scope="module")
-def scn6():
-    return _resolved("6D1")
 
 
 def _model_reference(scn, s, s_dot, s_ddot, f_p):
@@ -47,11 +32,11 @@ def _model_reference(scn, s, s_dot, s_ddot, f_p):
     return ref, h
 
 
-def test_internal_wrench_of_the_model_distribution_is_f_p(scn6):
+def test_internal_wrench_of_the_model_distribution_is_f_p(scn_6d1):
     """With the model's pad wrenches (eq. 10) the measured internal wrench is exactly
     [f_p z_l; 0] (V^dagger W^dagger = 0, V^dagger V = I), so the error vanishes; a 3 N
     extra squeeze on both pads shows up as Delta f_p = -3 N along z_l, +-3 N per robot."""
-    ref, h = _model_reference(scn6, 0.37, 0.8, -1.3, 21.0)
+    ref, h = _model_reference(scn_6d1, 0.37, 0.8, -1.3, 21.0)
     dh_p, dh = admittance.internal_wrench_error(ref, h)
     assert np.abs(np.asarray(dh_p)).max() < 1e-12
     assert np.abs(np.asarray(dh)).max() < 1e-12
@@ -87,11 +72,11 @@ def test_admittance_steady_state_is_compliance():
     assert np.abs(np.asarray(st1.dr - df / g.K_t)).max() < 1e-15
 
 
-def test_joint_command_reproduces_the_commanded_twist(scn6):
+def test_joint_command_reproduces_the_commanded_twist(scn_6d1):
     """J(q) q_dot_c = flange twist: finite differences of the forward kinematics along
     q_dot_c give the commanded pad-centre velocity and angular velocity."""
-    robots = Robots.from_scenario(scn6)
-    q = jnp.stack([jnp.asarray(a) for a in arms.joint_path(scn6, jnp.asarray(0.3))])
+    robots = Robots.from_scenario(scn_6d1)
+    q = jnp.stack([jnp.asarray(a) for a in arms.joint_path(scn_6d1, jnp.asarray(0.3))])
     R_f, p_f = admittance.flange_pose(robots, q)
     p_tcp = p_f + robots.pad_offset * R_f[..., :, 2]
     v = jnp.array([[0.1, -0.2, 0.05], [0.0, 0.3, -0.1]])
@@ -108,10 +93,10 @@ def test_joint_command_reproduces_the_commanded_twist(scn6):
     assert np.abs(np.asarray(w_fd - w)).max() < 1e-7
 
 
-def test_control_step_jit_vmap(scn):
-    ref, h = _model_reference(scn, 0.2, 0.5, 0.0, 20.0)
-    q = jnp.stack([jnp.asarray(a) for a in arms.joint_path(scn, jnp.asarray(0.2))])
-    robots, g = Robots.from_scenario(scn), AdmittanceGains()
+def test_control_step_jit_vmap(scn_3d1):
+    ref, h = _model_reference(scn_3d1, 0.2, 0.5, 0.0, 20.0)
+    q = jnp.stack([jnp.asarray(a) for a in arms.joint_path(scn_3d1, jnp.asarray(0.2))])
+    robots, g = Robots.from_scenario(scn_3d1), AdmittanceGains()
     st = AdmittanceState.initial(q)
     f = jax.jit(lambda s, r, w, qq: admittance.control_step(g, robots, s, r, w, qq))
     one = f(st, ref, h, q)
@@ -122,7 +107,7 @@ def test_control_step_jit_vmap(scn):
     for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(many)):
         assert np.allclose(np.asarray(b), np.asarray(a)[None], atol=1e-12)
     # the model wrenches at the planned pose: only the feed-forward twist is commanded
-    xl, xr = arms.flange_twists(scn, jnp.asarray(0.2), jnp.asarray(0.5))
-    qd_model = arms.joint_velocities(scn, q[0], q[1], jnp.asarray(0.2), jnp.asarray(0.5))
+    xl, xr = arms.flange_twists(scn_3d1, jnp.asarray(0.2), jnp.asarray(0.5))
+    qd_model = arms.joint_velocities(scn_3d1, q[0], q[1], jnp.asarray(0.2), jnp.asarray(0.5))
     assert np.abs(np.asarray(one[1]).ravel() - np.asarray(qd_model)).max() < 1e-3
     del xl, xr

@@ -14,16 +14,9 @@ import numpy as np
 from jaxgrasp import rollout as ro
 from jaxgrasp.scenario import bundled_path
 
+from conftest import plan_json
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _plan_json(x, t_e):
-    """The node keys of ``python -m jaxgrasp.solve --json`` for states x (N+1, 6), zero jerks."""
-    N = x.shape[0] - 1
-    keys = ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")
-    rec = {k: x[:, i].tolist() for i, k in enumerate(keys)}
-    return {"scenario": "3D1", "status": "converged", "t": np.linspace(0, t_e, N + 1).tolist(),
-            **rec, "u": np.zeros((N, 2)).tolist()}
 
 
 def test_cli_writes_the_json_keys(tmp_path):
@@ -32,7 +25,7 @@ def test_cli_writes_the_json_keys(tmp_path):
     N = 4
     x = np.zeros((N + 1, 6))
     x[:, 1] = 24.69
-    rec = _plan_json(x, 0.3)
+    rec = plan_json(x, 0.3)
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps(rec))
     out = tmp_path / "out.json"
@@ -54,7 +47,7 @@ def _static_plan_file(tmp_path, **changes):
     N = 4
     x = np.zeros((N + 1, 6))
     x[:, 1] = 24.69
-    rec = {**_plan_json(x, 0.3), **changes}
+    rec = {**plan_json(x, 0.3), **changes}
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(rec))
     return p, rec

@@ -12,32 +12,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, frames
-from jaxgrasp import sim as ro
-from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
+from jaxgrasp import frames
+from jaxgrasp import sim
+from jaxgrasp.scenario import GRAVITY
 
-
-def _resolved(name):
-    return arms.resolve_ik(load_scenario(bundled_path(name)))
-
-
-@pytest.fixture(scope="module")
-def scn():
-    return _resolved("3D1")
-
-
-@pytest.fixture(scope="module")
-def scn6():
-    return _resolved("6D1")
-
-
-def _plan_json(x, t_e):
-    """The node keys of ``python -m jaxgrasp.solve --json`` for states x (N+1, 6), zero jerks."""
-    N = x.shape[0] - 1
-    keys = ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")
-    rec = {k: x[:, i].tolist() for i, k in enumerate(keys)}
-    return {"scenario": "3D1", "status": "converged", "t": np.linspace(0, t_e, N + 1).tolist(),
-            **rec, "u": np.zeros((N, 2)).tolist()}
+from conftest import plan_json
 
 
 def test_as_plan_accepts_json_dict_and_objects(tmp_path):
@@ -45,22 +24,22 @@ def test_as_plan_accepts_json_dict_and_objects(tmp_path):
     x = np.zeros((N + 1, 6))
     x[:, 0] = np.linspace(0, 1, N + 1)
     x[:, 1] = 20.0
-    rec = _plan_json(x, 2.0)
+    rec = plan_json(x, 2.0)
     p = tmp_path / "plan.json"
     p.write_text(json.dumps(rec))
     obj = type("Sol", (), dict(t_e=2.0, x=np.concatenate([x, np.zeros((N + 1, 12))], 1),
                                u=np.zeros((N, 2))))()
     for src in (rec, str(p), p, obj):
-        plan = ro.as_plan(src)
+        plan = sim.as_plan(src)
         assert float(plan.t_e) == 2.0 and plan.x.shape == (N + 1, 6)
         assert np.allclose(np.asarray(plan.x), x)
     with pytest.raises(ValueError, match="missing keys"):
-        ro.as_plan({k: v for k, v in rec.items() if k != "u"})
+        sim.as_plan({k: v for k, v in rec.items() if k != "u"})
     with pytest.raises(ValueError, match="x must be"):
-        ro.as_plan(dict(rec, u=np.zeros((N + 1, 2)).tolist()))
+        sim.as_plan(dict(rec, u=np.zeros((N + 1, 2)).tolist()))
 
 
-def test_slip_series_measures_a_known_relative_motion(scn):
+def test_slip_series_measures_a_known_relative_motion(scn_3d1):
     """Synthetic records: the box slides 3 mm along a pad and turns 2 deg about its
     normal; the pads move rigidly with a common motion that must not count."""
     n = 50
@@ -78,10 +57,10 @@ def test_slip_series_measures_a_known_relative_motion(scn):
     quat = np.zeros((n, 4))
     for k in range(n):
         mujoco.mju_mat2Quat(quat[k], box_R[k].ravel())
-    rec = ro.Records(q=jnp.zeros((n, 2, 6)), box_pos=jnp.asarray(box_c), box_quat=jnp.asarray(quat),
+    rec = sim.Records(q=jnp.zeros((n, 2, 6)), box_pos=jnp.asarray(box_c), box_quat=jnp.asarray(quat),
                      pad_pos=jnp.asarray(pad_pos), pad_mat=jnp.asarray(pad_mat),
                      wrench=jnp.zeros((n, 2, 6)), qd_c=jnp.zeros((n, 2, 6)), dh_p=jnp.zeros((n, 6)))
-    tang, rot = (np.asarray(a) for a in ro.slip_series(scn, rec, 0))
+    tang, rot = (np.asarray(a) for a in sim.slip_series(scn_3d1, rec, 0))
     # both pad centres lie on the turn axis (the common pad normal): 3 mm, 2 deg each
     assert np.abs(tang[-1] * 1e3 - 3.0).max() < 1e-6
     assert abs(np.degrees(rot[-1, 0]) - 2.0) < 1e-9
@@ -91,20 +70,20 @@ def test_slip_series_measures_a_known_relative_motion(scn):
 
 def _static(scn, mu, hold=2.0):
     fp0 = 24.69
-    res = ro.rollout(scn, ro.static_plan(fp0, hold), mu)
+    res = sim.rollout(scn, sim.static_plan(fp0, hold), mu)
     return res, fp0
 
 
-def test_static_squeeze_holds_the_box(scn):
+def test_static_squeeze_holds_the_box(scn_3d1):
     """Squeeze at f_p(0) = 24.69 N (3D1's plan), true mu = the scenario's 0.53 (>= the
     required m g / (2 f_p) = 0.40): slip < 0.5 mm over the hold (from the release of the
     support, 2.75 s), creep < 0.1 mm/s, and the sensed normal forces equal f_p."""
-    res, fp0 = _static(scn, None)
+    res, fp0 = _static(scn_3d1, None)
     m = res.metrics
     assert m["slip_max_mm"] < 0.5, m
     assert m["rot_slip_max_deg"] < 0.1, m
     t = np.asarray(res.ref.t)
-    tang, _ = ro.slip_series(scn, res.rec, int(round(2.25 / 0.002)))
+    tang, _ = sim.slip_series(scn_3d1, res.rec, int(round(2.25 / 0.002)))
     tang = np.asarray(tang)
     k = np.searchsorted(t, 0.0)
     creep = (tang[-1] - tang[k]).max() / (t[-1] - t[k])
@@ -114,12 +93,12 @@ def test_static_squeeze_holds_the_box(scn):
     assert not m["dropped"] and m["dropped_s"] is None, m
 
 
-def test_static_squeeze_below_the_required_friction_slips(scn):
+def test_static_squeeze_below_the_required_friction_slips(scn_3d1):
     """Same squeeze at mu_true = 0.25, well below m g / (2 f_p) = 0.40: the box slides
     (> 5 mm) and the slip is flagged before the motion would start."""
-    mu_req = float(scn.mass) * GRAVITY / (2 * 24.69)
+    mu_req = float(scn_3d1.mass) * GRAVITY / (2 * 24.69)
     assert 0.25 < 0.7 * mu_req
-    res, _ = _static(scn, 0.25)
+    res, _ = _static(scn_3d1, 0.25)
     m = res.metrics
     assert m["slip_max_mm"] > 5.0, m
     assert m["slip_started_s"] is not None and m["slip_started_s"] < 0.0
@@ -129,14 +108,14 @@ def test_static_squeeze_below_the_required_friction_slips(scn):
     assert abs(m["dropped_s"] - m["slip_started_s"]) < 0.25, m
 
 
-def test_mjx_matches_c_mujoco_on_a_short_rollout(scn):
+def test_mjx_matches_c_mujoco_on_a_short_rollout(scn_3d1):
     """0.8 s (squeeze-up start) in MJX and C MuJoCo: box pose within 1e-9 m, sensed
     forces within 1e-6 N (float64; measured: 3e-12 m and 4e-8 N)."""
     pytest.importorskip("mujoco.mjx")
-    cfg = ro.RolloutConfig(t_squeeze=0.6, t_after=0.0)
-    plan = ro.static_plan(24.69, 0.2)
-    rc = ro.rollout(scn, plan, cfg=cfg)
-    rm = ro.rollout_mjx(scn, plan, cfg=cfg)
+    cfg = sim.RolloutConfig(t_squeeze=0.6, t_after=0.0)
+    plan = sim.static_plan(24.69, 0.2)
+    rc = sim.rollout(scn_3d1, plan, cfg=cfg)
+    rm = sim.rollout_mjx(scn_3d1, plan, cfg=cfg)
     assert np.abs(np.asarray(rc.rec.box_pos) - np.asarray(rm.rec.box_pos)).max() < 1e-9
     assert np.abs(np.asarray(rc.rec.box_quat) - np.asarray(rm.rec.box_quat)).max() < 1e-9
     assert np.abs(np.asarray(rc.rec.wrench) - np.asarray(rm.rec.wrench)).max() < 1e-6

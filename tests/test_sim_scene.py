@@ -11,28 +11,15 @@ import numpy as np
 import pytest
 
 from jaxgrasp import arms, grasp, kinematics, path
-from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.sim import scene
 from jaxgrasp.sim.reference import start_joints
 
-
-def _resolved(name):
-    return arms.resolve_ik(load_scenario(bundled_path(name)))
-
-
-@pytest.fixture(scope="module")
-def scn():
-    return _resolved("3D1")
-
-
-@pytest.fixture(scope="module")
-def scn6():
-    return _resolved("6D1")
+from conftest import resolved
 
 
 @pytest.mark.parametrize("name", ["3D1", "6D1"])
 def test_flange_sites_equal_dh_forward_kinematics(name):
-    scn = _resolved(name)
+    scn = resolved(name)
     model = scene.build_model(scn)
     idx = scene.scene_index(model)
     data = mujoco.MjData(model)
@@ -51,10 +38,10 @@ def test_flange_sites_equal_dh_forward_kinematics(name):
             assert np.abs(data.site_xmat[s].reshape(3, 3) - R_w).max() < 1e-9
 
 
-def test_box_faces_at_the_contact_centres(scn6):
+def test_box_faces_at_the_contact_centres(scn_6d1):
     """At a rotated path pose, the box face centres are E_j = r + R R_BL r_BE_j (docs/model.md),
     the pad centres of the IK start pose coincide with them, and the COM is at r."""
-    scn = scn6
+    scn = scn_6d1
     model = scene.build_model(scn)
     idx = scene.scene_index(model)
     data = mujoco.MjData(model)
@@ -78,24 +65,24 @@ def test_box_faces_at_the_contact_centres(scn6):
     assert np.allclose(model.body_mass[idx.box_body], m)
 
 
-def test_box_param_fields_equal_compiled_model(scn):
+def test_box_param_fields_equal_compiled_model(scn_3d1):
     """Changing mu, mass and COM offset in place gives the fields MuJoCo compiles."""
-    built = scene.build_model(scn, 0.3, mass=3.1, com_offset=[0.01, -0.02])
-    edited = scene.build_model(scn)
-    scene.set_box_params(edited, scn, 0.3, 3.1, [0.01, -0.02])
+    built = scene.build_model(scn_3d1, 0.3, mass=3.1, com_offset=[0.01, -0.02])
+    edited = scene.build_model(scn_3d1)
+    scene.set_box_params(edited, scn_3d1, 0.3, 3.1, [0.01, -0.02])
     for k in ("pair_friction", "body_mass", "body_inertia", "body_ipos", "body_subtreemass",
               "body_invweight0"):
         assert np.abs(getattr(built, k) - getattr(edited, k)).max() < 1e-12, k
-    jfields = scene.box_param_fields(edited, scn, jnp.asarray(0.3), jnp.asarray(3.1),
+    jfields = scene.box_param_fields(edited, scn_3d1, jnp.asarray(0.3), jnp.asarray(3.1),
                                          jnp.asarray([0.01, -0.02]), xp=jnp)
     for k, v in jfields.items():
         assert np.abs(np.asarray(v) - getattr(built, k)).max() < 1e-12, k
 
 
-def test_pad_ring_gives_the_model_torsion_capacity(scn):
+def test_pad_ring_gives_the_model_torsion_capacity(scn_3d1):
     """Sphere centres on a ring of radius (2/3) R: sliding friction there resists a torque
     (2/3) mu R f_N, the limit of eq. (15) for a uniformly pressed disc."""
-    model = scene.build_model(scn)
+    model = scene.build_model(scn_3d1)
     idx = scene.scene_index(model)
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
@@ -104,5 +91,5 @@ def test_pad_ring_gives_the_model_torsion_capacity(scn):
         Rs = data.site_xmat[idx.tcp_site[j]].reshape(3, 3)
         rel = (data.geom_xpos[idx.pad_geoms[j]] - site) @ Rs
         rs = scene.SceneConfig().sphere_radius
-        assert np.allclose(np.hypot(rel[:, 0], rel[:, 1]), 2 / 3 * float(scn.pad_radius))
+        assert np.allclose(np.hypot(rel[:, 0], rel[:, 1]), 2 / 3 * float(scn_3d1.pad_radius))
         assert np.allclose(rel[:, 2], -rs)      # sphere tops in the pad plane

@@ -55,6 +55,7 @@ class Reference:
 
 
 def _smoothstep(x):
+    """0 -> 1 on [0, 1] with zero first and second derivatives at both ends (no force jerk)."""
     x = jnp.clip(x, 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
@@ -99,6 +100,7 @@ def reference(scn, plan: Plan, n_steps: int, cfg: RolloutConfig = RolloutConfig(
 
 
 def _com_in_box(scn) -> Array:
+    """(3,) m, planned COM B from the box centre C in F_b (traceable twin of scene.com_in_box)."""
     ex, ey = scn.com_offset[0], scn.com_offset[1]
     return jnp.stack([0.0 * ex, ey, -ex])
 
