@@ -2,6 +2,9 @@
 scenarios and plan records several test modules share."""
 
 import functools
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -50,3 +53,11 @@ def plan_json(x, t_e):
     rec = {k: x[:, i].tolist() for i, k in enumerate(keys)}
     return {"scenario": "3D1", "status": "converged", "t": np.linspace(0, t_e, N + 1).tolist(),
             **rec, "u": np.zeros((N, 2)).tolist()}
+
+
+def run_without(modules: tuple[str, ...], code: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter in which importing each of ``modules`` fails."""
+    shim = "".join(f"import sys; sys.modules[{m!r}] = None\n" for m in modules)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-c", shim + code], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=300)

@@ -1,10 +1,7 @@
 """Scenario loading: bundled files load; malformed files give one clear line naming file, key, value."""
 
 import dataclasses
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
@@ -23,7 +20,7 @@ from jaxgrasp.scenario import (
     load_scenario,
 )
 
-from conftest import SCENARIOS
+from conftest import SCENARIOS, run_without
 
 BASE = (SCENARIOS / "3D1.toml").read_text()
 
@@ -172,10 +169,7 @@ def test_load_scenario_is_validation_only():
             "scns = [load_scenario(n) for n in BUNDLED]\n"
             "mods = sorted(m for m in sys.modules if m in ('jaxgrasp.arms', 'jaxgrasp.kinematics'))\n"
             "print(mods, [s.ik_resolved for s in scns])\n")
-    root = str(Path(__file__).resolve().parent.parent)
-    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       cwd=root, timeout=300)
+    p = run_without((), code)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[] [False, False, False, False]", p.stdout
 

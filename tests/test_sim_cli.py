@@ -5,19 +5,13 @@ before any simulation (issue 21), and the one-line error without the [sim] extra
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 
 from jaxgrasp import rollout as ro
 from jaxgrasp.scenario import bundled_path
 
-from conftest import plan_json
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
+from conftest import plan_json, run_without
 
 def test_cli_writes_the_json_keys(tmp_path):
     """python -m jaxgrasp.rollout SCENARIO --plan PLAN.json --json OUT.json (short static
@@ -112,20 +106,12 @@ def test_cli_force_runs_another_scenarios_plan_with_a_warning(tmp_path, capsys):
     assert "warning" in err and "'3D2'" in err
 
 
-def _run_without(module: str, code: str) -> subprocess.CompletedProcess:
-    """``code`` in a fresh interpreter in which importing ``module`` fails (as uninstalled)."""
-    shim = f"import sys; sys.modules[{module!r}] = None\n"
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-c", shim + code], capture_output=True, text=True,
-                          env=env, cwd=ROOT, timeout=300)
-
-
 def test_cli_without_mujoco_names_the_extra(tmp_path):
     """python -m jaxgrasp.rollout without the [sim] extra: exit 2, one line naming it."""
     code = ("import runpy, sys\n"
             f"sys.argv = ['jaxgrasp.rollout', '3D1', '--plan', {str(tmp_path / 'p.json')!r}]\n"
             "runpy.run_module('jaxgrasp.rollout', run_name='__main__', alter_sys=True)\n")
-    p = _run_without("mujoco", code)
+    p = run_without(("mujoco",), code)
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2, p.stderr
     assert len(err) == 1 and "pip install 'jaxgrasp[sim]'" in err[0], p.stderr
@@ -136,6 +122,6 @@ def test_library_without_mujoco_names_the_extra():
     code = ("import jaxgrasp.rollout as ro\n"
             "from jaxgrasp.extras import MissingExtra\n"
             "try:\n    ro.rollout\nexcept MissingExtra as e:\n    print('MISSING', e)\n")
-    p = _run_without("mujoco", code)
+    p = run_without(("mujoco",), code)
     assert p.returncode == 0, p.stderr
     assert "MISSING" in p.stdout and "pip install 'jaxgrasp[sim]'" in p.stdout
