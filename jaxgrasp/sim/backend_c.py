@@ -107,7 +107,7 @@ def rollout(scn, plan, mu_true: float | None = None, *, mass: float | None = Non
         (2, 6), (3,), (4,), (2, 3), (2, 3, 3), (2, 6), (2, 6), (6,)))}
     qpos_hist = np.zeros((n, model.nq)) if keep_qpos else None
 
-    def controller(st, q, d):
+    def controller(st, q, d):   # the period k of the loop below
         st1, q_ref, qd, dh_p = _c_step(gains, robots, st, rows[k], d.sensordata.copy(),
                                        d.site_xmat[tcp].copy(), q, adr=adr, pm=pm, cfg=cfg)
         return st1, np.asarray(q_ref), np.asarray(qd), np.asarray(dh_p)

@@ -48,7 +48,7 @@ class RolloutResult:
     """true friction coefficient of the pad-box contacts."""
     ref: Reference
     """the planned quantities at every control instant."""
-    rec: "Records"
+    rec: Records
     """what the simulation recorded at every control instant."""
     metrics: dict
     """:class:`jaxgrasp.sim.metrics.Metrics` as plain Python (``Metrics.to_json``)."""
