@@ -90,7 +90,8 @@ class Scenario:
     q0_right: jax.Array
     """(6,) rad, IK seed of the right arm at s = 0."""
     ik_branch: jax.Array
-    """(2,) int32, closed-form IK branch followed along the path by [left, right]."""
+    """(2,) int32, closed-form IK branch followed along the path by [left, right] (zeros
+    until :func:`jaxgrasp.arms.resolve_ik` chooses them)."""
     ik_wrap: jax.Array
     """(2, 6) rad, multiples of 2 pi added to the IK angles so q(0) lies nearest the seed."""
     name: str = dataclasses.field(default="scenario", metadata=dict(static=True))

@@ -177,7 +177,9 @@ class Robots:
     """Fixed data of the two arms: base poses in F_0 and the pad thickness."""
 
     R_base: Float[Array, "2 3 3"]
+    """orientations of the left and right robot bases in F_0."""
     p_base: Float[Array, "2 3"]
+    """m, positions of the robot bases in F_0."""
     pad_offset: Float[Array, ""]
     """m, flange to pad centre along the tool z."""
 

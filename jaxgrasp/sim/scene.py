@@ -338,7 +338,9 @@ class SceneIndex:
     dof_box: int
     """first dof address of the box free joint."""
     box_body: int
+    """id of the box body."""
     box_geom: int
+    """id of the box geom."""
     tcp_site: np.ndarray
     """(2,) ids of the tcp sites (pad centres)."""
     flange_site: np.ndarray
