@@ -16,8 +16,9 @@ rejects otherwise). Its s-derivative is the exact derivative of the IK branch, s
 reduced formulation's joint speeds are q_j'(s) s_dot (:func:`joint_speeds_path`); the full
 formulation's are J(q)^-1 xi (:func:`joint_velocities`, eq. 34).
 
-Everything but the branch choice (:func:`resolve_ik`) is pure JAX: jit-able, vmappable over ``s`` (any leading
-batch shape ``*b``) and over a batch of scenarios (``jax.vmap`` over the pytree).
+Everything but the branch choice (:func:`resolve_ik`, the step after loading a scenario) is
+pure JAX: jit-able, vmappable over ``s`` (any leading batch shape ``*b``) and over a batch of
+scenarios (``jax.vmap`` over the pytree).
 """
 
 from __future__ import annotations
@@ -206,7 +207,7 @@ def branch_label(k: int) -> str:
 
 def _canonical(scn: Scenario) -> Scenario:
     """Same numbers, neutral static labels, so jitted helpers compile once per shape."""
-    return dataclasses.replace(scn, name="_", source="_", has_seeds=False)
+    return dataclasses.replace(scn, name="_", source="_", has_seeds=False, ik_resolved=False)
 
 
 @jax.jit
