@@ -45,7 +45,7 @@ import jaxgrasp  # noqa: F401  (float64)
 import jax
 import numpy as np
 
-from jaxgrasp import planner
+from jaxgrasp import arms, planner
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
@@ -148,7 +148,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
         on_row=None, ipopt: dict | None = None, devices: int = 0) -> list[dict]:
-    scn = load_scenario(bundled_path(scenario))
+    scn = arms.resolve_ik(load_scenario(bundled_path(scenario)))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     if devices > len(jax.devices()):
         raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
@@ -230,7 +230,7 @@ def main(argv=None):
             if paths:
                 ipopt = ipopt_each(held_out_batch(paths, max(batches), lo, hi, a.seed)[:a.ipopt], opts)
             else:
-                ipopt = ipopt_looped(load_scenario(bundled_path(a.scenario)), opts, np.linspace(lo, hi, a.ipopt))
+                ipopt = ipopt_looped(arms.resolve_ik(load_scenario(bundled_path(a.scenario))), opts, np.linspace(lo, hi, a.ipopt))
             print(json.dumps({"ipopt": ipopt}), flush=True)
 
     def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured

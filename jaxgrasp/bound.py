@@ -163,6 +163,7 @@ def make_grid(scn: Scenario, n: int = DEFAULT_GRID) -> Grid:
     """
     if not isinstance(n, (int, np.integer)) or n < 3:
         raise ValueError(f"grid = {n!r}: expected an integer >= 3")
+    scn = arms.ensure_ik(scn)
     s = 0.5 * (1.0 - np.cos(np.pi * np.arange(int(n)) / (int(n) - 1)))
     s[0], s[-1] = 0.0, 1.0
     pts = np.concatenate([[0.0], 0.5 * (s[1:] + s[:-1]), [1.0]])
@@ -172,6 +173,7 @@ def make_grid(scn: Scenario, n: int = DEFAULT_GRID) -> Grid:
 
 def _grid_for(scn: Scenario, grid: int | Grid) -> Grid:
     """``grid`` itself when it was made for ``scn``'s model data, a new grid for an int."""
+    scn = arms.ensure_ik(scn)
     if not isinstance(grid, Grid):
         return make_grid(scn, grid)
     if grid.made_for != _model_key(scn):

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import problem, programs
+from jaxgrasp import arms, problem, programs
 from jaxgrasp.problem import OCPOptions, Params, Scales
 from jaxgrasp.scenario import Scenario
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
@@ -229,7 +229,8 @@ def _with_scenario(sol: Solution, scn: Scenario) -> Solution:
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
     """Solve one OCP: a set-up program per path shape, a solver program per options (the
     reduced form's serves paths of every shape); compiled once, across processes with the
-    cache on."""
+    cache on. An unresolved scenario gets its IK branches first (:func:`arms.ensure_ik`)."""
+    scn = arms.ensure_ik(scn)
     args = _core_args(scn.unlabelled(), opts, cfg, False)
     return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
 
@@ -300,6 +301,7 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
     """
     devices = tuple(jax.devices() if devices is None else devices)
+    scns = [arms.ensure_ik(s) for s in scns]
     groups: dict[Any, list[int]] = {}
     for i, scn in enumerate(scns):
         groups.setdefault(_shape_key(scn.unlabelled()), []).append(i)
@@ -372,6 +374,7 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     "compile" of a later process is the load of the stored program. The solve time covers
     both programs.
     """
+    scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()
     setup, t_setup = _executable(_setup_program(opts, False, scn_u), ("setup", _setup_options(opts)), (scn_u,))
     w0, p0, prm, certificate = setup(scn_u)

@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxgrasp import arms
 from jaxgrasp.scenario import BUNDLED, Scenario, ScenarioError, bundled_path, load_scenario
 
 # numeric scenario fields a sweep may set, with the shape of the field (0 = scalar)
@@ -518,7 +519,7 @@ def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
     """The sweep's scenarios by name: ``cfg.paths`` (random or a folder) or ``cfg.scenarios``.
     Raises ScenarioError (file, key, value) or SweepError before anything is solved."""
     if cfg.paths is None:
-        return {name: load_scenario(bundled_path(name)) for name in cfg.scenarios}
+        return {name: arms.resolve_ik(load_scenario(bundled_path(name))) for name in cfg.scenarios}
     kind, sep, k = cfg.paths.partition(":")
     if sep:
         from jaxgrasp.generate import random_scenarios
@@ -528,7 +529,7 @@ def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
         files = sorted(Path(cfg.paths).glob("*.toml"))
         if not files:
             raise SweepError(f"paths={cfg.paths}: no .toml scenario files in the folder")
-        scns = [load_scenario(f) for f in files]
+        scns = [arms.resolve_ik(load_scenario(f)) for f in files]
     bases: dict[str, Scenario] = {}
     for scn in scns:
         name = scn.name if scn.name not in bases else Path(scn.source).stem
