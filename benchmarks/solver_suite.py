@@ -161,7 +161,7 @@ def main(argv=None):
     ap.add_argument("--only", default=None, help="comma-separated scenario indices")
     ap.add_argument("--bundled", action="store_true", help="the four bundled scenarios instead")
     ap.add_argument("--no-ipopt", dest="ipopt", action="store_false", help="JAX only (diagnosis)")
-    ap.add_argument("--cfg", default="", help="SolverConfig overrides, e.g. pbm_rho0=100,mu_init=0.3")
+    ap.add_argument("--cfg", default="", help="SolverConfig overrides, e.g. pbm_rho0=100,pbm_z0=0.3")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_suite.json"))
     a = ap.parse_args(argv)
     base = SolverConfig()

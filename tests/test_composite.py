@@ -9,7 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import problem, solver
+from jaxgrasp import problem
+from jaxgrasp.nlp import Multipliers, stages
 from jaxgrasp.scenario import bundled_path, load_scenario
 
 
@@ -21,23 +22,24 @@ def test_point_derivatives_match_generic(M):
     nlp = problem.build_nlp(opts)
     assert nlp.point_feature is not None
     generic = dataclasses.replace(
-        nlp, node_fn=lambda w, p, d, prm: solver._node_full(nlp, w, p, d, prm),
+        nlp, node_fn=lambda w, p, d, prm: stages.node_full(nlp, w, p, d, prm),
         point_map=None, point_fn=None, point_feature=None, n_points=0, m_pt=0)
     w0, p0, prm = problem.initial_guess(scn, opts)
     rng = np.random.default_rng(3)
     w = w0 + 0.05 * jnp.asarray(rng.normal(size=w0.shape))
     p = p0 + 0.1
     data = jnp.arange(N + 1)
-    mult = solver.Multipliers.zeros(nlp)
+    mult = Multipliers.zeros(nlp)
     # positive inequality multipliers on every row, so every curvature weight is active
     mult = dataclasses.replace(mult, node_in=jnp.asarray(rng.uniform(0.5, 2.0, size=mult.node_in.shape)))
     rho = 3.0
 
     def run(which):
-        return jax.jit(lambda w_, p_: solver._derivatives(which, w_, p_, data, prm, mult, rho))(w, p)
+        return jax.jit(lambda w_, p_: stages.derivatives(which, w_, p_, data, prm, mult, rho))(w, p)
 
-    (ga, Ha, Ja, ca), _ = run(nlp)
-    (gb, Hb, Jb, cb), _ = run(generic)
+    a, b = run(nlp)[0].node, run(generic)[0].node
+    ga, Ha, Ja, ca = a.grad, a.hess, a.jac_in, a.ineq
+    gb, Hb, Jb, cb = b.grad, b.hess, b.jac_in, b.ineq
     np.testing.assert_allclose(ca, cb, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(Ja, Jb, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(Jb))))
     np.testing.assert_allclose(ga, gb, rtol=1e-9, atol=1e-12)

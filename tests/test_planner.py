@@ -86,7 +86,7 @@ def test_small_mu_is_infeasible(scn, sol):
 def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
     """vary: f_p(t) free. The node-only N = 20 problem has several local optima: the AL
     solver (default config) reaches a KKT point 0.18 % below IPOPT's (t_e 4.7658 s, f_p(0)
-    23.48 N, J 1173.40 against IPOPT's 4.8709 s, J 1175.507); with pbm_mu_ratio = 0 it
+    23.48 N, J 1173.40 against IPOPT's 4.8709 s, J 1175.507); with PBM_Z_RATIO = 0 it
     reaches IPOPT's own (J 1175.5073). Either way never a worse one, and t_e within 3 %."""
     opts = dataclasses.replace(OPTS, variant="vary")
     sol = jax.block_until_ready(planner.solve_ocp(scn, opts))

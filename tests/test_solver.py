@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp.blocktri import bordered_solve
+from jaxgrasp.nlp.blocktri import bordered_solve
 from jaxgrasp.solver import SolverConfig, Status, StagewiseNLP, solve_nlp
 
 
@@ -153,9 +153,11 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
 
 @pytest.mark.parametrize("pbm", [False, True])
 def test_model_along_a_segment_equals_pointwise_model(pbm):
-    """_model_line (the segment search's parabola + affine rows) against
-    _piecewise_model evaluated at each point of the segment."""
-    from jaxgrasp.solver import _model_line, _piecewise_model
+    """model_line (the segment search's parabola + affine rows) against
+    piecewise_model evaluated at each point of the segment."""
+    from jaxgrasp.nlp.model import model_line, piecewise_model
+    from jaxgrasp.nlp.stages import ModelDerivatives, StageDerivatives
+    from jaxgrasp.nlp.types import Multipliers
 
     rng = np.random.default_rng(11)
     n, n_p, K, m = 3, 1, 5, 4
@@ -163,18 +165,18 @@ def test_model_along_a_segment_equals_pointwise_model(pbm):
 
     def stage(nv, k):
         A = rng.normal(size=(k, nv, nv))
-        return (jnp.asarray(rng.normal(size=(k, nv))), jnp.asarray(A @ np.swapaxes(A, 1, 2)),
-                jnp.asarray(rng.normal(size=(k, m, nv))), jnp.asarray(rng.normal(size=(k, m)) * 0.1))
+        return StageDerivatives(jnp.asarray(rng.normal(size=(k, nv))), jnp.asarray(A @ np.swapaxes(A, 1, 2)),
+                                jnp.asarray(rng.normal(size=(k, m, nv))), jnp.asarray(rng.normal(size=(k, m)) * 0.1))
 
-    derivs = (stage(nv_n, K), stage(nv_l, K - 1))
-    mu_n = jnp.asarray(rng.uniform(0.1, 1.0, size=(K, m)))
-    mu_l = jnp.asarray(rng.uniform(0.1, 1.0, size=(K - 1, m)))
+    derivs = ModelDerivatives(stage(nv_n, K), stage(nv_l, K - 1))
+    mult = Multipliers(jnp.zeros((K, 0)), jnp.asarray(rng.uniform(0.1, 1.0, size=(K, m))),
+                       jnp.zeros((K - 1, 0)), jnp.asarray(rng.uniform(0.1, 1.0, size=(K - 1, m))))
     rho = 3.0
     dw0, dp0 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
     dw1, dp1 = jnp.asarray(rng.normal(size=(K, n))), jnp.asarray(rng.normal(size=n_p))
     alphas = 0.5 ** jnp.arange(6.0)
-    line = _model_line(n, n_p, derivs, mu_n, mu_l, rho, dw0, dp0, dw1, dp1, pbm)(alphas)
-    ref = [_piecewise_model(n, n_p, derivs, mu_n, mu_l, rho, dw0 + a * (dw1 - dw0), dp0 + a * (dp1 - dp0), pbm)
+    line = model_line(derivs, mult, rho, dw0, dp0, dw1, dp1, pbm)(alphas)
+    ref = [piecewise_model(derivs, mult, rho, dw0 + a * (dw1 - dw0), dp0 + a * (dp1 - dp0), pbm)
            for a in np.asarray(alphas)]
     np.testing.assert_allclose(line, np.array(ref), rtol=1e-12, atol=1e-12)
 

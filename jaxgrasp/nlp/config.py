@@ -1,0 +1,146 @@
+"""The solver's status codes, its user configuration and its fixed tuning constants.
+
+Residuals and tolerances refer to the problem as scaled by its builder (jaxgrasp.problem:
+constraints in units of their reference values, the objective divided by its reference).
+Timings and step counts behind the constants are in ``benchmarks/results/`` (the files
+named beside each one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+import jax
+
+
+class Status(enum.IntEnum):
+    """Solver outcome; ``Status(code).message`` explains it."""
+
+    CONVERGED = 0
+    MAX_ITERATIONS = 1
+    INFEASIBLE = 2
+    NONFINITE = 3
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+_MESSAGES = {
+    Status.CONVERGED: "converged: KKT residuals below tolerance",
+    Status.MAX_ITERATIONS: "stopped: maximum number of outer iterations reached",
+    Status.INFEASIBLE: "infeasible: penalty at its maximum and constraint violation stalled",
+    Status.NONFINITE: "failed: non-finite values in the iterates or derivatives",
+}
+
+
+def _static(default):
+    return dataclasses.field(default=default, metadata=dict(static=True))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """What a user of :func:`jaxgrasp.nlp.solve_nlp` may set.
+
+    Every field but the two static ones is a traced leaf: changing it, or giving it per
+    problem in a batch, does not recompile. The fixed tuning is in the module constants.
+    """
+
+    tol_primal: float = 1e-8
+    """Convergence: max |eq| and max(ineq, 0) (scaled constraints)."""
+    tol_dual: float = 1e-6
+    """Convergence: max |grad of the Lagrangian| over the free variables, scaled as IPOPT's s_d."""
+    tol_compl: float = 1e-7
+    """Convergence: max |min(-ineq, z)| over the inequality rows and their multipliers z."""
+    max_outer: int = 80
+    """Outer (multiplier) iterations of one phase before MAX_ITERATIONS."""
+    max_inner: int = 100
+    """Newton steps per outer iteration."""
+    rho0: float = 10.0
+    """Initial penalty of the PHR phase (overridden by ``solve_nlp``'s ``rho0`` argument)."""
+    pbm_first: bool = True
+    """Start with the penalty/barrier multiplier (PBM) phase and fall back to PHR when it
+    fails; False: PHR alone (thousands of Newton steps on the campaign problems, against
+    ~70: benchmarks/results/solver_suite_tuning.md)."""
+    pbm_rho0: float = 1000.0
+    """Initial penalty of the PBM phase."""
+    pbm_z0: float = 0.5
+    """Initial multiplier of every inequality row in the PBM phase (> 0): 1.0 failed a PBM
+    phase and 0.1-0.2 reached a worse local optimum in the mu scans of benchmarks/solver_suite.py."""
+    pbm_budget: int = 400
+    """Newton steps a PBM phase may take before it counts as failed."""
+    pbm_retry_rho0: float = 100.0
+    """A failed PBM phase is tried once more from the initial point with this penalty before
+    the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
+    (benchmarks/results/solver_suite_tuning.md, retry off)."""
+    second_order: bool | None = _static(None)
+    """False: Gauss-Newton in the constraints (only the cost's Hessian is formed, no
+    second-order pass over the stage functions); True: exact curvature. None: True in
+    ``solve_nlp``; the planner picks False (fewer Newton steps on the reduced form, and the
+    only one that compiles in reasonable time on the full one:
+    benchmarks/results/solver_vs_casadi_full.md). Static: it changes the program."""
+    verbose: int = _static(0)
+    """1: one line per outer iteration, 2: also per Newton step (jax.debug.print). Static."""
+
+
+# --- outer loop (augmented Lagrangian, ALGENCAN-style safeguards) ----------------------
+
+S_MAX = 100.0
+"""Stationarity is tested as dual <= tol_dual max(S_MAX, mean |multiplier|) / S_MAX (IPOPT's s_d)."""
+RHO_MAX = 1e9
+"""Largest penalty; reaching it with stalled infeasibility is INFEASIBLE (a stationary point
+of the infeasibility)."""
+RHO_GROWTH = 10.0
+"""Penalty growth factor when the infeasibility did not fall enough (ALGENCAN's default)."""
+FEAS_DECREASE = 0.25
+"""Relative decrease of the infeasibility per outer iteration that keeps the penalty (ALGENCAN)."""
+LAM_MAX = 1e12
+"""Multiplier safeguard bound (ALGENCAN): keeps a diverging phase finite."""
+INNER_TOL0 = 1e-2
+"""Inner gradient tolerance of the first PHR outer iteration (coarse: far from the solution)."""
+PBM_INNER_TOL0 = 0.1
+"""Inner gradient tolerance of the first PBM outer iteration."""
+INNER_TOL_FACTOR = 0.3
+"""Factor on the inner tolerance after each settled inner solve (down to 0.1 tol_dual)."""
+PBM_Z_RATIO = 0.2
+"""PBM multipliers shrink by at most this factor per update: a row far inside its bound
+would otherwise lose a factor 1 - rho g at once and resist a later violation with strength
+z rho only (3D1 vary N = 100: 82 Newton steps instead of 169)."""
+PROX0 = 1e-4
+"""Proximal weight of the first inner problem (proximal method of multipliers): curvature
+in the directions that the cost and the active constraints leave flat."""
+PROX_DECAY = 0.1
+"""Factor on the proximal weight after each settled inner solve: its term enters the
+Lagrangian's gradient, so it must vanish for stationarity to reach its tolerance."""
+PROX_MIN = 1e-12
+"""Smallest proximal weight."""
+
+# --- inner loop (Levenberg-Marquardt trust-region Newton on L_A) -----------------------
+
+REG_MIN = 1e-10
+"""Smallest Levenberg shift (rounding level of the scaled Hessians)."""
+REG_MAX = 1e8
+"""Largest Levenberg shift: above it the inner solve gives up (the step would be nil)."""
+REG_RESET = 1.0
+"""Largest shift an inner solve starts from (the previous solve's shift is carried below it)."""
+REG_SHRINK = 5.0
+"""Shift divided by this after a step whose ratio exceeds 0.75."""
+TR_ACCEPT = 1e-4
+"""Smallest ratio of actual to predicted decrease of an accepted step."""
+MODEL_PASSES = 2
+"""Active-set passes on the piecewise model per Newton step: 1, 2 and 3 took 2.84, 2.69 and
+3.02 s on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
+PASS_GAIN = 1e-3
+"""A further pass is kept only if it lowers the regularised model by this fraction."""
+SEGMENT_STEPS = 12
+"""Step lengths 1, 1/2, ..., 2^-11 of the segment search (a static vmap width)."""
+SEGMENT_FIRST = 3
+"""The segment search evaluates the first 3 lengths and the rest only when the shortest of
+those is the best: most steps end at length 1, and every row's penalty at 12 lengths is the
+costliest part of a pass."""
