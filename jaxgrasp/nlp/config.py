@@ -72,7 +72,7 @@ class SolverConfig:
     """Initial penalty of the PBM phase."""
     pbm_z0: float = 0.5
     """Initial multiplier of every inequality row in the PBM phase (> 0): 1.0 failed a PBM
-    phase and 0.1-0.2 reached a worse local optimum in the mu scans of benchmarks/solver_suite.py."""
+    phase in a mu scan of 3D1 vary, 0.1-0.2 reached a worse local optimum of 3D1 const at N = 20."""
     pbm_budget: int = 400
     """Newton steps a PBM phase may take before it counts as failed."""
     pbm_retry_rho0: float = 100.0
@@ -135,7 +135,7 @@ TR_ACCEPT = 1e-4
 """Smallest ratio of actual to predicted decrease of an accepted step."""
 MODEL_PASSES = 2
 """Active-set passes on the piecewise model per Newton step: 1, 2 and 3 took 2.84, 2.69 and
-3.02 s on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
+3.02 s on the eight campaign cases (timed as benchmarks/solver_vs_casadi.py does, 2-core CPU)."""
 PASS_GAIN = 1e-3
 """A further pass is kept only if it lowers the regularised model by this fraction."""
 SEGMENT_STEPS = 12
