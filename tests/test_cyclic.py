@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import blocktri
-from jaxgrasp.cyclic import block_tridiag_solve_cr
+from jaxgrasp.nlp import blocktri
+from jaxgrasp.nlp.cyclic import block_tridiag_solve_cr
 
 
 def _random_spd(rng, K, n, cond):
@@ -66,3 +66,26 @@ def test_batched_under_vmap():
     for i, (A, _, _) in enumerate(mats):
         np.testing.assert_allclose(np.asarray(xs[i]).reshape(-1, 2), np.linalg.solve(A, np.asarray(b[i]).reshape(-1, 2)),
                                    rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("cond", [1e3, 1e9])
+def test_bordered_solve_cyclic_equals_sequential(cond):
+    """The arrowhead (border on the final time) solve by either method."""
+    rng = np.random.default_rng(int(np.log10(cond)))
+    K, n, p = 21, 8, 1
+    A, D, E = _random_spd(rng, K, n, cond)
+    B = rng.normal(size=(K, n, p)) * 0.1
+    X = np.linalg.solve(A, B.reshape(K * n, p))
+    P = B.reshape(K * n, p).T @ X + np.eye(p)          # corner making the whole matrix SPD
+    g_w, g_p = rng.normal(size=(K, n)), rng.normal(size=p)
+    args = [jnp.asarray(a) for a in (D, E, B, P, g_w, g_p)]
+    seq = blocktri.bordered_solve(*args)
+    cyc = blocktri.bordered_solve(*args, method="cyclic")
+    assert bool(seq[2]) and bool(cyc[2])
+    H = np.block([[A, B.reshape(K * n, p)], [B.reshape(K * n, p).T, P]])
+    ref = np.linalg.solve(H, -np.concatenate([g_w.ravel(), g_p]))
+    for dw, dp in (seq[:2], cyc[:2]):
+        np.testing.assert_allclose(np.concatenate([np.asarray(dw).ravel(), np.asarray(dp)]), ref,
+                                   atol=cond * 1e-13 * np.abs(ref).max(), rtol=0)
+    with pytest.raises(ValueError, match="sequential' or 'cyclic"):
+        blocktri.bordered_solve(*args, method="qr")

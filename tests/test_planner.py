@@ -84,6 +84,15 @@ def test_small_mu_is_infeasible(scn, sol):
     assert planner._setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
 
 
+def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
+    """SolverConfig(linear_solver="cyclic") (the GPU batch's Newton solve) reaches the
+    sequential sweep's plan in the same number of Newton steps."""
+    cyc = planner.solve_ocp(scn, OPTS, planner.SolverConfig(linear_solver="cyclic"))
+    assert cyc.status_enum == Status.CONVERGED
+    assert int(cyc.inner_iterations) == int(sol.inner_iterations)
+    assert float(cyc.objective) == pytest.approx(float(sol.objective), rel=1e-9)
+
+
 def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     """solve_ocp_many: 3D1 (10 control points) and 6D2 (8) in one batch of the solver
     program give the single solves' statuses, iterations and optima."""
@@ -102,7 +111,7 @@ def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
 def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
     """vary: f_p(t) free. The node-only N = 20 problem has several local optima: the AL
     solver (default config) reaches a KKT point 0.18 % below IPOPT's (t_e 4.7658 s, f_p(0)
-    23.48 N, J 1173.40 against IPOPT's 4.8709 s, J 1175.507); with pbm_mu_ratio = 0 it
+    23.48 N, J 1173.40 against IPOPT's 4.8709 s, J 1175.507); with PBM_Z_RATIO = 0 it
     reaches IPOPT's own (J 1175.5073). Either way never a worse one, and t_e within 3 %."""
     opts = dataclasses.replace(OPTS, variant="vary")
     sol = jax.block_until_ready(planner.solve_ocp(scn, opts))

@@ -5,7 +5,7 @@ Each level eliminates the odd-numbered blocks (independent of each other: one ba
 Cholesky of their diagonal blocks) and leaves a block-tridiagonal Schur complement on the
 even-numbered ones, half the size; the back substitution walks the levels back. This is the
 block Cholesky factorisation of the matrix in the nested-dissection (odd-even) order, so it
-is backward stable for SPD matrices as the sequential sweep of :mod:`jaxgrasp.blocktri` is,
+is backward stable for SPD matrices as the sequential sweep of :mod:`jaxgrasp.nlp.blocktri` is,
 and a matrix that is not positive definite shows as a non-finite result in both. The work
 is ~2x the sweep's, but the depth (the number of dependent kernels) is log2 K instead of K:
 what a batched solve on a GPU pays for (``benchmarks/solver_throughput.py``).

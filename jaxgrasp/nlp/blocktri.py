@@ -82,15 +82,26 @@ def bordered_solve(
     P: Float[Array, "p p"],
     g_w: Float[Array, "K n"],
     g_p: Float[Array, "p"],
+    method: str = "sequential",
 ) -> tuple[Float[Array, "K n"], Float[Array, "p"], jax.Array]:
     """Solve the arrowhead system H [dw; dp] = -[g_w; g_p] (see module docstring).
 
-    Returns (dw, dp, ok) where ``ok`` is False when H is not numerically positive
-    definite (a block Cholesky pivot or the Schur complement failed).
+    ``method``: "sequential" (the block Cholesky sweep) or "cyclic" (block cyclic
+    reduction, :mod:`jaxgrasp.nlp.cyclic`: depth log2 K instead of K). Returns (dw, dp, ok)
+    where ``ok`` is False when H is not numerically positive definite (a block Cholesky
+    pivot or the Schur complement failed).
     """
-    L, C = block_tridiag_factor(D, E)
     rhs = jnp.concatenate([g_w[..., None], B], -1)  # (K, n, 1 + p)
-    sol = block_tridiag_solve(L, C, rhs)
+    if method == "cyclic":
+        from jaxgrasp.nlp.cyclic import block_tridiag_solve_cr
+
+        sol = block_tridiag_solve_cr(D, E, rhs)
+        L = sol
+    elif method == "sequential":
+        L, C = block_tridiag_factor(D, E)
+        sol = block_tridiag_solve(L, C, rhs)
+    else:
+        raise ValueError(f"bordered_solve: method = {method!r}: expected 'sequential' or 'cyclic'")
     y, X = sol[..., 0], sol[..., 1:]
     S = P - jnp.einsum("kip,kiq->pq", B, X)
     r = -g_p + jnp.einsum("kip,ki->p", B, y)
