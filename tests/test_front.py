@@ -18,7 +18,7 @@ def rows():
     scn = load_scenario("3D1")
     # a tight triple around 25 N, where the cap binds (the plan under a 40 N cap uses ~37 N) (central difference error ~h^2) and one cap below the
     # force that holds the box at rest (about 21 N)
-    return front.pareto_front(scn, [15.0, 24.9, 25.0, 25.1, 40.0], "const", OPTS, grid=200)
+    return front.pareto_front(scn, [15.0, 24.98, 25.0, 25.02, 40.0], "const", OPTS, grid=200)
 
 
 def test_cap_below_the_rest_force_is_infeasible(rows):
@@ -29,7 +29,7 @@ def test_slope_from_multipliers_matches_finite_difference(rows):
     r = rows[2]
     assert r.status == "converged" and r.slope < 0
     assert r.f_p_max == pytest.approx(25.0, abs=1e-6)          # the cap binds
-    assert r.slope == pytest.approx(r.slope_fd, rel=2e-2)
+    assert r.slope == pytest.approx(r.slope_fd, rel=1e-3)
     # a looser binding cap is faster; the bound's front lies below the plans'
     assert rows[1].t_e > rows[2].t_e > rows[3].t_e
     assert all(x.bound_t_e <= x.t_e for x in rows[1:])
