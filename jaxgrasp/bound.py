@@ -783,6 +783,18 @@ def min_mu(scn: Scenario, grid: int | Grid = DEFAULT_GRID, *, lo: float = 1e-3, 
         return math.inf, spent
     if ok(lo):
         return lo, spent
+    # holding the box at rest at the ends usually decides it (3D1: both give 0.2204): a
+    # bracket of +-0.1 % around the static certificate's mu saves most bisection steps
+    from jaxgrasp.certificate import static_certificate
+
+    mu_rest = float(static_certificate(scn).mu_needed)
+    if math.isfinite(mu_rest) and lo < mu_rest * (1 - 1e-3) and mu_rest * (1 + 1e-3) < hi:
+        if ok(mu_rest * (1 + 1e-3)):
+            hi = mu_rest * (1 + 1e-3)
+            if not ok(mu_rest * (1 - 1e-3)):
+                lo = mu_rest * (1 - 1e-3)
+        else:
+            lo = mu_rest * (1 + 1e-3)
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
@@ -924,7 +936,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", type=Path, help="write the profiles and binding constraints (PNG)")
     args = ap.parse_args(argv)
     try:
-        scn = load_scenario(bundled_path(args.scenario))
+        scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))   # reachable, non-singular
         if args.mu is not None:
             try:
                 mu = float(args.mu)

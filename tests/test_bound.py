@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import bound, casadi_ref, sweep
+from jaxgrasp import arms, bound, casadi_ref, sweep
 from jaxgrasp.certificate import static_certificate
 from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
 
@@ -239,7 +239,7 @@ def test_cli_unreachable_file(tmp_path, capsys):
     f = tmp_path / "far.toml"
     f.write_text(text)
     with pytest.raises(ScenarioError):
-        load_scenario(f)
+        arms.resolve_ik(load_scenario(f))
     assert bound.main([str(f)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "far.toml" in err[0]

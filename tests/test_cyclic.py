@@ -84,8 +84,8 @@ def test_bordered_solve_cyclic_equals_sequential(cond):
     assert bool(seq[2]) and bool(cyc[2])
     H = np.block([[A, B.reshape(K * n, p)], [B.reshape(K * n, p).T, P]])
     ref = np.linalg.solve(H, -np.concatenate([g_w.ravel(), g_p]))
+    tol = 1e-14 * np.linalg.cond(H) * np.abs(ref).max()        # backward-stable solves
     for dw, dp in (seq[:2], cyc[:2]):
-        np.testing.assert_allclose(np.concatenate([np.asarray(dw).ravel(), np.asarray(dp)]), ref,
-                                   atol=cond * 1e-13 * np.abs(ref).max(), rtol=0)
+        np.testing.assert_allclose(np.concatenate([np.asarray(dw).ravel(), np.asarray(dp)]), ref, atol=tol, rtol=0)
     with pytest.raises(ValueError, match="sequential' or 'cyclic"):
         blocktri.bordered_solve(*args, method="qr")
