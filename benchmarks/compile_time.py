@@ -25,7 +25,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxgrasp import planner, problem  # noqa: E402
+from jaxgrasp import arms, planner, problem  # noqa: E402
 from jaxgrasp.scenario import load_scenario  # noqa: E402
 
 
@@ -53,7 +53,7 @@ def main(argv=None) -> None:
     rows = []
     core_done = False
     for name in a.scenarios.split(","):
-        scn = load_scenario(name).unlabelled()
+        scn = arms.resolve_ik(load_scenario(name)).unlabelled()
         setup, t = _timed(planner._setup_fn(planner._setup_options(opts), False), (scn,))
         rows.append(dict(scenario=name, control_points=scn.n_ctrl, program="setup", **t))
         print(json.dumps(rows[-1]), flush=True)
