@@ -79,6 +79,22 @@ def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
                 t_e_converged=[float(r["t_e"]) for r in rows if r["status"] == "converged"][:: max(1, K // 8)])
 
 
+def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row) -> None:
+    """Add the devices' peak memory (the JAX allocator's, None on a CPU) and the ratio to
+    IPOPT, print the row and keep it."""
+    peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]
+    if all(pk is not None for pk in peaks):
+        row["device_peak_bytes_in_use"] = int(peaks[0])
+        row["peak_bytes_per_device"] = [int(pk) for pk in peaks]
+        row["peak_bytes_per_problem"] = int(peaks[0]) / row["batch"]
+    if ipopt:
+        row.update(ipopt_solves_per_s=ipopt["solves_per_s"], ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
+    print(json.dumps(row), flush=True)
+    rows.append(row)
+    if on_row is not None:
+        on_row(rows)
+
+
 def held_out(K: int, seed: int) -> list:
     """K scenarios of the generator's report half (odd indices) of stream ``seed``."""
     from jaxgrasp import generate
@@ -133,17 +149,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
             k = len(ipopt["objectives"])
             jo = np.array([float(x.objective) for x in sols[:k]])
             row["objective_rel_diff_vs_ipopt_max"] = float(np.nanmax(np.abs(jo / np.array(ipopt["objectives"]) - 1)))
-        peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]
-        if all(pk is not None for pk in peaks):
-            row["device_peak_bytes_in_use"] = int(peaks[0])
-            row["peak_bytes_per_problem"] = int(peaks[0]) / B
-        if ipopt:
-            row.update(ipopt_solves_per_s=ipopt["solves_per_s"],
-                       ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
-        print(json.dumps(row), flush=True)
-        rows.append(row)
-        if on_row is not None:
-            on_row(rows)
+        _finish_row(row, devs, ipopt, rows, on_row)
     return rows
 
 
@@ -177,17 +183,7 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
                    mean_inner=float(np.mean(np.asarray(sol.inner_iterations))),
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])
-        peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]  # None on CPU
-        if all(pk is not None for pk in peaks):  # the JAX allocator's peak so far in this process
-            row["device_peak_bytes_in_use"] = int(peaks[0])
-            row["peak_bytes_per_device"] = [int(pk) for pk in peaks]
-        if ipopt:
-            row.update(ipopt_solves_per_s=ipopt["solves_per_s"],
-                       ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
-        print(json.dumps(row), flush=True)
-        rows.append(row)
-        if on_row is not None:
-            on_row(rows)
+        _finish_row(row, devs, ipopt, rows, on_row)
     return rows
 
 
