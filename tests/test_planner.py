@@ -96,7 +96,7 @@ def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
 def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     """solve_ocp_many: 3D1 (10 control points) and 6D2 (8) in one batch of the solver
     program give the single solves' statuses, iterations and optima."""
-    other = load_scenario(bundled_path("6D2"))
+    other = arms.resolve_ik(load_scenario(bundled_path("6D2")))
     softer = dataclasses.replace(scn, mu=np.float64(0.5) + 0.0 * scn.mu)
     many = planner.solve_ocp_many([scn, other, softer], OPTS)
     singles = [sol, planner.solve_ocp(other, OPTS), planner.solve_ocp(softer, OPTS)]
