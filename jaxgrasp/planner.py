@@ -255,8 +255,17 @@ def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple):
         return _core_one(w0, p0, prm, certificate, opts, cfg)
 
     run_b = jax.vmap(run, in_axes=(0, 0, 0, 0, None))
-    return jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"),) * 4 + (P(),), out_specs=P("batch"),
-                                 check_vma=False))
+    fn = jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"),) * 4 + (P(),), out_specs=P("batch"),
+                               check_vma=False))
+    split = jax.sharding.NamedSharding(mesh, P("batch"))
+    whole = jax.sharding.NamedSharding(mesh, P())
+
+    def call(w0, p0, prm, certificate, cfg):
+        # the set-up's output lies on one device: spread it over the mesh first
+        batched = jax.device_put((w0, p0, prm, certificate), split)
+        return fn(*batched, jax.device_put(cfg, whole))
+
+    return call
 
 
 def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
