@@ -719,8 +719,13 @@ def main(argv: list[str] | None = None) -> int:
     except (SweepError, ScenarioError) as exc:
         print(f"jaxgrasp.sweep: {exc}", file=sys.stderr)
         return 2
+    from jaxgrasp.extras import MissingExtra
+
     try:
         res = sweep(cfg, bases=bases)
+    except MissingExtra as exc:     # solver=casadi without the [reference] extra
+        print(f"jaxgrasp.sweep: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:          # an output folder or file that cannot be written
         print(f"jaxgrasp.sweep: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
         return 2
