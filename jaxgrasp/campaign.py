@@ -243,14 +243,6 @@ def rollout_job(name: str, plan: dict[str, Any], t_squeeze: float, t_after: floa
     }
 
 
-def _shape_key(scn) -> tuple:
-    """Array shapes of a scenario: the JAX solver compiles one program per shape set
-    (the bundled paths have 8 to 10 control points)."""
-    import jax
-
-    return tuple(np.shape(a) for a in jax.tree_util.tree_leaves(scn))
-
-
 def _plan_of(rec: dict[str, Any]) -> dict[str, Any]:
     x = np.stack([np.asarray(rec[k], dtype=float) for k in ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")], -1)
     return {"t_e": float(rec["t_e"]), "x": x.tolist(), "u": rec["u"]}
@@ -368,20 +360,22 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
         from jaxgrasp.plots import plot_plan
         from jaxgrasp.plan_record import run_casadi, run_jax
 
-        compiled = set()
+        compiled = set()     # the programs a plan runs: the variant's solver program, the path shape's set-up
         vers = {}
         for v, n in cases:
             opts = _opts(v, N, P)
-            program = (v, _shape_key(scns[n]))
-            if cfg.solver == "jax" and program not in compiled:
-                bar.note(f"compiling the N = {N} reduced {v} program for {scns[n].name}'s array shapes "
-                         f"({P} constraint point(s) per interval; first run only: ~60 s on an idle "
-                         f"2-core CPU, seconds from the persistent cache)")
+            needed = {("solver", v), ("set-up", scns[n].unlabelled().shape_key())} - compiled
+            if cfg.solver == "jax" and needed:
+                what = " and ".join(sorted({f"the N = {N} reduced {v} solver program" if k == "solver"
+                                            else f"the set-up program for {scns[n].name}'s path shape"
+                                            for k, _ in needed}))
+                bar.note(f"compiling {what} ({P} constraint point(s) per interval; first run only, "
+                         f"seconds from the persistent cache)")
             t0 = time.perf_counter()
             rec, ver = (run_jax if cfg.solver == "jax" else run_casadi)(scns[n], opts)
             wall = time.perf_counter() - t0
-            if cfg.solver == "jax" and program not in compiled:
-                compiled.add(program)
+            if cfg.solver == "jax" and needed:
+                compiled |= needed
                 bar.note(f"  ready: compile {rec['compile_time_s']:.1f} s")
             label = scns[n].name
             stem = f"{label}_{v}_{cfg.solver}"

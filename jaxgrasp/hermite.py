@@ -55,6 +55,24 @@ def _coefficient_map() -> np.ndarray:
 _CMAP = _coefficient_map()
 
 
+def _map_chunked(g: Callable[[Array], Array], pts, chunk: int) -> Array:
+    """g at each of the points ``pts``, ``chunk`` at a time (one ``lax.map`` of a vmap; the
+    last chunk filled with copies of the last point), stacked along a leading axis."""
+    pts = jnp.asarray(pts)
+    n = pts.shape[0]
+    pts = jnp.concatenate([pts, jnp.full(((-n) % chunk,), pts[-1])])
+    out = jax.lax.map(jax.vmap(g), pts.reshape(-1, chunk))
+    return out.reshape((-1,) + out.shape[2:])[:n]
+
+
+def _padded(table: Array, pieces: int, rows: int | None, name: str) -> Array:
+    """``table`` (pieces, 6, m) with zero rows appended up to ``rows`` (default: none)."""
+    rows = pieces if rows is None else rows
+    if rows < pieces:
+        raise ValueError(f"{name}: rows = {rows} < pieces = {pieces}")
+    return jnp.concatenate([table, jnp.zeros((rows - pieces,) + table.shape[1:], table.dtype)])
+
+
 def tabulate(f: Callable[[Array], Array], pieces: int, chunk: int = 16, rows: int | None = None
              ) -> Float[Array, "R 6 m"]:
     """Monomial coefficients (in the piece's local t in [0, 1]) of the quintic on each of the
@@ -66,20 +84,14 @@ def tabulate(f: Callable[[Array], Array], pieces: int, chunk: int = 16, rows: in
     ``lax.map`` (one traced copy of the jet): a jet of the IK keeps ~26 kB of intermediates,
     so all at once would hold ~13 MB per problem of a batch (54 GB at 4,096 problems).
     """
-    rows = pieces if rows is None else rows
-    if rows < pieces:
-        raise ValueError(f"tabulate: rows = {rows} < pieces = {pieces}")
     h = 1.0 / pieces
     left = jnp.arange(pieces) * h
     pts = jnp.concatenate([left + t * h for t in _T_SAMPLE])          # (2K,)
-    pad = (-pts.shape[0]) % chunk
-    pts = jnp.concatenate([pts, jnp.full((pad,), pts[-1])])           # whole chunks only
-    jets = jax.lax.map(jax.vmap(lambda x: jet2(f, x)), pts.reshape(-1, chunk))   # (2K/c, c, 3, m)
-    jets = jets.reshape((-1,) + jets.shape[2:])[: 2 * pieces]         # (2K, 3, m)
+    jets = _map_chunked(lambda x: jet2(f, x), pts, chunk)              # (2K, 3, m)
     jets = jets * jnp.array([1.0, h, h * h])[None, :, None]            # d/dt = h d/ds
     data = jnp.concatenate([jets[:pieces], jets[pieces:]], 1)          # (K, 6, m)
     table = jnp.einsum("ij,kjm->kim", jnp.asarray(_CMAP), data)
-    return jnp.concatenate([table, jnp.zeros((rows - pieces,) + table.shape[1:], table.dtype)])
+    return _padded(table, pieces, rows, "tabulate")
 
 
 def _span_map(per_span: int, order: int) -> np.ndarray:
@@ -117,19 +129,12 @@ def tabulate_spans(f: Callable[[Array], Array], spans: int, per_span: int, order
     checks the planner's table against the exact jets. ``rows`` pads with zero rows.
     """
     pieces = spans * per_span
-    rows = pieces if rows is None else rows
-    if rows < pieces:
-        raise ValueError(f"tabulate_spans: rows = {rows} < pieces = {pieces}")
     n = order + 1
     x_nodes = np.cos(np.pi * (np.arange(n) + 0.5) / n)
     pts = ((np.arange(spans)[:, None] + (x_nodes[None, :] + 1.0) / 2.0) / spans).reshape(-1)
-    pad = (-pts.size) % chunk
-    pts = np.concatenate([pts, np.full(pad, pts[-1])])
-    vals = jax.lax.map(jax.vmap(f), jnp.asarray(pts).reshape(-1, chunk))     # (P/c, c, m)
-    vals = vals.reshape((-1,) + vals.shape[2:])[: spans * n].reshape(spans, n, -1)
+    vals = _map_chunked(f, pts, chunk).reshape(spans, n, -1)              # (spans, n, m)
     table = jnp.einsum("pin,snm->spim", jnp.asarray(_span_map(per_span, order)), vals)
-    table = table.reshape((pieces, 6, table.shape[-1]))
-    return jnp.concatenate([table, jnp.zeros((rows - pieces,) + table.shape[1:], table.dtype)])
+    return _padded(table.reshape((pieces, 6, table.shape[-1])), pieces, rows, "tabulate_spans")
 
 
 def evaluate(table: Float[Array, "R 6 m"], s: Float[ArrayLike, ""],

@@ -279,24 +279,29 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
     is :func:`solve_ocp_batch`.
     """
     devices = tuple(jax.devices() if devices is None else devices)
-    B = batch_size(scns)
     if len(devices) == 1:
         with jax.default_device(devices[0]):
             return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg)
-    pad = (-B) % len(devices)
-    padded = scns
-    if pad:
-        padded = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), scns)
-    args = _core_args(padded.unlabelled(), opts, cfg, True)
-    sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
-    if pad:
-        sol = jax.tree_util.tree_map(lambda a: a[:B], sol)
+    args = _core_args(scns.unlabelled(), opts, cfg, True)
+    sol = _solve_batched(args[:4], opts, cfg, devices)
     return _with_scenario(sol, scns)
 
 
-def _shape_key(scn: Scenario):
-    leaves, tree = jax.tree_util.tree_flatten(scn)
-    return str(tree), tuple(jnp.shape(x) for x in leaves)
+def _solve_batched(batched: tuple, opts: OCPOptions, cfg: SolverConfig, devices: tuple) -> Solution:
+    """The solver program on a batch of set-up outputs (w0, p0, prm, certificate), on one
+    device or split over several; a batch that does not divide among the devices is padded
+    with copies of its last problem, dropped from the result."""
+    B = int(jnp.shape(batched[0])[0])
+    pad = (-B) % len(devices)
+    if pad:
+        batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), batched)
+    args = (*batched, cfg)
+    if len(devices) == 1:
+        with jax.default_device(devices[0]):
+            sol = _program(opts, cfg, True, args)(*args)
+    else:
+        sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
+    return jax.tree_util.tree_map(lambda a: a[:B], sol) if pad else sol
 
 
 def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
@@ -313,7 +318,7 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     scns = [arms.ensure_ik(s) for s in scns]
     groups: dict[Any, list[int]] = {}
     for i, scn in enumerate(scns):
-        groups.setdefault(_shape_key(scn.unlabelled()), []).append(i)
+        groups.setdefault(scn.unlabelled().shape_key(), []).append(i)
     if opts.formulation == "full" or opts.feature_pieces == 0:
         out: list[Solution | None] = [None] * len(scns)
         for idx in groups.values():
@@ -325,16 +330,7 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     parts = [_core_args(stack_scenarios([scns[i].unlabelled() for i in idx]), opts, cfg, True)[:4]
              for idx in groups.values()]
     batched = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
-    B = len(order)
-    pad = (-B) % len(devices)
-    if pad:
-        batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), batched)
-    args = (*batched, cfg)
-    if len(devices) == 1:
-        with jax.default_device(devices[0]):
-            sol = _program(opts, cfg, True, args)(*args)
-    else:
-        sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
+    sol = _solve_batched(batched, opts, cfg, devices)
     sol = jax.device_get(sol)   # one transfer, then host slices
     out = [None] * len(scns)
     for j, i in enumerate(order):

@@ -138,6 +138,11 @@ class Scenario:
                 conv[key] = jnp.asarray(value, dtype=jnp.float64)
         return dataclasses.replace(self, **conv)
 
+    def shape_key(self) -> tuple:
+        """(tree structure, leaf shapes): scenarios with equal keys stack into one batch."""
+        leaves, tree = jax.tree_util.tree_flatten(self)
+        return str(tree), tuple(np.shape(x) for x in leaves)
+
     def unlabelled(self) -> "Scenario":
         """The scenario without its labels (name, source: static fields), so that problems
         that differ only in numeric values share one compiled program."""

@@ -127,8 +127,7 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> lis
     t_e, x, u, objective = (np.asarray(a) for a in (t_e, x, u, objective))
     groups: dict = {}
     for j, scn in enumerate(scns):
-        leaves, tree = jax.tree_util.tree_flatten(scn.unlabelled())
-        groups.setdefault((str(tree), tuple(np.shape(a) for a in leaves)), []).append(j)
+        groups.setdefault(scn.unlabelled().shape_key(), []).append(j)
     out: list = [None] * len(scns)
     for members in groups.values():
         for i in range(0, len(members), BATCH_WIDTH):
