@@ -106,6 +106,13 @@ class Solution:
         """Converged and within the fine-grid tolerances of :meth:`Verification.within`."""
         return self.converged and self.verification.within()
 
+    def to_plan(self, cfg: SolverConfig | None = None, *, solve_time_s: float = 0.0, compile_time_s: float = 0.0):
+        """This (unbatched) solution as the back-end-agnostic :class:`jaxgrasp.plan_record.Plan`
+        (``cfg``: the SolverConfig it was solved with, recorded in the plan)."""
+        from jaxgrasp.plan_record import Plan
+
+        return Plan.from_solution(self, cfg, solve_time_s=solve_time_s, compile_time_s=compile_time_s)
+
 
 def _setup_one(scn: Scenario, opts: OCPOptions):
     """The part of a solve that depends on the path's shape: initial guess, scales, feature

@@ -13,6 +13,7 @@ the status and reason only), 2 for bad input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import sys
@@ -22,7 +23,7 @@ from typing import Any
 from jaxgrasp import arms, outcome
 from jaxgrasp.certificate import static_certificate
 from jaxgrasp.extras import MissingExtra
-from jaxgrasp.plan_record import plan_record, run_casadi, run_jax  # noqa: F401  (their old home)
+from jaxgrasp.plan_record import plan_casadi, plan_jax, run_casadi, run_jax  # noqa: F401  (their old home)
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
 
@@ -90,11 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     if warn:
         print(f"jaxgrasp.solve: {warn}", file=sys.stderr)
     try:
-        rec, ver = (run_jax if args.solver == "jax" else run_casadi)(scn, opts)
+        plan, ver = (plan_jax if args.solver == "jax" else plan_casadi)(scn, opts)
     except MissingExtra as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    rec["status"], rec["message"] = outcome.verified_status(rec["status"], rec["message"], ver)
+    status, message = outcome.verified_status(plan.status, plan.message, ver)
+    rec = dataclasses.replace(plan, status=status, message=message).to_json()
     print(format_table(rec))
     if args.bound:
         from jaxgrasp import bound

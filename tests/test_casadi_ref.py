@@ -1,6 +1,7 @@
-"""CasADi + IPOPT reference (jaxgrasp.casadi_ref): its own consistency, agreement with the
-JAX model functions at random states, and solves of the OCP (converged, full = reduced,
-infeasible detected, parameters reused by one built solver)."""
+"""CasADi + IPOPT reference (jaxgrasp.reference, also importable as jaxgrasp.casadi_ref): its
+own consistency, its layout against the built NLP, agreement with the JAX model functions at
+random states, and solves of the OCP (converged, full = reduced, infeasible detected,
+parameters reused by one built solver, the plan it hands on)."""
 
 from __future__ import annotations
 
@@ -338,7 +339,9 @@ def test_certified_infeasible_returns_before_any_nlp(s3d1, monkeypatch):
     def no_build(*a, **k):
         raise AssertionError("the NLP was built for a certified-infeasible problem")
 
-    monkeypatch.setattr(cr, "build_casadi_ocp", no_build)
+    from jaxgrasp.reference import build
+
+    monkeypatch.setattr(build, "build_casadi_ocp", no_build)
     sol = cr.solve_casadi(s3d1.replace(mu=0.05), "const", "reduced", 100, 1)
     assert sol.status == "infeasible" and sol.certificate is not None
     assert sol.certificate.infeasible and sol.iterations == 0
@@ -361,10 +364,10 @@ def test_iteration_limit_returns_max_iterations_with_its_best_point(s3d1):
     assert np.isfinite(sol.max_violation) and sol.max_violation > full.max_violation
     import casadi as ca
 
-    lbw, ubw, lbg, ubg = cr._bounds(built, s3d1, None)
+    lbw, ubw, lbg, ubg = cr.bounds(built.layout, s3d1, None)
     g = ca.Function("g", [built.nlp["x"], built.nlp["p"]], [built.nlp["g"]])
     gv = np.asarray(g(sol.w, cr.scenario_params(s3d1))).ravel()
-    viol = cr._violation(sol.w, gv, lbw, ubw, lbg, ubg)
+    viol = cr.violation(sol.w, gv, lbw, ubw, lbg, ubg)
     assert viol == pytest.approx(sol.max_violation, rel=1e-12, abs=1e-15)
     # a time limit gives time_limit, never a hang
     tl = cr.solve_casadi(s3d1, "const", "reduced", 20, 1, built=built,
@@ -379,3 +382,52 @@ def test_two_solves_are_bit_identical(s3d1):
     assert a.status == b.status == "converged"
     assert a.t_e == b.t_e and a.objective == b.objective and a.iterations == b.iterations
     assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
+
+
+# ---------------------------------------------------------------------------------------
+# The package and its layout (issue 19)
+# ---------------------------------------------------------------------------------------
+
+
+def test_casadi_ref_is_the_reference_package():
+    from jaxgrasp import reference
+
+    for name in reference.__all__:
+        assert getattr(cr, name) is getattr(reference, name), name
+
+
+@pytest.mark.parametrize("variant,formulation,M", [("const", "reduced", 1), ("vary", "reduced", 3),
+                                                   ("const", "full", 1), ("vary", "full", 2)])
+def test_layout_matches_the_built_nlp(s3d1, variant, formulation, M):
+    """The layout, computed from (variant, formulation, N, M) alone, against the sizes of the
+    built NLP and the rows of its bounds; the families tile the chain of blocks."""
+    N = 4
+    built = cr.build_casadi_ocp(s3d1, variant, formulation, N, M)
+    L = built.layout
+    assert L == cr.make_layout(variant, formulation, N, M)
+    assert built.nlp["x"].size1() == L.n_w and built.nlp["g"].size1() == L.n_g
+    blocks = np.sort(np.concatenate([f.blocks() for f in L.families]))
+    np.testing.assert_array_equal(blocks, np.arange(L.nb))
+    assert L.families[0].blocks().size == N and all(f.row0 + f.ne * f.n_blocks <= L.row_final for f in L.families)
+    lbw, ubw, lbg, ubg = cr.bounds(L, s3d1, np.zeros(12) if L.full else None)
+    assert lbw.size == L.n_w and lbg.size == L.n_g
+    # the guess puts t_e first and the first state's s at 0, the last at 1
+    w0 = cr.initial_guess(built, s3d1)
+    te, x, u = cr.unpack_solution(L, w0)
+    assert te == w0[0] > 0 and x.shape == (N + 1, 18 if L.full else 6) and u.shape == (N, 2)
+    assert x[0, 0] == 0.0 and x[-1, 0] == pytest.approx(1.0)
+
+
+def test_the_plan_of_a_solve(s3d1, sol_const):
+    """CasadiSolution.to_plan: the same motion and numbers, checked on the fine grid."""
+    from jaxgrasp.plan_record import Plan
+
+    plan = sol_const.to_plan(s3d1)
+    assert isinstance(plan, Plan) and plan.solver == "casadi" and plan.status == sol_const.status
+    assert plan.t_e == sol_const.t_e and plan.objective == sol_const.objective
+    assert np.array_equal(plan.x, sol_const.x) and np.array_equal(plan.u, sol_const.u)
+    assert plan.iterations == sol_const.iterations and plan.options.N == sol_const.N
+    assert plan.metrics["t_e"] == sol_const.t_e and max(plan.violations.values()) < 0.05
+    assert plan.joints.shape == (sol_const.N + 1, 12)
+    again = Plan.from_json(plan.to_json())
+    assert np.array_equal(again.x, plan.x) and again.t_e == plan.t_e and again.status == plan.status
