@@ -350,7 +350,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-
 __all__ = ["CROSSCHECK_TOL", "PAPER", "TABLE1", "TABLE2", "TABLE3", "VARIANTS", "CampaignConfig", "Progress",
            "crosscheck_job", "force_accuracy", "main", "prepare", "rollout_job", "run_campaign",
            "static_fp_bounds", "verdict", "warm_worker"]

@@ -67,9 +67,9 @@ _RECORD_KEYS = {"scenario", "source", "solver", "jaxgrasp", "variant", "formulat
 class Plan:
     """A plan: the motion (t_e, node states, jerks), who made it for what, how it ended.
 
-    As a JAX pytree its leaves are ``t_e``, ``x`` and ``u`` and every other field is static:
-    to pass through ``jit`` the other fields must be hashable, so a rollout runs
-    :meth:`motion` (the motion alone, the rest at its defaults). A plan with no motion (a
+    As a JAX pytree its leaves are ``t_e``, ``x``, ``u`` and ``joints``, and every other field
+    is static: to pass through ``jit`` those must be hashable, so a rollout runs
+    :meth:`motion` (the motion alone, the rest at its defaults, one compilation per N). A plan with no motion (a
     certified-infeasible problem) has ``x`` and ``u`` None and ``t_e`` NaN.
     """
 
@@ -231,7 +231,7 @@ class Plan:
         without the node series (a certified-infeasible problem) gives a plan without motion."""
         present = [k for k in MOTION_KEYS if k in obj]
         x = u = joints = None
-        t_e = obj.get("t_e", math.nan)
+        t_e = _float(obj.get("t_e"))
         if present:
             missing = [k for k in MOTION_KEYS if k not in obj]
             if missing:
@@ -242,14 +242,14 @@ class Plan:
                                  f"({', '.join(str(c.size) for c in cols)})")
             x = np.stack(cols, -1)
             u = _numbers(obj, "u", 2)
-            if "t_e" in obj:
+            if obj.get("t_e") is not None:
                 t_e = float(_numbers(obj, "t_e", 0))
             else:
                 t = _numbers(obj, "t", 1)
                 if t.size == 0:
                     raise ValueError("plan: t is empty")
                 t_e = float(t[-1])
-            check_motion(t_e, x, u)
+            check_motion(t_e, x, u, finite=False)
             if "q_left" in obj and "q_right" in obj:
                 joints = np.concatenate([_numbers(obj, "q_left", 2).reshape(-1, 6),
                                          _numbers(obj, "q_right", 2).reshape(-1, 6)], -1)
@@ -264,7 +264,7 @@ class Plan:
                               **({} if "N" in obj or u is None else {"N": int(u.shape[0])}))
         metrics = {k: obj[k] for k in METRIC_KEYS if k in obj} if "violations" in obj else None
         details = {k: v for k, v in obj.items() if k not in _RECORD_KEYS}
-        return cls(t_e=t_e, x=x, u=u, objective=obj.get("objective"), scenario=obj.get("scenario", ""),
+        return cls(t_e=t_e, x=x, u=u, objective=None if obj.get("objective") is None else _float(obj["objective"]), scenario=obj.get("scenario", ""),
                    source=obj.get("source", ""), solver=obj.get("solver", ""), options=opts,
                    status=obj.get("status"), message=obj.get("message", ""),
                    iterations=int(obj.get("iterations", 0)), solve_time_s=float(obj.get("solve_time_s", 0.0)),
@@ -273,21 +273,24 @@ class Plan:
                    details=details or None)
 
 
+_LEAVES = ("t_e", "x", "u", "joints")
+"""The array fields: a Plan's pytree leaves (None, an empty subtree, where absent)."""
 jax.tree_util.register_dataclass(
-    Plan, data_fields=["t_e", "x", "u"],
-    meta_fields=[f.name for f in dataclasses.fields(Plan) if f.name not in ("t_e", "x", "u")])
+    Plan, data_fields=list(_LEAVES), meta_fields=[f.name for f in dataclasses.fields(Plan) if f.name not in _LEAVES])
 
 
 def _float(v) -> float:
+    """``v`` as a float, None (JSON null) as NaN."""
     return math.nan if v is None else float(v)
 
 
-def check_motion(t_e: float, x: np.ndarray, u: np.ndarray) -> None:
-    """ValueError unless x is (N + 1, >= 6) and u (N, 2) with N >= 1, all finite, t_e > 0."""
+def check_motion(t_e: float, x: np.ndarray, u: np.ndarray, finite: bool = True) -> None:
+    """ValueError unless x is (N + 1, >= 6) and u (N, 2) with N >= 1 (and, with ``finite``,
+    all finite and t_e > 0: what a rollout can run)."""
     if u.ndim != 2 or u.shape[1] != 2 or u.shape[0] < 1 or x.ndim != 2 or x.shape[0] != u.shape[0] + 1 \
             or x.shape[1] < 6:
         raise ValueError(f"plan: x must be (N + 1, 6) and u (N, 2) with N >= 1, got {x.shape} and {u.shape}")
-    if not (np.isfinite(t_e) and t_e > 0 and np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
+    if finite and not (np.isfinite(t_e) and t_e > 0 and np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
         raise ValueError(f"plan: non-finite values or t_e <= 0 (t_e = {t_e})")
 
 

@@ -21,7 +21,6 @@ def sweep_options(cfg: SweepConfig, variant: str):
                       constraint_points=1 if cfg.node_only else 4)
 
 
-
 class _CasadiBackend:
     """The CasADi + IPOPT reference, one NLP built per scenario and re-solved for each point."""
 

@@ -85,7 +85,6 @@ def mu_sweep(scn, mus, variant: str = "const", formulation: str = "reduced", N: 
                 n_converged=sum(r["status"] == "converged" for r in rows), rows=rows)
 
 
-
 def main(argv: list[str] | None = None) -> int:
     """The command line above; returns the exit code."""
     import argparse
