@@ -422,7 +422,7 @@ def test_the_plan_of_a_solve(s3d1, sol_const):
     """CasadiSolution.to_plan: the same motion and numbers, checked on the fine grid."""
     from jaxgrasp.plan_record import Plan
 
-    plan = sol_const.to_plan(s3d1)
+    plan = sol_const.to_plan(_load("3D1", resolve=True))      # the fine-grid check follows the IK branch
     assert isinstance(plan, Plan) and plan.solver == "casadi" and plan.status == sol_const.status
     assert plan.t_e == sol_const.t_e and plan.objective == sol_const.objective
     assert np.array_equal(plan.x, sol_const.x) and np.array_equal(plan.u, sol_const.u)
