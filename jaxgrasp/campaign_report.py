@@ -18,33 +18,24 @@ import numpy as np
 
 from jaxgrasp.campaign_config import CROSSCHECK_TOL, CampaignConfig, verdict
 
+PAPER_KEYS = ("max_speed", "max_accel", "max_omega", "max_omega_dot", "t_e", "f_p0", "f_p_max", "f_p_mean",
+              "eps_l_max", "eps_l_med", "eps_r_max", "eps_r_med")
+"""The columns of :data:`PAPER`: Table 1 (m/s, m/s^2, rad/s, rad/s^2), Table 2 (s, N), Table 3 (%)."""
+
+# The paper's published values (Tables 1-3 of /work/shared/paper/dual-arm-unilateral-
+# grasping.txt, section 5). Table 1 typesets the angular speed and acceleration as
+# ||omega_dot||_max [rad/s] and ||omega_ddot||_max [rad/s^2]; by their units they are
 # ||omega||_max and ||omega_dot||_max, and are keyed so here.
-PAPER: dict[tuple[str, str], dict[str, float]] = {
-    ("3D1", "const"): dict(max_speed=0.5, max_accel=3.6, max_omega=0.0, max_omega_dot=0.0,
-                           t_e=4.93, f_p0=26.9, f_p_max=26.9, f_p_mean=26.9,
-                           eps_l_max=24.1, eps_l_med=1.8, eps_r_max=24.7, eps_r_med=0.8),
-    ("3D1", "vary"): dict(max_speed=0.5, max_accel=3.9, max_omega=0.0, max_omega_dot=0.0,
-                          t_e=4.86, f_p0=22.0, f_p_max=29.3, f_p_mean=25.0,
-                          eps_l_max=15.6, eps_l_med=1.0, eps_r_max=33.3, eps_r_med=2.7),
-    ("3D2", "const"): dict(max_speed=0.7, max_accel=4.5, max_omega=0.0, max_omega_dot=0.0,
-                           t_e=5.47, f_p0=26.8, f_p_max=26.8, f_p_mean=26.8,
-                           eps_l_max=44.2, eps_l_med=4.6, eps_r_max=29.5, eps_r_med=5.2),
-    ("3D2", "vary"): dict(max_speed=0.7, max_accel=4.6, max_omega=0.0, max_omega_dot=0.0,
-                          t_e=5.44, f_p0=25.2, f_p_max=29.3, f_p_mean=25.3,
-                          eps_l_max=42.3, eps_l_med=5.6, eps_r_max=26.0, eps_r_med=5.9),
-    ("6D1", "const"): dict(max_speed=0.6, max_accel=4.5, max_omega=1.1, max_omega_dot=7.4,
-                           t_e=6.65, f_p0=25.8, f_p_max=25.8, f_p_mean=25.8,
-                           eps_l_max=28.0, eps_l_med=-0.3, eps_r_max=28.6, eps_r_med=-3.6),
-    ("6D1", "vary"): dict(max_speed=0.6, max_accel=4.5, max_omega=1.1, max_omega_dot=7.3,
-                          t_e=6.65, f_p0=20.7, f_p_max=27.1, f_p_mean=23.4,
-                          eps_l_max=27.0, eps_l_med=1.5, eps_r_max=14.7, eps_r_med=-0.35),
-    ("6D2", "const"): dict(max_speed=0.6, max_accel=4.3, max_omega=1.1, max_omega_dot=6.6,
-                           t_e=6.76, f_p0=26.3, f_p_max=26.3, f_p_mean=26.3,
-                           eps_l_max=24.0, eps_l_med=2.5, eps_r_max=19.1, eps_r_med=-0.5),
-    ("6D2", "vary"): dict(max_speed=0.6, max_accel=4.3, max_omega=1.1, max_omega_dot=6.7,
-                          t_e=6.71, f_p0=23.5, f_p_max=27.7, f_p_mean=24.3,
-                          eps_l_max=16.5, eps_l_med=1.5, eps_r_max=16.2, eps_r_med=-3.3),
-}
+PAPER: dict[tuple[str, str], dict[str, float]] = {case: dict(zip(PAPER_KEYS, row)) for case, row in (
+    (("3D1", "const"), (0.5, 3.6, 0.0, 0.0, 4.93, 26.9, 26.9, 26.9, 24.1, 1.8, 24.7, 0.8)),
+    (("3D1", "vary"), (0.5, 3.9, 0.0, 0.0, 4.86, 22.0, 29.3, 25.0, 15.6, 1.0, 33.3, 2.7)),
+    (("3D2", "const"), (0.7, 4.5, 0.0, 0.0, 5.47, 26.8, 26.8, 26.8, 44.2, 4.6, 29.5, 5.2)),
+    (("3D2", "vary"), (0.7, 4.6, 0.0, 0.0, 5.44, 25.2, 29.3, 25.3, 42.3, 5.6, 26.0, 5.9)),
+    (("6D1", "const"), (0.6, 4.5, 1.1, 7.4, 6.65, 25.8, 25.8, 25.8, 28.0, -0.3, 28.6, -3.6)),
+    (("6D1", "vary"), (0.6, 4.5, 1.1, 7.3, 6.65, 20.7, 27.1, 23.4, 27.0, 1.5, 14.7, -0.35)),
+    (("6D2", "const"), (0.6, 4.3, 1.1, 6.6, 6.76, 26.3, 26.3, 26.3, 24.0, 2.5, 19.1, -0.5)),
+    (("6D2", "vary"), (0.6, 4.3, 1.1, 6.7, 6.71, 23.5, 27.7, 24.3, 16.5, 1.5, 16.2, -3.3)),
+)}
 
 TABLE1 = [("max_speed", "max ‖ṙ‖ [m/s]"), ("max_accel", "max ‖r̈‖ [m/s²]"),
           ("max_omega", "max ‖ω‖ [rad/s]"), ("max_omega_dot", "max ‖ω̇‖ [rad/s²]")]
@@ -176,7 +167,33 @@ def _json_default(o):
     raise TypeError(f"not JSON: {type(o).__name__}")
 
 
+def _crosscheck_line(r: dict[str, Any], c: dict[str, Any]) -> str:
+    """The cross-check table's line of plan ``r`` (its IPOPT job ``c``)."""
+    head = f"| {r['scenario']} | {r['variant']} | "
+    if "error" in c:
+        return head + f"error: {c['error']} | | | | | | | | **FLAG** |"
+    return head + (f"{c['status']} | {r['metrics']['objective']:.8g} | "
+                   f"{c['objective']:.8g} | {c['rel_objective']:+.1e} | {r['metrics']['t_e']:.5f} | "
+                   f"{c['t_e']:.5f} | {c['rel_t_e']:+.1e} | {c['solve_time_s']:.2f} | "
+                   f"{'**FLAG**' if c['flag'] else 'ok'} |")
+
+
+def _rollout_line(r: dict[str, Any], ro: dict[str, Any]) -> str:
+    """The rollout table's line of plan ``r`` (its rollout job ``ro``)."""
+    head = f"| {r['scenario']} | {r['variant']} | "
+    if "error" in ro:
+        return head + f"– | error: {ro['error']} | | | | | | |"
+    m = ro["metrics"]
+    held = not m["dropped"] and m["slip_started_s"] is None
+    return head + (f"{'yes' if held else '**NO**'} | "
+                   f"{m['dropped']} | {m['slip_max_mm']:.3f} | {m['rot_slip_max_deg']:.3f} | "
+                   f"{_fmt(m['slip_started_s'])} | "
+                   f"{m['track_err_max_mm']:.2f} | {m['friction_use_max_l']:.2f} / {m['friction_use_max_r']:.2f} | "
+                   f"{ro['wall_s']:.1f} ({ro['where']}) |")
+
+
 def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
+    """report.md: the tables, the cross-check, the rollouts, the timings and the figures."""
     L = [f"# Campaign report: {', '.join(cfg.scenarios)} × {', '.join(cfg.variants)}", ""]
     prov = summary["provenance"]
     L += [f"- solver: **{cfg.solver}**, reduced formulation, N = {cfg.N}, {cfg.constraint_points} "
@@ -229,15 +246,7 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
         L += [f"Relative differences (ours − IPOPT)/IPOPT; flagged beyond {100 * CROSSCHECK_TOL:.1f} %.", "",
               "| motion | variant | IPOPT status | objective ours | objective IPOPT | Δobjective | t_e ours [s] | t_e IPOPT [s] | Δt_e | IPOPT solve [s] | flag |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in rows:
-            c = r["crosscheck"]
-            if "error" in c:
-                L.append(f"| {r['scenario']} | {r['variant']} | error: {c['error']} | | | | | | | | **FLAG** |")
-                continue
-            L.append(f"| {r['scenario']} | {r['variant']} | {c['status']} | {r['metrics']['objective']:.8g} | "
-                     f"{c['objective']:.8g} | {c['rel_objective']:+.1e} | {r['metrics']['t_e']:.5f} | "
-                     f"{c['t_e']:.5f} | {c['rel_t_e']:+.1e} | {c['solve_time_s']:.2f} | "
-                     f"{'**FLAG**' if c['flag'] else 'ok'} |")
+        L += [_crosscheck_line(r, r["crosscheck"]) for r in rows]
     elif cfg.solver == "casadi":
         L.append("None: the plans are IPOPT's (the reference).")
     else:
@@ -250,18 +259,7 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
               "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
               "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
-        for r in rows:
-            ro = r["rollout"]
-            if "error" in ro:
-                L.append(f"| {r['scenario']} | {r['variant']} | – | error: {ro['error']} | | | | | | |")
-                continue
-            m = ro["metrics"]
-            held = not m["dropped"] and m["slip_started_s"] is None
-            L.append(f"| {r['scenario']} | {r['variant']} | {'yes' if held else '**NO**'} | "
-                     f"{m['dropped']} | {m['slip_max_mm']:.3f} | {m['rot_slip_max_deg']:.3f} | "
-                     f"{_fmt(m['slip_started_s'])} | "
-                     f"{m['track_err_max_mm']:.2f} | {m['friction_use_max_l']:.2f} / {m['friction_use_max_r']:.2f} | "
-                     f"{ro['wall_s']:.1f} ({ro['where']}) |")
+        L += [_rollout_line(r, r["rollout"]) for r in rows]
     else:
         L.append("Not run (`--no-rollout`).")
     tm = summary["timings"]
