@@ -54,6 +54,7 @@ class CampaignConfig:
     scenarios: tuple[str, ...] = ("3D1", "3D2", "6D1", "6D2")
     """bundled names or TOML paths."""
     variants: tuple[str, ...] = VARIANTS
+    """f_p variants planned for every scenario."""
     N: int = 100
     """intervals of the transcription."""
     constraint_points: int = 4

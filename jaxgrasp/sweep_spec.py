@@ -59,25 +59,33 @@ class SweepConfig:
     values: dict[str, tuple[float, ...]]
     """Swept numeric keys (dotted names) and their values; cartesian product."""
     scenarios: tuple[str, ...] = BUNDLED
+    """Bundled names or TOML paths of the base scenarios."""
     paths: str | None = None
     """``random:K`` or a folder of scenario files: the sweep's scenarios instead of ``scenarios``."""
     seed: int = 2026
     """Stream of ``paths=random:K`` (:func:`jaxgrasp.generate.random_scenarios`)."""
     variants: tuple[str, ...] = ("const",)
+    """f_p variants solved at every point: 'const' and/or 'vary'."""
     formulation: str = "reduced"
+    """'reduced' (q from the IK) or 'full' (q integrated)."""
     N: int = 100
+    """Intervals of the transcription."""
     node_only: bool = False
+    """Constrain the nodes only (else 4 constraint points per interval)."""
     solver: str = "jax"
+    """'jax' (the project's solver) or 'casadi' (the IPOPT reference)."""
     execution: str = "auto"
     """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
     over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
     and a batch runs as long as its slowest problem; batch on a GPU)."""
     out: Path | None = None
+    """Output folder (default runs/sweep-YYYYmmdd-HHMMSS)."""
     overwrite: bool = False
     """Write into an ``out`` folder that already holds a sweep's results (else refused)."""
 
     @property
     def points(self) -> list[dict[str, float]]:
+        """The cartesian product of the swept values, one dict per point."""
         keys = list(self.values)
         return [dict(zip(keys, combo)) for combo in itertools.product(*(self.values[k] for k in keys))]
 
