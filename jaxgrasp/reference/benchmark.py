@@ -106,8 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.mu_sweep:
         from jaxgrasp.scenario import bundled_path, load_scenario
 
-        lo, hi, n = a.mu_sweep.split(":")
-        mus = np.linspace(float(lo), float(hi), int(n))
+        from jaxgrasp.sweep_spec import parse_values
+
+        mus = np.asarray(parse_values("--mu-sweep", a.mu_sweep))
         scn0 = load_scenario(bundled_path(a.scenarios.split(",")[0]))
         res["mu_sweep"] = []
         for var in a.variants.split(","):
