@@ -23,7 +23,7 @@ from typing import Any
 from jaxgrasp import arms, outcome
 from jaxgrasp.certificate import static_certificate
 from jaxgrasp.extras import MissingExtra
-from jaxgrasp.plan_record import plan_casadi, plan_jax, run_casadi, run_jax  # noqa: F401  (their old home)
+from jaxgrasp.plan_record import Plan, plan_casadi, plan_jax, run_casadi, run_jax  # noqa: F401  (run_*: their old home)
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
 
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     # the static certificate before any NLP is built or compiled (issue 21)
     cert = static_certificate(scn, opts.eps)
     if cert.infeasible:
-        if args.json and not _write_json(args.json, outcome.certified_record(scn, opts, args.solver, cert)):
+        if args.json and not _write_json(args.json, Plan.certified(scn, opts, args.solver, cert).to_json()):
             return 2
         print(outcome.status_line("jaxgrasp.solve", "infeasible", cert.reason), file=sys.stderr)
         return 1
