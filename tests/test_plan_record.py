@@ -129,3 +129,24 @@ def test_from_solution_maps_the_fields():
     assert (plan.status, plan.iterations, plan.t_e, plan.objective) == ("max_iterations", 11, 4.0, 9.0)
     assert plan.scenario == scn.name and plan.solver == "jax" and plan.details["phase"] == "pbm"
     assert plan.to_json()["residuals"] == {"primal": 1e-9, "dual": 2e-9, "compl": 3e-9}
+
+
+def test_a_plan_file_written_before_the_plan_type_loads_and_rewrites_the_same():
+    """tests/data/plan_3D1_vary_N20_6862a6a.json: ``python -m jaxgrasp.solve 3D1 --variant vary
+    --N 20 --json`` run on commit 6862a6a (the JSON of the old plan_record)."""
+    from pathlib import Path
+
+    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.sim.plan import plan_mismatches, read_plan_json
+
+    rec = read_plan_json(Path(__file__).parent / "data" / "plan_3D1_vary_N20_6862a6a.json")
+    plan = Plan.from_json(rec)
+    assert json.loads(json.dumps(plan.to_json())) == rec
+    assert plan.status == "converged_unverified" and plan.solver == "jax" and plan.options.variant == "vary"
+    assert plan.x.shape == (21, 6) and plan.joints.shape == (21, 12) and plan.metrics["t_e"] == plan.t_e
+    assert plan.details["phase"] in ("pbm", "phr") and plan.details["residuals"]["primal"] >= 0
+    assert plan_mismatches(plan, load_scenario(bundled_path("3D1"))) == [
+        "the plan's status is 'converged_unverified', not 'converged'"]
+    motion = as_plan(rec)
+    np.testing.assert_array_equal(np.asarray(motion.x), np.stack([rec[k] for k in
+                                                                  ("s", "f_p", "s_dot", "fp_dot", "s_ddot", "fp_ddot")], -1))
