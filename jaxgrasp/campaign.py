@@ -181,22 +181,11 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
         ro_futs: dict[tuple[str, str], cf.Future] = {}
 
         def collect(wait: bool = False):
-            """Take in the worker's finished jobs (all of them, waiting, if ``wait``)."""
-            for key, fut in cc_futs.items():
-                if key in rows and "crosscheck" not in rows[key] and (wait or fut.done()):
-                    c = rows[key]["crosscheck"] = _crosscheck_row(rows[key], _result(fut), out)
-                    bar.step(f"cross-check {rows[key]['scenario']} {key[1]}: " + (c.get("error") or
-                             f"objective {c['rel_objective']:+.1e}, t_e {c['rel_t_e']:+.1e}"))
-            for key, fut in ro_futs.items():
-                if "rollout" not in rows[key] and not fut.cancelled() and (wait or fut.done()):
-                    r = rows[key]["rollout"] = _result(fut)
-                    r["where"] = "worker"
-                    bar.step(f"rollout {rows[key]['scenario']} {key[1]}" +
-                             (f": {r['error']}" if "error" in r else f" ({r['wall_s']:.1f} s)"))
+            _collect(rows, cc_futs, ro_futs, bar, out, wait)
 
         t_plan0 = time.perf_counter()
         from jaxgrasp.plots import plot_plan
-        from jaxgrasp.plan_record import METRIC_KEYS, plan_casadi, plan_jax
+        from jaxgrasp.plan_record import plan_casadi, plan_jax
 
         compiled = set()     # the programs a plan runs: the variant's solver program, the path shape's set-up
         vers, plans = {}, {}
@@ -204,11 +193,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
             opts = _opts(v, N, P)
             needed = {("solver", v), ("set-up", scns[n].unlabelled().shape_key())} - compiled
             if cfg.solver == "jax" and needed:
-                what = " and ".join(sorted({f"the N = {N} reduced {v} solver program" if k == "solver"
-                                            else f"the set-up program for {scns[n].name}'s path shape"
-                                            for k, _ in needed}))
-                bar.note(f"compiling {what} ({P} constraint point(s) per interval; first run only, "
-                         f"seconds from the persistent cache)")
+                bar.note(_compile_note(needed, v, scns[n].name, N, P))
             t0 = time.perf_counter()
             plan, ver = (plan_jax if cfg.solver == "jax" else plan_casadi)(scns[n], opts)
             wall = time.perf_counter() - t0
@@ -221,14 +206,7 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
             if cfg.rollout:
                 ro_futs[(n, v)] = pool.submit(rollout_job, n, plan, cfg.t_squeeze, cfg.t_after)
             vers[(n, v)], plans[(n, v)] = ver, plan
-            rows[(n, v)] = {
-                "scenario": label, "variant": v, "solver": cfg.solver, "status": plan.status,
-                "message": plan.message, "within": bool(ver.within()), "worst": list(ver.worst()),
-                "metrics": {k: plan.metrics[k] for k in METRIC_KEYS},
-                "violations": plan.violations, "iterations": plan.iterations,
-                "solve_time_s": plan.solve_time_s, "compile_time_s": plan.compile_time_s,
-                "plan_wall_s": wall, "plan_json": f"plans/{stem}.json", "figure": f"figures/plan_{label}_{v}.png",
-            }
+            rows[(n, v)] = _plan_row(plan, ver, v, stem, wall)
             bar.step(f"plan {label} {v}: {plan.status}, t_e = {plan.t_e:.3f} s ({wall:.1f} s)")
             collect()
         timings["planning_s"] = time.perf_counter() - t_plan0
@@ -266,6 +244,42 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
         r[k]["cpu_s"] for r in rows.values() for k in ("crosscheck", "rollout")
         if r.get(k) and "cpu_s" in r[k]))
     return write_outputs(cfg, [rows[(n, v)] for v, n in cases], timings, figs, scns)
+
+
+def _compile_note(needed: set, variant: str, name: str, N: int, P: int) -> str:
+    """The line announcing the programs a JAX plan compiles first (solver and/or set-up)."""
+    what = " and ".join(sorted({f"the N = {N} reduced {variant} solver program" if k == "solver"
+                                else f"the set-up program for {name}'s path shape" for k, _ in needed}))
+    return f"compiling {what} ({P} constraint point(s) per interval; first run only, seconds from the persistent cache)"
+
+
+def _plan_row(plan, ver, variant: str, stem: str, wall: float) -> dict[str, Any]:
+    """The campaign's row of one checked plan (its JSON in plans/STEM.json)."""
+    from jaxgrasp.plan_record import METRIC_KEYS
+
+    return {
+        "scenario": plan.scenario, "variant": variant, "solver": plan.solver, "status": plan.status,
+        "message": plan.message, "within": bool(ver.within()), "worst": list(ver.worst()),
+        "metrics": {k: plan.metrics[k] for k in METRIC_KEYS},
+        "violations": plan.violations, "iterations": plan.iterations,
+        "solve_time_s": plan.solve_time_s, "compile_time_s": plan.compile_time_s,
+        "plan_wall_s": wall, "plan_json": f"plans/{stem}.json", "figure": f"figures/plan_{plan.scenario}_{variant}.png",
+    }
+
+
+def _collect(rows, cc_futs, ro_futs, bar: Progress, out: Path, wait: bool = False) -> None:
+    """Take in the worker's finished jobs (all of them, waiting, if ``wait``) into ``rows``."""
+    for key, fut in cc_futs.items():
+        if key in rows and "crosscheck" not in rows[key] and (wait or fut.done()):
+            c = rows[key]["crosscheck"] = _crosscheck_row(rows[key], _result(fut), out)
+            bar.step(f"cross-check {rows[key]['scenario']} {key[1]}: " + (c.get("error") or
+                     f"objective {c['rel_objective']:+.1e}, t_e {c['rel_t_e']:+.1e}"))
+    for key, fut in ro_futs.items():
+        if "rollout" not in rows[key] and not fut.cancelled() and (wait or fut.done()):
+            r = rows[key]["rollout"] = _result(fut)
+            r["where"] = "worker"
+            bar.step(f"rollout {rows[key]['scenario']} {key[1]}" +
+                     (f": {r['error']}" if "error" in r else f" ({r['wall_s']:.1f} s)"))
 
 
 def _guard(fn, *args) -> dict[str, Any]:
