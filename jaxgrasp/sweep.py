@@ -85,10 +85,10 @@ class _Progress:
         self.stream.flush()
 
 
-def _record(ver) -> dict[str, Any]:
-    """A row's metrics and fine-grid violations from the plan's Verification."""
-    out = {k: ver.metrics[k] for k in ROW_METRICS}
-    out.update({f"viol_{k}": v for k, v in ver.violations.items()})
+def _record(plan: Plan) -> dict[str, Any]:
+    """A row's metrics and fine-grid violations from a checked plan."""
+    out = {k: plan.metrics[k] for k in ROW_METRICS}
+    out.update({f"viol_{k}": v for k, v in plan.violations.items()})
     return out
 
 
@@ -166,12 +166,13 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
             if not isinstance(s, Scenario):
                 row.update(status="invalid", message=str(s))
             else:
-                plan = next(results)
-                ver = next(checks)
+                plan, ver = next(results), next(checks)
+                if ver is not None:
+                    plan = plan.with_verification(ver)
                 row.update(status=plan.status, message=plan.message, iterations=plan.iterations,
                            solve_time_s=plan.solve_time_s)
-                if ver is not None:
-                    row.update(_record(ver))
+                if plan.metrics is not None:
+                    row.update(_record(plan))
             rows.append(row)
             if prog and row["status"] == "invalid":
                 prog.step(False)
