@@ -122,23 +122,24 @@ def ipopt_each(scns: list, opts: OCPOptions) -> dict:
 
 def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float, seed: int,
                  on_row=None, ipopt: dict | None = None, devices: int = 0,
-                 cfg: planner.SolverConfig = planner.SolverConfig()) -> list[dict]:
+                 cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0) -> list[dict]:
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
+    slots = slots or None
     rows = []
     for B in batches:
         scns = held_out_batch(paths, B, mu_lo, mu_hi, seed)
         t0 = time.perf_counter()
-        planner.solve_ocp_many(scns, opts, cfg, devices=devs)
+        planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs)
+        sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
         t_run = time.perf_counter() - t0
         status = np.array([int(x.status) for x in sols])
         st = collections.Counter(Status(int(c)).label for c in status)
         failed = [dict(path=scns[i].name, mu=float(scns[i].mu), status=Status(int(status[i])).label)
                   for i in np.flatnonzero(status != Status.CONVERGED)]
-        row = dict(source=f"random:{len(paths)} seed={seed}", linear_solver=cfg.linear_solver, shapes=len({x.n_ctrl for x in paths}), variant=variant,
+        row = dict(source=f"random:{len(paths)} seed={seed}", linear_solver=cfg.linear_solver, slots=slots, shapes=len({x.n_ctrl for x in paths}), variant=variant,
                    N=N, points=points, batch=B, devices=len(devs), compile_s=max(t_first - t_run, 0.0), run_s=t_run,
                    solves_per_s=B / t_run, statuses=dict(st), not_converged=failed[:50],
                    mean_outer=float(np.mean([int(x.outer_iterations) for x in sols])),
@@ -155,16 +156,17 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
         on_row=None, ipopt: dict | None = None, devices: int = 0,
-        cfg: planner.SolverConfig = planner.SolverConfig()) -> list[dict]:
+        cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0) -> list[dict]:
+    slots = slots or None
     scn = arms.resolve_ik(load_scenario(bundled_path(scenario)))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     if devices > len(jax.devices()):
         raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
     if devices > 0:
-        solve = lambda scns: planner.solve_ocp_sharded(scns, opts, cfg, devices=devs)  # noqa: E731
+        solve = lambda scns: planner.solve_ocp_sharded(scns, opts, cfg, devices=devs, slots=slots)  # noqa: E731
     else:
-        solve = lambda scns: planner.solve_ocp_batch(scns, opts, cfg)  # noqa: E731
+        solve = lambda scns: planner.solve_ocp_batch(scns, opts, cfg, slots=slots)  # noqa: E731
     rows = []
     for B in batches:
         mus = np.linspace(mu_lo, mu_hi, B)
@@ -178,6 +180,7 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
         st = collections.Counter(Status(int(c)).label for c in np.asarray(sol.status))
         conv = np.asarray(sol.status) == Status.CONVERGED
         row = dict(scenario=scenario, variant=variant, N=N, points=points, batch=B, linear_solver=cfg.linear_solver,
+                   slots=slots,
                    devices=len(devs), sharded=devices > 0,
                    compile_s=max(t_first - t_run, 0.0), run_s=t_run, solves_per_s=B / t_run,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
@@ -204,6 +207,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--linear-solver", choices=("sequential", "cyclic"), default="sequential",
                     help="the Newton system's block-tridiagonal solve (SolverConfig.linear_solver)")
+    ap.add_argument("--slots", type=int, default=0, metavar="S",
+                    help="solve S problems at a time, finished ones making way for waiting ones "
+                         "(jaxgrasp.nlp.compact); 0: the whole batch in lockstep")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
@@ -241,10 +247,10 @@ def main(argv=None):
     cfg = planner.SolverConfig(linear_solver=a.linear_solver)
     if paths:
         save(run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=save, ipopt=ipopt,
-                          devices=a.devices, cfg=cfg))
+                          devices=a.devices, cfg=cfg, slots=a.slots))
     else:
         save(run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=save, ipopt=ipopt,
-                 devices=a.devices, cfg=cfg))
+                 devices=a.devices, cfg=cfg, slots=a.slots))
     print("written", a.out)
 
 

@@ -99,11 +99,19 @@ def grid_features(scn: Scenario, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """
     from jaxgrasp import programs
 
-    programs.enable_persistent_cache()
     s = np.asarray(s, dtype=float)
     size = -(-len(s) // FEATURE_BATCH) * FEATURE_BATCH
     padded = np.concatenate([s, np.full(size - len(s), s[-1])]).reshape(-1, FEATURE_BATCH)
-    phi = np.concatenate([np.asarray(_features_batch(scn, jnp.asarray(c))) for c in padded])[: len(s)]
+    # labels stripped: scenarios that differ in name or source share the program; stored
+    # exported, so a later process skips its trace (~1 s per path shape)
+    plain = scn.unlabelled()
+    first = (plain, jnp.asarray(padded[0]))
+    if programs.enable_persistent_cache() is None:
+        call = _features_batch
+    else:
+        programs.register_pytree_types(Scenario)
+        call, _ = programs.exported("bound_features", _features_batch, (), first)
+    phi = np.concatenate([np.asarray(call(plain, jnp.asarray(c))) for c in padded])[: len(s)]
     bad = ~np.isfinite(phi).all(-1) | ~(phi[:, -1] <= REACH_TOL)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

@@ -23,6 +23,7 @@ from jaxtyping import Array, Float
 from jaxgrasp import arms, problem, programs
 from jaxgrasp.problem import OCPOptions, Params, Scales
 from jaxgrasp.scenario import Scenario
+from jaxgrasp.nlp.compact import solve_nlp_compacted
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
 
 
@@ -114,19 +115,18 @@ def _setup_one(scn: Scenario, opts: OCPOptions):
     return w0, p0, prm, problem.static_infeasible(scn, opts.eps)
 
 
-def _core_one(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverConfig) -> Solution:
-    """The iterations, from the set-up's output (for the reduced form with a feature table,
-    independent of the path's shape: :func:`problem.solver_params`)."""
+def _solver_inputs(opts: OCPOptions, cfg: SolverConfig):
+    """(cfg, nlp, fixed mask, node data) of the solver program for these options."""
     if cfg.second_order is None:
         # Gauss-Newton curvature in the constraints (see SolverConfig.second_order): fewer
         # Newton steps than the exact curvature on the reduced form, and the only one that
         # compiles in reasonable time on the full form (RK4 of J^-1 xi)
         cfg = dataclasses.replace(cfg, second_order=False)
-    nlp = problem.build_nlp(opts)
-    fixed = jnp.asarray(problem.fixed_mask(opts))
-    data = jnp.arange(opts.N + 1)
-    # holding the box at rest at an end already needs more than fp_max: no iterations
-    res = solve_nlp(nlp, w0, p0, fixed, data, prm, cfg, skip=certificate)
+    return cfg, problem.build_nlp(opts), jnp.asarray(problem.fixed_mask(opts)), jnp.arange(opts.N + 1)
+
+
+def _solution(res, prm: Params, certificate, opts: OCPOptions) -> Solution:
+    """The plan in SI units from the scaled NLP's result."""
     sc = prm.scales
     w = res.w * sc.w
     n_x = opts.n_x
@@ -140,6 +140,24 @@ def _core_one(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverCon
         rho=res.rho, pbm=res.pbm, params=dataclasses.replace(prm, features=None, pieces=None),
         static_infeasible=certificate, options=opts,
     )
+
+
+def _core_one(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverConfig) -> Solution:
+    """The iterations, from the set-up's output (for the reduced form with a feature table,
+    independent of the path's shape: :func:`problem.solver_params`)."""
+    cfg, nlp, fixed, data = _solver_inputs(opts, cfg)
+    # holding the box at rest at an end already needs more than fp_max: no iterations
+    res = solve_nlp(nlp, w0, p0, fixed, data, prm, cfg, skip=certificate)
+    return _solution(res, prm, certificate, opts)
+
+
+def _core_queue(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverConfig, slots: int) -> Solution:
+    """A batch of set-up outputs solved ``slots`` at a time, finished problems making way for
+    waiting ones (:func:`jaxgrasp.nlp.compact.solve_nlp_compacted`): same plans as the vmapped
+    :func:`_core_one`, without the batch waiting on its slowest problem."""
+    cfg, nlp, fixed, data = _solver_inputs(opts, cfg)
+    res, _ = solve_nlp_compacted(nlp, w0, p0, fixed, data, prm, cfg, certificate, slots=slots)
+    return jax.vmap(lambda r, q, c: _solution(r, q, c, opts))(res, prm, certificate)
 
 
 def _setup_options(opts: OCPOptions) -> OCPOptions:
@@ -157,11 +175,18 @@ def _setup_fn(opts: OCPOptions, batched: bool):
 
 
 @functools.lru_cache(maxsize=None)
-def _core_fn(opts: OCPOptions, cfg_static: tuple, batched: bool):
+def _core_fn(opts: OCPOptions, cfg_static: tuple, batched: bool, slots: int | None = None):
+    return jax.jit(_core_body(opts, batched, slots))
+
+
+def _core_body(opts: OCPOptions, batched: bool, slots: int | None):
+    """The solver program's function: one problem, a vmapped batch, or (``slots``) a queue."""
     def run(w0, p0, prm, certificate, cfg):
         return _core_one(w0, p0, prm, certificate, opts, cfg)
 
-    return jax.jit(jax.vmap(run, in_axes=(0, 0, 0, 0, None)) if batched else run)
+    if batched and slots:
+        return lambda w0, p0, prm, certificate, cfg: _core_queue(w0, p0, prm, certificate, opts, cfg, slots)
+    return jax.vmap(run, in_axes=(0, 0, 0, 0, None)) if batched else run
 
 
 def _cfg_key(cfg: SolverConfig) -> tuple:
@@ -208,9 +233,12 @@ def _setup_program(opts: OCPOptions, batched: bool, scn: Scenario):
                           _announce_setup(opts, scn, batched))
 
 
-def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
+def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple, slots: int | None = None):
     """The solver program for these options and argument shapes (``args`` = the set-up's
-    output with :func:`problem.solver_params`, then ``cfg``)."""
+    output with :func:`problem.solver_params`, then ``cfg``); ``slots``: a queue program."""
+    if batched and slots:
+        return _through_store("solve_ocp_queue", _core_fn(opts, _cfg_key(cfg), True, slots),
+                              (opts, _cfg_key(cfg), slots), args, _announce_core(opts, True))
     return _through_store("solve_ocp_batch" if batched else "solve_ocp", _core_fn(opts, _cfg_key(cfg), batched),
                           (opts, _cfg_key(cfg)), args, _announce_core(opts, batched))
 
@@ -235,10 +263,15 @@ def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig 
     return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
 
 
-def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
-    """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis."""
+def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
+                    slots: int | None = None) -> Solution:
+    """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis.
+
+    ``slots``: solve that many at a time, a finished problem making way for the next
+    (:mod:`jaxgrasp.nlp.compact`), instead of the whole batch in lockstep until its slowest
+    problem stops; same plans either way."""
     args = _core_args(scns.unlabelled(), opts, cfg, True)
-    return _with_scenario(_program(opts, cfg, True, args)(*args), scns)
+    return _with_scenario(_program(opts, cfg, True, args, slots)(*args), scns)
 
 
 def batch_size(scns: Scenario) -> int:
@@ -247,14 +280,10 @@ def batch_size(scns: Scenario) -> int:
 
 
 @functools.lru_cache(maxsize=None)
-def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple):
+def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple, slots: int | None = None):
     mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
     P = jax.sharding.PartitionSpec
-
-    def run(w0, p0, prm, certificate, cfg):
-        return _core_one(w0, p0, prm, certificate, opts, cfg)
-
-    run_b = jax.vmap(run, in_axes=(0, 0, 0, 0, None))
+    run_b = _core_body(opts, True, slots)
     fn = jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"),) * 4 + (P(),), out_specs=P("batch"),
                                check_vma=False))
     split = jax.sharding.NamedSharding(mesh, P("batch"))
@@ -269,25 +298,26 @@ def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple):
 
 
 def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                      devices=None) -> Solution:
+                      devices=None, slots: int | None = None) -> Solution:
     """Solve a stacked batch split over ``devices`` (default: every local device).
 
     The set-up runs as one vmapped program; then each device solves its share of the batch
     with its own vmapped loops (``jax.shard_map`` over a one-axis mesh): no device waits on
     another's iterations. The batch is padded to a multiple of the device count by
     repeating its last problem; the pads are dropped from the result. With one device this
-    is :func:`solve_ocp_batch`.
+    is :func:`solve_ocp_batch`. ``slots``: per device, as in :func:`solve_ocp_batch`.
     """
     devices = tuple(jax.devices() if devices is None else devices)
     if len(devices) == 1:
         with jax.default_device(devices[0]):
-            return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg)
+            return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg, slots)
     args = _core_args(scns.unlabelled(), opts, cfg, True)
-    sol = _solve_batched(args[:4], opts, cfg, devices)
+    sol = _solve_batched(args[:4], opts, cfg, devices, slots)
     return _with_scenario(sol, scns)
 
 
-def _solve_batched(batched: tuple, opts: OCPOptions, cfg: SolverConfig, devices: tuple) -> Solution:
+def _solve_batched(batched: tuple, opts: OCPOptions, cfg: SolverConfig, devices: tuple,
+                   slots: int | None = None) -> Solution:
     """The solver program on a batch of set-up outputs (w0, p0, prm, certificate), on one
     device or split over several; a batch that does not divide among the devices is padded
     with copies of its last problem, dropped from the result."""
@@ -298,20 +328,21 @@ def _solve_batched(batched: tuple, opts: OCPOptions, cfg: SolverConfig, devices:
     args = (*batched, cfg)
     if len(devices) == 1:
         with jax.default_device(devices[0]):
-            sol = _program(opts, cfg, True, args)(*args)
+            sol = _program(opts, cfg, True, args, slots)(*args)
     else:
-        sol = _sharded(opts, _cfg_key(cfg), devices)(*args)
+        sol = _sharded(opts, _cfg_key(cfg), devices, slots)(*args)
     return jax.tree_util.tree_map(lambda a: a[:B], sol) if pad else sol
 
 
 def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                   devices=None) -> list[Solution]:
+                   devices=None, slots: int | None = None) -> list[Solution]:
     """Solve problems on paths of any shapes (control-point counts, degrees) as one batch.
 
     The set-up runs once per path shape (a vmapped program each); the reduced form's solver
     program, which does not depend on the path's shape, then solves every problem in one
     batch, split over ``devices`` (default: every local device) as
     :func:`solve_ocp_sharded` does. The full form solves each shape group as its own batch.
+    ``slots``: solve that many at a time per device (:func:`solve_ocp_batch`).
     Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
     """
     devices = tuple(jax.devices() if devices is None else devices)
@@ -322,7 +353,8 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     if opts.formulation == "full" or opts.feature_pieces == 0:
         out: list[Solution | None] = [None] * len(scns)
         for idx in groups.values():
-            sol = jax.device_get(solve_ocp_sharded(stack_scenarios([scns[i] for i in idx]), opts, cfg, devices))
+            sol = jax.device_get(solve_ocp_sharded(stack_scenarios([scns[i] for i in idx]), opts, cfg, devices,
+                                                   slots))
             for j, i in enumerate(idx):
                 out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
         return out
@@ -330,12 +362,72 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     parts = [_core_args(stack_scenarios([scns[i].unlabelled() for i in idx]), opts, cfg, True)[:4]
              for idx in groups.values()]
     batched = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
-    sol = _solve_batched(batched, opts, cfg, devices)
+    sol = _solve_batched(batched, opts, cfg, devices, slots)
     sol = jax.device_get(sol)   # one transfer, then host slices
     out = [None] * len(scns)
     for j, i in enumerate(order):
         out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
     return out
+
+
+def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
+               workers: int | None = None, on_result=None) -> list[Solution]:
+    """Solve problems one by one with the single-problem program, ``workers`` at a time
+    (default: one per CPU core the process may use); a list of host (numpy) Solutions in order.
+
+    On a CPU one solve keeps about one core busy, and XLA runs programs dispatched from
+    several threads at once: on 2 cores two threads solve the bundled mu sweep 1.8x as fast
+    as one (``benchmarks/end_to_end.py``). The first problem is solved alone: it compiles (or
+    loads) the solver program, which the reduced form's paths of every shape share, while the
+    other shapes' set-up programs compile beside it; then the rest, ``workers`` at a time.
+    (The full form's solver program depends on the shape: there the first problem of each
+    shape is solved alone.) ``on_result(i, solution, seconds)`` is called in queue order as
+    results arrive (``seconds``: that solve's wall time, overlapping others').
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+    def one(j):
+        t0 = time.perf_counter()
+        sol = jax.device_get(jax.block_until_ready(solve_ocp(scns[j], opts, cfg)))
+        return sol, time.perf_counter() - t0
+
+    out: list[tuple[Solution, float] | None] = [None] * len(scns)
+    shapes: dict[Any, int] = {}
+    for i, scn in enumerate(scns):
+        shapes.setdefault(scn.unlabelled().shape_key(), i)
+    reported = 0
+
+    def report():
+        nonlocal reported
+        while reported < len(out) and out[reported] is not None:
+            if on_result is not None:
+                on_result(reported, *out[reported])
+            reported += 1
+
+    firsts = list(shapes.values())
+    with ThreadPoolExecutor(max(1, int(workers))) as ex:
+        # the other shapes' set-up programs compile (or load) while the first problem
+        # compiles the solver program they all share (reduced form)
+        if opts.formulation == "full" or opts.feature_pieces == 0:
+            for i in firsts:
+                out[i] = one(i)
+                report()
+        else:
+            ready = [ex.submit(_core_args, arms.ensure_ik(scns[i]).unlabelled(), opts, cfg, False)
+                     for i in firsts[1:]]
+            out[firsts[0]] = one(firsts[0])
+            for f in ready:
+                f.result()
+        rest = [i for i in range(len(scns)) if out[i] is None]
+        for i, res in zip(rest, ex.map(one, rest)):
+            out[i] = res
+            report()
+    report()
+    return [sol for sol, _ in out]
 
 
 def stack_scenarios(scns: list[Scenario]) -> Scenario:

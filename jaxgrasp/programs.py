@@ -101,17 +101,19 @@ def source_hash() -> str:
 
 
 _REGISTERED: set[type] = set()
+_REGISTER_LOCK = threading.Lock()
 
 
 def register_pytree_types(*types: type) -> None:
     """Make dataclass pytree node types serialisable in exported programs (aux data pickled)."""
-    for cls in types:
-        if cls in _REGISTERED:
-            continue
-        jax.export.register_pytree_node_serialization(
-            cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}",
-            serialize_auxdata=pickle.dumps, deserialize_auxdata=pickle.loads)
-        _REGISTERED.add(cls)
+    with _REGISTER_LOCK:  # threads of planner.solve_each register at once
+        for cls in types:
+            if cls in _REGISTERED:
+                continue
+            jax.export.register_pytree_node_serialization(
+                cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}",
+                serialize_auxdata=pickle.dumps, deserialize_auxdata=pickle.loads)
+            _REGISTERED.add(cls)
 
 
 def _program_key(name: str, static: Any, args: tuple) -> str:

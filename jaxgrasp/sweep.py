@@ -55,6 +55,7 @@ import json
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -375,7 +376,7 @@ class _CasadiBackend:
 
 
 class _JaxSingleBackend:
-    """The compiled JAX solver, one problem after another (the CPU's fastest way: on two
+    """The compiled JAX solver, single problems, one per CPU core at a time (the CPU's fastest way: on two
     cores vmap gains no parallelism and a batch waits on its slowest problem;
     ``benchmarks/results/solver_vs_casadi.md``: a 64-mu batch at 1.1-1.6x IPOPT looped
     against ~4-5x for single solves)."""
@@ -393,21 +394,27 @@ class _JaxSingleBackend:
         from jaxgrasp.certificate import static_certificate
 
         opts = _opts(self.cfg, variant)
-        out = []
-        for scn in scns:
+        out: list[Any] = [None] * len(scns)
+        todo = []
+        for i, scn in enumerate(scns):
             t0 = time.perf_counter()
             cert = static_certificate(scn, opts.eps)
             if cert.infeasible:  # no plan exists: nothing to compile or solve
-                out.append(("infeasible", cert.reason, float("nan"), None, None, float("nan"), 0,
-                            time.perf_counter() - t0))
+                out[i] = ("infeasible", cert.reason, float("nan"), None, None, float("nan"), 0,
+                          time.perf_counter() - t0)
+                if on_result is not None:
+                    on_result(False)
             else:
-                sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
-                dt = time.perf_counter() - t0
-                st = sol.status_enum
-                out.append((st.label, st.message, sol.t_e, sol.x, sol.u, sol.objective, int(sol.inner_iterations),
-                            dt))
+                todo.append(i)
+
+        def row(j, sol, dt):
+            st = sol.status_enum
+            out[todo[j]] = (st.label, st.message, sol.t_e, sol.x, sol.u, sol.objective, int(sol.inner_iterations), dt)
             if on_result is not None:
-                on_result(out[-1][0] == "converged")
+                on_result(st.label == "converged")
+
+        # one solve per core at a time (planner.solve_each)
+        planner.solve_each([scns[i] for i in todo], opts, on_result=row)
         return out
 
 
@@ -554,6 +561,15 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     backend = _backend(cfg, devices=devices, n_points=len(points) * len(bases))
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
     rows, min_mu, min_mu_bound = [], {}, {}
+    # on a spare thread while the first solve compiles the solver program: the convex
+    # bound's minimal mu of every path and the fine-grid check's programs
+    spare = ThreadPoolExecutor(1)
+    bound_mu = {name: spare.submit(_bound_min_mu, base) for name, base in bases.items()} \
+        if "mu" in cfg.values and len(cfg.values) == 1 else {}
+    from jaxgrasp import verify
+
+    for variant in cfg.variants:
+        spare.submit(verify.warm_up, list(bases.values()), _opts(cfg, variant))
     for variant in cfg.variants:
         cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
         for name, base in bases.items():
@@ -583,7 +599,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
         if "mu" in cfg.values and len(cfg.values) == 1:
             for name, base in bases.items():
                 if name not in min_mu_bound:
-                    min_mu_bound[name] = _bound_min_mu(base)
+                    min_mu_bound[name] = bound_mu[name].result()
                 mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
                 feas = [r["mu"] for r in mine if r["status"] == "converged"]
                 infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
@@ -593,6 +609,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
                     min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
                 elif feas:
                     min_mu[f"{name}/{variant}"] = None
+    spare.shutdown(wait=True)
     order = {name: i for i, name in enumerate(bases)}
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
     _write(out, cfg, rows, min_mu, min_mu_bound)

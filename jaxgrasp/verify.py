@@ -11,6 +11,9 @@ formulation uses). Every constraint group is re-evaluated at ``n_samples`` insta
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -88,6 +91,25 @@ _fine_grid_batch = jax.jit(jax.vmap(_fine_grid_one, in_axes=(0, 0, 0, 0, None)),
 BATCH_WIDTH = 8
 
 
+@functools.lru_cache(maxsize=None)
+def _grid_batch_program(n_samples: int):
+    return jax.jit(jax.vmap(functools.partial(_fine_grid_one, n_samples=n_samples)))
+
+
+def _stored_grid_batch(args: tuple, n_samples: int):
+    """The batched fine-grid program for these argument shapes, from the store of exported
+    programs when the compile cache is on (a later process skips its trace, ~1 s per path
+    shape: benchmarks/end_to_end.py), else a plain jit."""
+    from jaxgrasp import programs
+    from jaxgrasp.scenario import Scenario
+
+    if programs.enable_persistent_cache() is None:
+        return _grid_batch_program(n_samples)
+    programs.register_pytree_types(Scenario)
+    call, _ = programs.exported("fine_grid_batch", _grid_batch_program(n_samples), (n_samples,), args)
+    return call
+
+
 def fp_mean(t_e, x, u):
     """Time average (1/t_e) * integral of f_p, exact on the cubic pieces."""
     N = u.shape[0]
@@ -128,19 +150,64 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> lis
     groups: dict = {}
     for j, scn in enumerate(scns):
         groups.setdefault(scn.unlabelled().shape_key(), []).append(j)
-    out: list = [None] * len(scns)
+    chunks = []
     for members in groups.values():
         for i in range(0, len(members), BATCH_WIDTH):
             idx = members[i:i + BATCH_WIDTH]
-            pad = idx + [idx[-1]] * (BATCH_WIDTH - len(idx))
-            stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[scns[j].unlabelled() for j in pad])
-            g = jax.device_get(_fine_grid_batch(stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]),
-                                                jnp.asarray(u[pad]), n_samples))
-            for k, j in enumerate(idx):
-                gk = {key: v[k] for key, v in g.items()}
-                out[j] = _report(scns[j], opts, jnp.asarray(t_e[j]), jnp.asarray(x[j]), jnp.asarray(u[j]),
-                                 objective[j], gk, n_samples)
+            chunks.append((idx, idx + [idx[-1]] * (BATCH_WIDTH - len(idx))))
+
+    def grid(chunk):
+        _, pad = chunk
+        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *[scns[j].unlabelled() for j in pad])
+        args = (stacked, jnp.asarray(t_e[pad]), jnp.asarray(x[pad]), jnp.asarray(u[pad]))
+        return jax.device_get(_stored_grid_batch(args, n_samples)(*args))
+
+    # one chunk per core at a time (XLA runs programs dispatched from several threads at
+    # once); a shape's first chunk alone, so that its program is compiled or loaded once
+    firsts = {scns[c[0][0]].unlabelled().shape_key(): k for k, c in reversed(list(enumerate(chunks)))}
+    grids: list = [None] * len(chunks)
+    for k in firsts.values():
+        grids[k] = grid(chunks[k])
+    rest = [k for k in range(len(chunks)) if grids[k] is None]
+    with ThreadPoolExecutor(_workers()) as ex:
+        for k, g in zip(rest, ex.map(lambda k: grid(chunks[k]), rest)):
+            grids[k] = g
+    out: list = [None] * len(scns)
+    for (idx, _), g in zip(chunks, grids):
+        for k, j in enumerate(idx):
+            gk = {key: v[k] for key, v in g.items()}
+            out[j] = _report(scns[j], opts, t_e[j], x[j], u[j], objective[j], gk, n_samples)
     return out
+
+
+def warm_up(scns, opts, n_samples: int = 4001) -> None:
+    """Compile (or load) :func:`verify_batch`'s program for the path shapes of ``scns`` ahead
+    of the plans, e.g. on an idle core while the solver program compiles."""
+    seen = set()
+    for scn in scns:
+        plain = scn.unlabelled()
+        if plain.shape_key() in seen:
+            continue
+        seen.add(plain.shape_key())
+        stacked = jax.tree_util.tree_map(lambda a: jnp.stack([a] * BATCH_WIDTH), plain)
+        args = (stacked, jnp.ones((BATCH_WIDTH,)), jnp.zeros((BATCH_WIDTH, opts.N + 1, opts.n_x)),
+                jnp.zeros((BATCH_WIDTH, opts.N, 2)))
+        jax.block_until_ready(_stored_grid_batch(args, n_samples)(*args))
+
+
+def _workers() -> int:
+    """CPU cores this process may use."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@jax.jit
+def _node_checks(t_e, x, u):
+    """(largest mismatch between each node and the cubic piece that reaches it, the exact end
+    state from the last piece (the node value is a decision variable), mean f_p): one program
+    per N instead of op-by-op calls for every plan."""
+    tau = t_e / u.shape[0]
+    reach = jax.vmap(propagate, in_axes=(0, 0, None))(x[:-1, :6], u, tau)
+    return jnp.max(jnp.abs(reach - x[1:, :6])), reach[-1], fp_mean(t_e, x, u)
 
 
 def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
@@ -153,8 +220,8 @@ def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
     bnd = [abs(x0[0]), abs(x0[2]), abs(x0[4]), abs(xN[0] - 1.0), abs(xN[2]), abs(xN[4])]
     if opts.variant == "vary":
         bnd += [abs(x0[3]), abs(x0[5]), abs(xN[3]), abs(xN[5])]
-    # exact end state from the last cubic piece (the node value is a decision variable)
-    end = np.asarray(propagate(jnp.asarray(x[-2, :6]), jnp.asarray(u[-1]), t_e / opts.N))
+    continuity, end, f_p_mean = (np.asarray(a) for a in _node_checks(jnp.asarray(t_e), jnp.asarray(x),
+                                                                      jnp.asarray(u)))
     bnd += [abs(end[0] - 1.0), abs(end[2]), abs(end[4])]
     viol = {
         "normal_force": pos(ns[:, 0:2]),
@@ -164,8 +231,7 @@ def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
         "joint_speed": pos(g["ratio"] - 1.0),
         "jerk": pos(jerk),
         "boundary": float(max(bnd)),
-        "continuity": float(np.max(np.abs(np.asarray(
-            jax.vmap(propagate, in_axes=(0, 0, None))(x[:-1, :6], u, t_e / opts.N) - x[1:, :6])))),
+        "continuity": float(continuity),
     }
     if opts.formulation == "full":
         s_nodes = jnp.clip(x[:, 0], 0.0, 1.0)
@@ -182,7 +248,7 @@ def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
         "objective": float(objective),
         "f_p0": float(fpn[0]),
         "f_p_max": float(np.max(g["f_p"])),
-        "f_p_mean": float(fp_mean(t_e, x, u)),
+        "f_p_mean": float(f_p_mean),
         "max_speed": float(np.max(g["speed"])),
         "max_accel": float(np.max(g["accel"])),
         "max_omega": float(np.max(g["omega"])),

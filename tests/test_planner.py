@@ -108,6 +108,27 @@ def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     assert float(many[1].t_e) != pytest.approx(float(many[0].t_e), rel=1e-3)
 
 
+def test_queue_batch_takes_each_problems_own_steps(scn, sol):
+    """solve_ocp_batch(..., slots=2): five problems through two slots (one answered by the
+    certificate, the others of different iteration counts) give the single solves'
+    statuses, Newton steps and optima, in queue order."""
+    mus = [0.3, 0.45, 0.05, 0.6, float(scn.mu)]
+    masses = [2.0, 1.7, 2.0, 2.3, float(scn.mass)]
+    scns = [dataclasses.replace(scn, mu=np.float64(m) + 0.0 * scn.mu, mass=np.float64(k) + 0.0 * scn.mass)
+            for m, k in zip(mus, masses)]
+    queued = jax.device_get(planner.solve_ocp_batch(planner.stack_scenarios(scns), OPTS, slots=2))
+    singles = [planner.solve_ocp(s, OPTS) for s in scns]
+    assert len({int(s.inner_iterations) for s in singles if s.converged}) >= 3
+    for j, want in enumerate(singles):
+        assert int(queued.status[j]) == int(want.status)
+        assert int(queued.inner_iterations[j]) == int(want.inner_iterations)
+        assert int(queued.outer_iterations[j]) == int(want.outer_iterations)
+        if want.converged:
+            assert float(queued.objective[j]) == pytest.approx(float(want.objective), rel=1e-9)
+            np.testing.assert_allclose(queued.x[j], np.asarray(want.x), rtol=1e-7, atol=1e-9)
+    assert Status(int(queued.status[2])) == Status.INFEASIBLE and int(queued.outer_iterations[2]) == 0
+
+
 def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
     """vary: f_p(t) free. The node-only N = 20 problem has several local optima: the AL
     solver (default config) reaches a KKT point 0.18 % below IPOPT's (t_e 4.7658 s, f_p(0)

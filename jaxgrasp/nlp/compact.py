@@ -1,0 +1,124 @@
+"""A batch without lockstep: a fixed number of slots, each solving one problem of a queue.
+
+A vmapped :func:`~jaxgrasp.nlp.solve_nlp` runs every problem of the batch until the slowest
+one stops (a ``while_loop`` under ``vmap`` iterates while any lane is still running), so a
+batch costs its slowest problem times its size. Here ``slots`` problems run at a time; after
+each outer iteration the problems that stopped write their result and leave, and the next
+problems of the queue take their slots. The batch then runs about as long as its average
+problem (times ``len / slots``) plus the slowest one's tail. Each problem takes exactly the
+iterations it takes alone: only the schedule differs (``tests/test_compact.py``).
+
+Memory: the starting states of every problem of the queue and their results are held at
+once (a few multiples of the stage vectors and multipliers per problem); the working set
+of the iterations (the derivatives and factorisations) is ``slots`` problems'.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxgrasp.nlp import outer
+from jaxgrasp.nlp.config import SolverConfig
+from jaxgrasp.nlp.outer import OuterProblem, OuterState
+from jaxgrasp.nlp.types import NLPResult, StagewiseNLP
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Lane:
+    """The per-problem part of an :class:`~jaxgrasp.nlp.outer.OuterProblem` (a pytree, so it can be
+    gathered into a slot)."""
+
+    params: Any
+    """Parameters of the stage functions."""
+    phr_start: OuterState
+    """The PHR fallback's start (see OuterProblem)."""
+    pbm_retry: OuterState
+    """The PBM retry's start (see OuterProblem)."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """Carry of the slot loop."""
+
+    index: jax.Array
+    """(slots,) int32: the queue position each slot is solving; ``len`` for an empty slot."""
+    lane: Lane
+    """(slots, ...) the problems in the slots."""
+    state: OuterState
+    """(slots, ...) their outer states."""
+    next: jax.Array
+    """Queue position of the next problem to start."""
+    results: OuterState
+    """(len, ...) the final state of every problem (its start until it has run)."""
+    rounds: jax.Array
+    """Outer iterations of the slot batch so far (each is one vmapped outer step)."""
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
+
+def _where(mask, a_tree, b_tree):
+    def sel(a, b):
+        m = mask.reshape(mask.shape + (1,) * (a.ndim - 1))
+        return jnp.where(m, a, b)
+    return jax.tree_util.tree_map(sel, a_tree, b_tree)
+
+
+def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: SolverConfig = SolverConfig(),
+                        skip=None, *, slots: int) -> tuple[NLPResult, jax.Array]:
+    """Solve a queue of problems (leading axis of ``w0``, ``p0``, ``params``, ``skip``; ``fixed_w``,
+    ``data`` and ``cfg`` shared) with ``slots`` of them in flight at a time.
+
+    Returns the batched :class:`NLPResult` in queue order, the same as a vmapped
+    :func:`~jaxgrasp.nlp.solve_nlp` (each problem's iterates are its own), and the number of
+    vmapped outer iterations the schedule ran.
+    """
+    Q = int(jnp.shape(w0)[0])
+    B = max(1, min(int(slots), Q))
+    if skip is None:
+        skip = jnp.zeros((Q,), bool)
+
+    def start(w0_i, p0_i, prm_i, skip_i):
+        pr, st = outer.init(nlp, w0_i, p0_i, fixed_w, data, prm_i, cfg, None, None, skip_i)
+        return Lane(pr.params, pr.phr_start, pr.pbm_retry), st
+
+    lanes, starts = jax.vmap(start)(w0, p0, params, skip)
+    free_w, free_p = (~fixed_w).astype(w0.dtype), jnp.ones((nlp.n_p,), w0.dtype)
+
+    def advance(lane: Lane, st: OuterState) -> OuterState:
+        pr = OuterProblem(nlp, data, lane.params, cfg, free_w, free_p, lane.phr_start, lane.pbm_retry)
+        # under vmap a select: a stopped slot's step is computed and discarded
+        return jax.lax.cond(outer.terminate(st), lambda: st, lambda: outer.step(pr, st))
+
+    first = jnp.arange(B, dtype=jnp.int32)
+    sched0 = Schedule(first, _take(lanes, first), _take(starts, first), jnp.int32(B), starts, jnp.int32(0))
+
+    def running(s: Schedule):
+        return jnp.any(s.index < Q)
+
+    def body(s: Schedule) -> Schedule:
+        st = jax.vmap(advance)(s.lane, s.state)
+        finished = st.done & (s.index < Q)
+        results = jax.tree_util.tree_map(
+            lambda r, v: r.at[jnp.where(finished, s.index, Q)].set(v, mode="drop"), s.results, st)
+        # finished slots take the next problems of the queue, in slot order
+        pos = s.next + jnp.cumsum(finished.astype(jnp.int32)) - 1
+        refill = finished & (pos < Q)
+        index = jnp.where(refill, pos, jnp.where(finished, Q, s.index)).astype(jnp.int32)
+        take = jnp.clip(index, 0, Q - 1)
+        lane = _where(refill, _take(lanes, take), s.lane)
+        state = _where(refill, _take(starts, take), st)
+        return Schedule(index, lane, state, s.next + jnp.sum(finished, dtype=jnp.int32), results, s.rounds + 1)
+
+    s = jax.lax.while_loop(running, body, sched0)
+    r = s.results
+    res = NLPResult(w=r.w, p=r.p, mult=r.mult, residuals=r.residuals, objective=r.f, status=r.status,
+                    outer_iterations=r.it, inner_iterations=r.inner_total, rho=r.rho, pbm=r.pbm)
+    return res, s.rounds
