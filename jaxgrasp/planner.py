@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -259,8 +260,58 @@ def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig 
     reduced form's serves paths of every shape); compiled once, across processes with the
     cache on. An unresolved scenario gets its IK branches first (:func:`arms.ensure_ik`)."""
     scn = arms.ensure_ik(scn)
-    args = _core_args(scn.unlabelled(), opts, cfg, False)
+    plain = scn.unlabelled()
+    ahead = _compile_ahead(plain, opts, cfg)
+    args = _core_args(plain, opts, cfg, False)
+    exe = ahead.result() if ahead is not None else None
+    if exe is not None:
+        try:
+            return _with_scenario(exe(*args), scn)
+        except TypeError:   # arguments typed unlike the ones it was compiled for (e.g. an int option)
+            pass
     return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
+
+
+_AHEAD: dict[Any, Any] = {}
+_AHEAD_LOCK = threading.Lock()
+
+
+def _compile_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
+    """The solver program compiled from the set-up's output shapes on a thread of its own,
+    beside the set-up program's compilation: a first plan waits for the longer of the two,
+    not for their sum (the sweep's cold run, benchmarks/end_to_end.py). Returns a Future of
+    the compiled executable, or None where the set-up program is already stored (a warm
+    process: loading both one after the other is quicker than tracing the set-up's shapes)."""
+    so = _setup_options(opts)
+    shared = opts.formulation == "reduced" and opts.feature_pieces > 0     # one program for every shape
+    key = (opts, _cfg_key(cfg)) if shared else (opts, _cfg_key(cfg), scn.shape_key())
+    with _AHEAD_LOCK:
+        if key in _AHEAD:
+            return _AHEAD[key]
+        if programs.enable_persistent_cache() is not None and programs.is_stored("setup", (so,), (scn,)):
+            return None
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(1)
+        _AHEAD[key] = fut = pool.submit(_solver_program_ahead, scn, opts, cfg)
+        pool.shutdown(wait=False)
+    return fut
+
+
+def _solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
+    """The compiled single-problem solver program for the set-up output of ``scn``'s shape."""
+    so = _setup_options(opts)
+
+    def shapes(s):
+        w0, p0, prm, certificate = _setup_one(s, so)
+        return w0, p0, problem.solver_params(prm, opts), certificate
+
+    # placed as the set-up's outputs will be (committed to the default device)
+    dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev),
+                                      jax.eval_shape(shapes, scn))
+    args = (*abstract, cfg)
+    return _program(opts, cfg, False, args).lower(*args).compile()
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),

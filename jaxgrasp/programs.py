@@ -171,6 +171,15 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
     return call, found
 
 
+def is_stored(name: str, static: Any, args: tuple) -> bool:
+    """Whether :func:`exported` would find this program (in this process or in the store)."""
+    key = _program_key(name, static, args)
+    if key in _LOADED:
+        return True
+    root = cache_dir()
+    return root is not None and (root / "programs" / f"{name}-{key}.jaxexport").is_file()
+
+
 def _write_atomic(path: Path, data: bytes) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -80,7 +80,10 @@ def test_small_mu_is_infeasible(scn, sol):
     # programs when the compile cache is on, else a plain jit)
     assert programs.STATS == stored
     args = planner._core_args(bad.unlabelled(), OPTS, cfg, False)
-    assert planner._program(OPTS, cfg, False, args)._cache_size() == 1
+    # compiled once: ahead of the first call (planner._compile_ahead, the executable reused
+    # by every later call) or else by the program's own jit at its first call
+    ahead = [k for k in planner._AHEAD if k[0] == OPTS]
+    assert len(ahead) + planner._program(OPTS, cfg, False, args)._cache_size() == 1
     assert planner._setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
 
 

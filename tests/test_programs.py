@@ -41,18 +41,20 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
 
 def test_second_process_loads_the_stored_program(tmp_path):
     first = _solve_in_new_process("3D2", tmp_path)
-    assert first["history"] == [["setup", "exported"], ["solve_ocp", "exported"]]
+    # the solver program is compiled on a thread of its own beside the set-up program
+    # (planner._compile_ahead): either may be stored first
+    assert sorted(first["history"]) == [["setup", "exported"], ["solve_ocp", "exported"]]
     assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
     # another scenario of the same shapes (6D2: 8 control points as 3D2; numeric values and
     # labels differ) in a new process: no trace (both exported programs are found) and the
     # executables from the compilation cache
     second = _solve_in_new_process("6D2", tmp_path)
-    assert second["history"] == [["setup", "loaded"], ["solve_ocp", "loaded"]]
+    assert sorted(second["history"]) == [["setup", "loaded"], ["solve_ocp", "loaded"]]
     assert second["hits"] >= 2
     # a path of another shape (3D1: 10 control points) needs its own set-up program only:
     # the reduced form's solver program does not depend on the path's shape
     third = _solve_in_new_process("3D1", tmp_path)
-    assert third["history"] == [["setup", "exported"], ["solve_ocp", "loaded"]]
+    assert sorted(third["history"]) == [["setup", "exported"], ["solve_ocp", "loaded"]]
     assert [second["name"], first["name"], third["name"]] == ["6D2", "3D2", "3D1"]
     assert first["status"] == second["status"] == third["status"] == "converged"
     assert len({first["t_e"], second["t_e"], third["t_e"]}) == 3
