@@ -1,0 +1,7 @@
+"""``python -m jaxgrasp.bound``."""
+
+import sys
+
+from jaxgrasp.bound.cli import main
+
+sys.exit(main())
