@@ -215,9 +215,28 @@ def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple):
                           (opts, _cfg_key(cfg)), args, _announce_core(opts, batched))
 
 
-def _core_args(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, batched: bool) -> tuple:
-    """Run the set-up program; the solver program's arguments."""
+def _guess(scn: Scenario, opts: OCPOptions, guess) -> Any:
+    """``guess`` as a :class:`jaxgrasp.warm_start.InitialGuess`, or None for the set-up's
+    septic guess ("septic"; also "bound" where the bound finds no motion)."""
+    if guess is None or (isinstance(guess, str) and guess == "septic"):
+        return None
+    if isinstance(guess, str):
+        if guess != "bound":
+            raise ValueError(f"guess = {guess!r}: expected 'septic', 'bound' or an InitialGuess")
+        from jaxgrasp import warm_start
+
+        return warm_start.bound_guess(scn, opts)
+    return guess
+
+
+def _core_args(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, batched: bool, guess=None) -> tuple:
+    """Run the set-up program; the solver program's arguments (with ``guess``, an
+    InitialGuess of one problem, in place of the septic w0, p0 and in the same scaling)."""
     w0, p0, prm, certificate = _setup_program(opts, batched, scn)(scn)
+    if guess is not None:
+        if batched:
+            raise ValueError("guess: one InitialGuess serves an unbatched solve only")
+        w0, p0 = problem.scaled_guess(scn, opts, prm.scales, guess.t_e, guess.x, guess.u)
     return (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
 
 
@@ -226,12 +245,17 @@ def _with_scenario(sol: Solution, scn: Scenario) -> Solution:
     return dataclasses.replace(sol, params=dataclasses.replace(sol.params, scn=scn))
 
 
-def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig()) -> Solution:
+def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
+              guess="septic") -> Solution:
     """Solve one OCP: a set-up program per path shape, a solver program per options (the
     reduced form's serves paths of every shape); compiled once, across processes with the
-    cache on. An unresolved scenario gets its IK branches first (:func:`arms.ensure_ik`)."""
+    cache on. An unresolved scenario gets its IK branches first (:func:`arms.ensure_ik`).
+
+    ``guess``: "septic" (the set-up's, :func:`problem.initial_guess`), "bound" (from the
+    convex bound's profile, :mod:`jaxgrasp.warm_start`: a host SOCP first) or an
+    :class:`jaxgrasp.warm_start.InitialGuess`; the guess changes no program."""
     scn = arms.ensure_ik(scn)
-    args = _core_args(scn.unlabelled(), opts, cfg, False)
+    args = _core_args(scn.unlabelled(), opts, cfg, False, _guess(scn, opts, guess))
     return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
 
 
@@ -370,26 +394,35 @@ def _executable(fn, static, args: tuple):
 
 
 def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                repeats: int = 1) -> tuple[Solution, float, float]:
+                repeats: int = 1, guess="septic") -> tuple[Solution, float, float]:
     """Solve and time: returns (solution, compile seconds, median solve seconds).
 
     The set-up and solver executables are kept per (options, solver statics, argument
     shapes): problems that share them (the reduced form's solver program serves every path
     shape) report their compile time once and 0 afterwards. With the compile cache on, the
     "compile" of a later process is the load of the stored program. The solve time covers
-    both programs.
+    both programs (and the scaling of ``guess``, which :func:`solve_ocp` describes; a
+    "bound" guess is built once, before the timed runs, and its SOCP is not timed).
     """
     scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()
+    guess = _guess(scn, opts, guess)
     setup, t_setup = _executable(_setup_program(opts, False, scn_u), ("setup", _setup_options(opts)), (scn_u,))
-    w0, p0, prm, certificate = setup(scn_u)
+
+    def start():
+        w0, p0, prm, certificate = setup(scn_u)
+        if guess is not None:
+            w0, p0 = problem.scaled_guess(scn_u, opts, prm.scales, guess.t_e, guess.x, guess.u)
+        return w0, p0, prm, certificate
+
+    w0, p0, prm, certificate = start()
     args = (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
     core, t_core = _executable(_program(opts, cfg, False, args), ("core", opts, _cfg_key(cfg)), args)
     times = []
     sol = None
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        w0, p0, prm, certificate = setup(scn_u)
+        w0, p0, prm, certificate = start()
         sol = jax.block_until_ready(core(w0, p0, problem.solver_params(prm, opts), certificate, cfg))
         times.append(time.perf_counter() - t0)
     return _with_scenario(sol, scn), t_setup + t_core, float(np.median(times))

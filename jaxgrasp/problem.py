@@ -440,6 +440,29 @@ def initial_guess(scn: Scenario, opts: OCPOptions):
     return w / scales.w, jnp.array([0.0]), Params(scn=scn, scales=scales, features=features, pieces=pieces)
 
 
+def scaled_guess(scn: Scenario, opts: OCPOptions, scales: Scales, t_e, x, u):
+    """(w0 scaled (N+1, n), p0 scaled (1,)) of a guess in SI units, for the problem scaled by
+    ``scales`` (those of :func:`initial_guess`, so both guesses start the same scaled NLP).
+
+    ``x`` (N+1, 6): [s, f_p, s_dot, fp_dot, s_ddot, fp_ddot]; ``u`` (N, 2): the jerks; the
+    full form's q are the IK's at the node values of s. The entries :func:`fixed_mask`
+    holds (boundary conditions, the last stage's dummy control, the const variant's f_p
+    derivatives) are taken from ``x`` and ``u`` as they are: the guess must meet them.
+    """
+    N = opts.N
+    x = jnp.asarray(x, dtype=jnp.float64)
+    u = jnp.asarray(u, dtype=jnp.float64)
+    if x.shape != (N + 1, 6) or u.shape != (N, 2):
+        raise ValueError(f"guess: x {x.shape}, u {u.shape}: expected ({N + 1}, 6) and ({N}, 2) for N = {N}")
+    x_tau, v = to_tau(x, u, t_e)
+    cols = [x_tau]
+    if opts.formulation == "full":
+        ql, qr = jax.vmap(lambda a: arms.joint_path(scn, a))(x[:, 0])
+        cols += [ql, qr]
+    w = jnp.concatenate(cols + [jnp.concatenate([v, jnp.zeros((1, 2))])], -1)
+    return w / scales.w, jnp.log(jnp.asarray(t_e, dtype=jnp.float64) / scales.T0)[None]
+
+
 def static_infeasible(scn: Scenario, eps: float = 1e-3) -> jax.Array:
     """True when holding the box at rest at s = 0 or s = 1 needs more than fp_max.
 
