@@ -5,13 +5,15 @@ the path: b(s) = s_dot^2 piecewise linear in s, so s_ddot = a(s) is piecewise co
 the motion s(t) is exactly piecewise quadratic in time (:func:`_time_law`). Its s_ddot jumps,
 so it is made jerk-feasible in three steps, each with a one-line reason:
 
-1. **box filter** of width w in time (:func:`_filtered`): s_f(t) = (1/w) int_{t-w}^{t} s,
-   rest to rest over T_b + w; its jerk is (a(t) - a(t - w)) / w, and w is the smallest
-   width on a fixed ladder that brings it within jerk_max (the jerk-limited optimum ramps
-   each jump of a the same way, at the limit);
-2. **uniform time scaling** by c >= 1, the least that keeps the averaged speed under every
-   joint's qdot_max and the squeeze force it needs under fp_max (averaging moves speed onto
-   parts of the path whose ceiling is lower);
+1. **two box filters** of width w in time (:func:`_filtered`): s_f = box * box * s, rest
+   to rest over T_b + 2 w; its jerk is the second difference of s_dot over w, divided by
+   w^2, and w is the smallest width on a fixed ladder that brings it within jerk_max (one
+   box would leave jerk = jump of a / w, and the bound's a has short bursts of 10 1/s^2
+   that move s_dot little: a second box makes the jerk depend on s_dot alone);
+2. **a local time warp** dt -> m(t) dt with m >= 1 wherever the filtered speed exceeds a
+   joint's qdot_max (averaging moves speed onto parts of the path whose ceiling is lower:
+   :func:`_warped`), then a uniform time scaling by the least factor of a ladder that keeps
+   the squeeze force needed under fp_max;
 3. **the solver's own dynamics**: the tau-jerks v_k of the N intervals are fitted to the
    filtered states at the nodes by a small QP (clarabel) with |v| <= jerk_max T^3 and the
    boundary conditions as equalities, and the states are propagated from them exactly, so
@@ -33,6 +35,7 @@ import clarabel
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
 from jaxgrasp import bound, friction
 from jaxgrasp.problem import OCPOptions
@@ -66,7 +69,7 @@ class InitialGuess:
     width: float
     """s, the box filter's width (step 1)."""
     stretch: float
-    """The time scaling c (step 2)."""
+    """t_e / (T_b + 2 w): the time added by step 2."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,27 +84,30 @@ class _TimeLaw:
     """(n - 1,) s_ddot on each segment (1/s^2)."""
     t: np.ndarray
     """(n,) s, the time at each node."""
-    integral: np.ndarray
+    i1: np.ndarray
     """(n,) s, int_0^t_k s dt."""
+    i2: np.ndarray
+    """(n,) s^2, int_0^t_k int_0^t s dt dt."""
 
     @property
     def T(self) -> float:
         return float(self.t[-1])
 
     def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(int s, s, s_dot, s_ddot) at times t, at rest outside [0, T] (s = 0 before, 1 after)."""
+        """(int int s, int s, s, s_dot) at times t, at rest outside [0, T] (s = 0 before, 1 after)."""
         t = np.asarray(t, float)
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.a) - 1)
         tau = np.clip(t, 0.0, self.T) - self.t[k]
-        s, c, a = self.s[k], self.c[k], self.a[k]
+        s, c, a, i1 = self.s[k], self.c[k], self.a[k], self.i1[k]
         pos = s + c * tau + a * tau**2 / 2
         vel = c + a * tau
-        integ = self.integral[k] + s * tau + c * tau**2 / 2 + a * tau**3 / 6
-        after = t > self.T
-        integ = np.where(after, self.integral[-1] + (t - self.T), np.where(t < 0, 0.0, integ))
-        inside = (t >= 0) & (t <= self.T)
-        return integ, np.where(after, 1.0, np.where(inside, pos, 0.0)), np.where(inside, vel, 0.0), \
-            np.where(inside & (t < self.T), a, 0.0)
+        j1 = i1 + s * tau + c * tau**2 / 2 + a * tau**3 / 6
+        j2 = self.i2[k] + i1 * tau + s * tau**2 / 2 + c * tau**3 / 6 + a * tau**4 / 24
+        u = np.maximum(t - self.T, 0.0)
+        before, after = t < 0, t > self.T
+        pick = lambda inside, end: np.where(before, 0.0, np.where(after, end, inside))
+        return (pick(j2, self.i2[-1] + self.i1[-1] * u + u**2 / 2), pick(j1, self.i1[-1] + u),
+                pick(pos, 1.0), pick(vel, 0.0))
 
 
 def _time_law(res: bound.BoundResult) -> _TimeLaw:
@@ -113,27 +119,58 @@ def _time_law(res: bound.BoundResult) -> _TimeLaw:
     a = np.diff(b) / (2.0 * ds)
     dt = 2.0 * ds / np.maximum(c[1:] + c[:-1], 1e-300)
     t = np.r_[0.0, np.cumsum(dt)]
-    integral = np.r_[0.0, np.cumsum(s[:-1] * dt + c[:-1] * dt**2 / 2 + a * dt**3 / 6)]
-    return _TimeLaw(s=s, c=c, a=a, t=t, integral=integral)
+    d1 = s[:-1] * dt + c[:-1] * dt**2 / 2 + a * dt**3 / 6
+    i1 = np.r_[0.0, np.cumsum(d1)]
+    d2 = i1[:-1] * dt + s[:-1] * dt**2 / 2 + c[:-1] * dt**3 / 6 + a * dt**4 / 24
+    return _TimeLaw(s=s, c=c, a=a, t=t, i1=i1, i2=np.r_[0.0, np.cumsum(d2)])
 
 
 def _filtered(law: _TimeLaw, w: float, t: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The box-filtered motion (s, s_dot, s_ddot, jerk) at times t in [0, T + w]."""
-    i1, s1, v1, a1 = law.at(t)
-    i0, s0, v0, a0 = law.at(t - w)
-    return (i1 - i0) / w, (s1 - s0) / w, (v1 - v0) / w, (a1 - a0) / w
+    """The motion filtered twice by a box of width w, at times t in [0, T + 2 w]: (s, s_dot,
+    s_ddot, jerk), second differences of (int int s, int s, s, s_dot) over w divided by w^2."""
+    now, one, two = law.at(t), law.at(t - w), law.at(t - 2 * w)
+    return tuple((p - 2 * q + r) / w**2 for p, q, r in zip(now, one, two))
 
 
 def _width(law: _TimeLaw, jerk_max: float) -> float:
-    """The smallest filter width of the ladder whose jerk stays within jerk_max."""
+    """The smallest filter width of the ladder whose jerk stays within jerk_max (the jerk is
+    piecewise linear: checked on a fine grid and at every kink, law.t + 0, w, 2 w)."""
     for frac in _W_LADDER[::-1]:
         w = float(frac * law.T)
-        t = np.linspace(0.0, law.T + w, FINE)
-        # the jerk is piecewise constant: sample also just after every jump of a and of a(t - w)
-        t = np.sort(np.r_[t, law.t[1:-1] + 1e-9 * law.T, law.t[1:-1] + w + 1e-9 * law.T])
+        t = np.r_[np.linspace(0.0, law.T + 2 * w, FINE), law.t, law.t + w, law.t + 2 * w]
         if np.max(np.abs(_filtered(law, w, t)[3])) <= jerk_max:
             return w
     return float(law.T)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Profile:
+    """A motion sampled on a fine grid of times (SI units)."""
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    """s_dot (1/s)."""
+    a: np.ndarray
+    """s_ddot (1/s^2)."""
+    j: np.ndarray
+    """jerk (1/s^3)."""
+
+
+def _warped(law: _TimeLaw, w: float, res: bound.BoundResult) -> _Profile:
+    """Step 2: the filtered motion slowed where it exceeds a joint's qdot_max, by the local
+    factor m(t) >= max(1, speed ratio): the ratio dilated over w and averaged over w/2..w,
+    so m is continuous and only as steep as the filter already is; dt -> m dt."""
+    t1 = np.linspace(0.0, law.T + 2 * w, FINE)
+    s, v, _, _ = _filtered(law, w, t1)
+    inv_bmax = np.where(np.isfinite(res.b_max), 1.0 / np.maximum(res.b_max, 1e-300), 0.0)
+    ratio = v * np.sqrt(np.interp(s, res.s, inv_bmax))
+    n = max(1, int(round(w / (t1[1] - t1[0]))))
+    m = uniform_filter1d(maximum_filter1d(np.maximum(ratio, 1.0), 2 * n + 1, mode="nearest"), n, mode="nearest")
+    t2 = np.r_[0.0, np.cumsum(0.5 * (m[1:] + m[:-1]) * np.diff(t1))]
+    v2 = v / m
+    a2 = np.gradient(v2, t2)
+    return _Profile(t=t2, s=s, v=v2, a=a2, j=np.gradient(a2, t2))
 
 
 def _need(scn: Scenario, grid: bound.Grid, s, s_dot, s_ddot, eps: float) -> np.ndarray:
@@ -207,24 +244,20 @@ def bound_guess(scn: Scenario, opts: OCPOptions, grid: int | bound.Grid = GUESS_
     jerk_s, jerk_f = (float(v) for v in np.asarray(scn.jerk_max))
     law = _time_law(res)
     w = _width(law, jerk_s)
-    T1 = law.T + w
-    t_fine = np.linspace(0.0, T1, FINE)
-    sf, vf, af, _ = _filtered(law, w, t_fine)
-    inv_bmax = np.where(np.isfinite(res.b_max), 1.0 / np.maximum(res.b_max, 1e-300), 0.0)
-    c_q = max(1.0, float(np.max(vf * np.sqrt(np.interp(sf, res.s, inv_bmax)))))
+    prof = _warped(law, w, res)
     fp_max = float(np.asarray(scn.fp_max))
-    for extra in _C_LADDER:
-        c = c_q * float(extra)
-        need = _need(scn, g, sf, vf / c, af / c**2, opts.eps)
+    for c in _C_LADDER:
+        need = _need(scn, g, prof.s, prof.v / c, prof.a / c**2, opts.eps)
         if need.max() <= fp_max:
             break
-    T = c * T1
-    # step 3: the s chain in tau units (s' = T1 s_dot_f, s'' = T1^2 s_ddot_f; c cancels)
+    T2 = float(prof.t[-1])
+    T = float(c) * T2
+    # step 3: the s chain in tau units (s' = T2 s_dot, s'' = T2^2 s_ddot: c cancels)
     X, P = _chain_maps(N, M)
-    tau = np.arange(N + 1) / N
-    s_n, v_n, a_n, _ = _filtered(law, w, tau * T1)
-    target = np.stack([s_n, T1 * v_n, T1**2 * a_n], -1)
-    jt = _filtered(law, w, (np.arange(N) + 0.5) / N * T1)[3] * T1**3
+    tn = np.arange(N + 1) / N * T2
+    target = np.stack([np.interp(tn, prof.t, prof.s), T2 * np.interp(tn, prof.t, prof.v),
+                       T2**2 * np.interp(tn, prof.t, prof.a)], -1)
+    jt = np.interp((np.arange(N) + 0.5) / N * T2, prof.t, prof.j) * T2**3
     scale = np.maximum(np.abs(target).max(0), 1e-9)
     vmax = jerk_s * T**3
     A = np.concatenate([X[:, i, :] for i in range(3)] + [np.c_[np.zeros((N, 3)), np.eye(N)]])
@@ -265,7 +298,8 @@ def bound_guess(scn: Scenario, opts: OCPOptions, grid: int | bound.Grid = GUESS_
     x_tau = np.stack([xs[:, 0], fx[:, 0], xs[:, 1], fx[:, 1], xs[:, 2], fx[:, 2]], -1)
     x = x_tau * np.array([1.0, 1.0, 1 / T, 1 / T, 1 / T**2, 1 / T**2])
     u = np.stack([vs, vf_], -1) / T**3
-    return InitialGuess(t_e=float(T), x=x, u=u, t_bound=float(law.T), width=float(w), stretch=float(c))
+    return InitialGuess(t_e=float(T), x=x, u=u, t_bound=float(law.T), width=float(w),
+                        stretch=float(T / (law.T + 2 * w)))
 
 
 __all__ = ["GUESS_GRID", "InitialGuess", "bound_guess"]
