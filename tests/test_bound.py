@@ -2,9 +2,12 @@
 rows and joint speeds at its profile, the CasADi + IPOPT NLP (its optima must lie above the
 bound), the static certificate and the sweep's NLP bisection for the minimal mu.
 
-The NLP runs at small N (the CasADi reference takes seconds there); its optimum is that of
-an N-interval transcription with jerk limits, which the continuous, jerk-free bound must
-undercut on every case.
+The NLP runs at small N (the CasADi reference takes a second there, one built NLP per path
+and variant re-solved for every draw); its optimum is that of an N-interval transcription
+with jerk limits, which the continuous, jerk-free bound must undercut on every case. The
+scenarios are the session's resolved ones (conftest.resolved): no bound re-runs the IK
+branch choice. The J bounds use a loose branch-and-bound tolerance: a valid lower bound at
+any tolerance (jaxgrasp.bound.objective), and the checks are bounds, not values.
 """
 
 from __future__ import annotations
@@ -16,20 +19,37 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, bound, casadi_ref, sweep
+from conftest import resolved
+from jaxgrasp import arms, bound, casadi_ref, planner, problem, sweep, warm_start
 from jaxgrasp.certificate import static_certificate
+from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
 
 SCENARIOS = ("3D1", "3D2", "6D1", "6D2")
 GRID = 200
 """Grid of the tests: coarse enough for seconds per bound, fine enough that its discretisation
 error (~1e-3 relative, test_bound_converges) is far below the jerk gap (>10 %)."""
-N_NLP = 40
+N_NLP, M_NLP = 20, 2
+"""The NLP of the checks: 20 intervals, 2 constraint points each (the perturbed draws' since
+the start; the jerk gap of 10-20 % dwarfs what the coarser grid relaxes)."""
+J_RTOL = 0.05
+"""Branch-and-bound tolerance of the J bounds (valid at any tolerance)."""
 
 
 @pytest.fixture(scope="module")
 def scenarios():
-    return {name: load_scenario(name) for name in SCENARIOS}
+    return {name: resolved(name) for name in SCENARIOS}
+
+
+@pytest.fixture(scope="module")
+def built(scenarios):
+    """One CasADi NLP per path and variant, re-solved by every test below."""
+    return {(n, v): casadi_ref.build_casadi_ocp(scenarios[n], v, "reduced", N_NLP, M_NLP)
+            for n in SCENARIOS for v in ("const", "vary")}
+
+
+def _nlp(scn, variant, built):
+    return casadi_ref.solve_casadi(scn, variant, "reduced", N_NLP, M_NLP, built=built)
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +59,7 @@ def grids(scenarios):
 
 @pytest.fixture(scope="module")
 def bounds(scenarios, grids):
-    return {(n, v): bound.bound(scenarios[n], v, grids[n], j_rtol=1e-2) for n in SCENARIOS for v in ("const", "vary")}
+    return {(n, v): bound.bound(scenarios[n], v, grids[n], j_rtol=J_RTOL) for n in SCENARIOS for v in ("const", "vary")}
 
 
 # ---------------------------------------------------------------------------------------
@@ -75,7 +95,7 @@ def test_profile_feasible_in_model_rows(scenarios, bounds, variant):
 def test_bound_converges():
     """The t_e bound converges as the s-grid refines (second order: each halving of ds
     shrinks the change by about 4)."""
-    scn = load_scenario("3D1")
+    scn = resolved("3D1")
     ts = [bound.bound(scn, "const", n, objective=False).t_e for n in (101, 201, 401, 801)]
     d = np.abs(np.diff(ts))
     rates = np.log2(d[:-1] / d[1:])
@@ -89,10 +109,9 @@ def test_bound_converges():
 
 
 @pytest.fixture(scope="module")
-def nlp(scenarios):
-    """IPOPT optima of the eight campaign cases at N = 40 (4 constraint points per interval)."""
-    return {(n, v): casadi_ref.solve_casadi(scenarios[n], v, "reduced", N_NLP, 4)
-            for n in SCENARIOS for v in ("const", "vary")}
+def nlp(scenarios, built):
+    """IPOPT optima of the eight campaign cases at N = 20 (2 constraint points per interval)."""
+    return {key: _nlp(scenarios[key[0]], key[1], b) for key, b in built.items()}
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -106,20 +125,19 @@ def test_bound_below_nlp(bounds, nlp, name, variant):
     assert res.binding                               # something limits the motion
 
 
-def test_bound_below_nlp_perturbed():
+def test_bound_below_nlp_perturbed(scenarios, built):
     """20 seeded draws (mass, mu, COM offset) over the four paths: a bound below every
     converged NLP optimum (N = 20), and an NLP that never converges where the bound is
     infeasible."""
     rng = np.random.default_rng(16)
     checked = 0
     for name in SCENARIOS:
-        base = load_scenario(name)
-        built = casadi_ref.build_casadi_ocp(base, "const", "reduced", 20, 2)
+        base = scenarios[name]
         for _ in range(5):
             scn = base.replace(mass=float(base.mass) * rng.uniform(0.7, 1.4), mu=rng.uniform(0.18, 0.8),
                                com_offset=np.asarray(base.com_offset) + rng.uniform(-0.03, 0.03, 2))
-            res = bound.bound(scn, "const", 120, j_rtol=0.05)   # a valid bound at any tolerance
-            sol = casadi_ref.solve_casadi(scn, "const", "reduced", 20, 2, built=built)
+            res = bound.bound(scn, "const", 120, j_rtol=0.2)    # a valid bound at any tolerance
+            sol = _nlp(scn, "const", built[(name, "const")])
             if res.status == "infeasible":
                 assert sol.status != "converged"
                 continue
@@ -142,27 +160,27 @@ def test_infeasible_at_mu_015(grids, scenarios):
     cert = res.certificate
     assert cert is not None and cert.valid
     assert cert.row.startswith(("cone", "torsion")) and cert.s in (0.0, 1.0)   # the box at rest at an end
-    assert casadi_ref.solve_casadi(scn, "const", "reduced", N_NLP, 4).status != "converged"
+    assert casadi_ref.solve_casadi(scn, "const", "reduced", 40, 4).status != "converged"
 
 
 class _CasadiBackend:
-    """The NLP feasibility test of the sweep's bisection (sweep.min_feasible_mu), IPOPT at N = 40."""
+    """The NLP feasibility test of the sweep's bisection (sweep.min_feasible_mu), IPOPT at N = 20."""
 
-    def __init__(self, scn):
-        self.built = casadi_ref.build_casadi_ocp(scn, "const", "reduced", N_NLP, 4)
+    def __init__(self, built):
+        self.built = built
 
     def solve_many(self, scns, variant):
-        return [(casadi_ref.solve_casadi(s, variant, "reduced", N_NLP, 4, built=self.built).status,)
-                for s in scns]
+        return [(_nlp(s, variant, self.built).status,) for s in scns]
 
 
-def test_min_mu_matches_sweep(grids, scenarios):
+def test_min_mu_matches_sweep(grids, scenarios, built):
     """3D1 const: the SOCP's minimal mu against the sweep's NLP bisection (to 2e-3), and
     never below the static certificate's mu for the ends at rest (exact cone)."""
     scn = scenarios["3D1"]
     mu_socp, _ = bound.min_mu(scn, grids["3D1"])
     assert mu_socp >= static_certificate(scn, eps=0.0).mu_needed - 1e-4
-    mu_nlp = sweep.min_feasible_mu(_CasadiBackend(scn), scn, "const", mu_socp - 2e-3, mu_socp + 2e-3, tol=5e-4)
+    mu_nlp = sweep.min_feasible_mu(_CasadiBackend(built[("3D1", "const")]), scn, "const", mu_socp - 2e-3,
+                                   mu_socp + 2e-3, tol=5e-4)
     assert mu_nlp is not None and mu_nlp != mu_socp - 2e-3          # bracketed
     assert abs(mu_nlp - mu_socp) <= 2e-3
 
@@ -243,3 +261,64 @@ def test_cli_unreachable_file(tmp_path, capsys):
     assert bound.main([str(f)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "far.toml" in err[0]
+
+
+# ---------------------------------------------------------------------------------------
+# Warm start from the bound's profile (jaxgrasp.warm_start)
+# ---------------------------------------------------------------------------------------
+
+WARM_OPTS = {v: OCPOptions(variant=v, N=20, constraint_points=4) for v in ("const", "vary")}
+"""Small problems with the campaign's 4 constraint points per interval: with the nodes alone
+(1 point) 3D1 has two local optima at N = 20, and the two guesses end in different ones
+(benchmarks/results/warm_start.md)."""
+
+
+@pytest.fixture(scope="module")
+def guesses(scenarios, grids):
+    return {v: warm_start.bound_guess(scenarios["3D1"], o, grids["3D1"]) for v, o in WARM_OPTS.items()}
+
+
+@pytest.mark.parametrize("variant", ["const", "vary"])
+def test_warm_start_guess_is_consistent(scenarios, bounds, guesses, variant):
+    """The bound guess in the solver's own terms: the exact triple integrator
+    (problem.propagate) carries each node to the next with its jerk (no defects), the
+    boundary conditions hold, the jerks are within jerk_max, and at every node f_p lies in
+    its bounds and meets the no-slip rows and the joint speeds of the independent CasADi
+    model (casadi_ref, the solver's eps); its time lies above the bound's."""
+    scn, g, opts = scenarios["3D1"], guesses[variant], WARM_OPTS[variant]
+    N = opts.N
+    x_tau, v = (np.asarray(a) for a in problem.to_tau(jnp.asarray(g.x), jnp.asarray(g.u), g.t_e))
+    nxt = np.asarray(problem.propagate(jnp.asarray(x_tau[:-1]), jnp.asarray(v), 1.0 / N))
+    assert np.abs(nxt - x_tau[1:]).max() < 1e-9
+    assert np.allclose(g.x[0, [0, 2, 4]], 0.0) and np.allclose(g.x[-1, [0, 2, 4]], [1.0, 0.0, 0.0])
+    if variant == "vary":
+        assert np.allclose(g.x[[0, -1]][:, [3, 5]], 0.0, atol=1e-12)
+    else:
+        assert np.all(g.x[:, [3, 5]] == 0.0) and np.all(g.u[:, 1] == 0.0)
+    assert (np.abs(g.u) <= np.asarray(scn.jerk_max) * (1 + 1e-6)).all()
+    assert (np.diff(g.x[:, 0]) >= -1e-9).all()                               # forward along the path
+    assert (g.x[:, 1] >= float(scn.fp_min) - 1e-9).all() and (g.x[:, 1] <= float(scn.fp_max) + 1e-9).all()
+    fns = casadi_ref.casadi_model_functions(scn, eps=opts.eps)
+    rows = np.asarray(fns["no_slip"].map(N + 1)(g.x[:, 0], g.x[:, 2], g.x[:, 4], g.x[:, 1]))
+    assert rows.max() <= 0.0
+    qd = np.asarray(fns["joint_velocities_ik"].map(N + 1)(g.x[:, 0], g.x[:, 2]))
+    assert np.abs(qd).max() <= 1.05 * float(np.max(scn.qdot_max))           # the fit's own slack
+    assert bounds[("3D1", variant)].t_e * (1 - 2e-3) <= g.t_bound < g.t_e < 2 * g.t_bound
+
+
+def test_warm_start_same_optimum(scenarios, guesses):
+    """From the bound guess the JAX solver reaches the septic guess's optimum (3D1, N = 20,
+    both variants; the same scaled NLP, only the starting point differs), which is also the
+    independent IPOPT optimum of that transcription."""
+    scn = scenarios["3D1"]
+    for v, opts in WARM_OPTS.items():
+        ref = planner.solve_ocp(scn, opts)
+        sol = planner.solve_ocp(scn, opts, guess=guesses[v])
+        assert ref.converged and sol.converged, (v, ref.status_enum, sol.status_enum)
+        assert float(sol.objective) == pytest.approx(float(ref.objective), rel=1e-6), v
+        assert float(sol.t_e) == pytest.approx(float(ref.t_e), rel=1e-5), v
+        cs = casadi_ref.solve_casadi(scn, v, "reduced", opts.N, opts.constraint_points)
+        assert cs.status == "converged" and float(sol.objective) == pytest.approx(cs.objective, rel=1e-6), v
+    assert planner.solve_ocp(scn, WARM_OPTS["const"], guess="bound").converged    # built inside
+    with pytest.raises(ValueError, match="guess"):
+        planner.solve_ocp(scn, WARM_OPTS["const"], guess="quintic")
