@@ -102,6 +102,24 @@ def markdown(out: dict) -> str:
         lines += ["", f"All {len(rows)} cases: Newton steps {ns} septic, {nb} bound ({nb / ns:.2f}); solve time "
                       f"{ts:.2f} s septic, {tb:.2f} s bound ({tb / ts:.2f}), {tbb:.2f} s with the guess's build "
                       f"({tbb / ts:.2f})."]
+    if rows:
+        same = max(abs(r["objective_rel_diff"]) for r in rows)
+        no = sum(r["optimum_newton"] for r in rows)
+        conv = all(r["septic_status"] == r["bound_status"] == "converged" for r in rows)
+        faster = tbb < ts and nb < ns
+        lines += ["", "## Decision", "",
+                  f"Same optima: {'yes' if conv and same < 1e-6 else 'no'} (all converged: {conv}; largest |J rel. diff| "
+                  f"{same:.1e}). Faster, counting the guess's build: {'yes' if faster else 'no'} ({tbb / ts:.2f} of the "
+                  f"septic's time; {tb / ts:.2f} without the build, {nb / ns:.2f} of its Newton steps). The default "
+                  f"therefore {'becomes the bound guess' if faster and conv and same < 1e-6 else 'stays the septic guess'}; "
+                  "the bound guess is an option: `planner.solve_ocp(scn, opts, guess=\"bound\")` (or an "
+                  "`InitialGuess` of `jaxgrasp.warm_start.bound_guess`).", "",
+                  f"Why it saves so little: started from the plan's own optimum the solver takes {no} Newton steps "
+                  f"({no / ns:.2f} of the septic's), so at N = {rows[0]['N']} no primal guess can save more; the step "
+                  "count is set by the multiplier and penalty schedule (the PBM phase starts every inequality "
+                  "multiplier at pbm_z0 and the penalty at pbm_rho0 whatever the point, then walks down its inner "
+                  "tolerances), not by the distance to the optimum. A warm start of the multipliers (from the "
+                  "SOCP's duals of the cone rows) would be the next thing to try."]
     lines += ["", "Newton steps: the solver's inner iterations over all phases (independent of the machine's load); "
               "in brackets the steps from the septic plan's own optimum as the primal guess, the limit of any primal "
               "warm start (the multipliers start as they always do). "
