@@ -10,7 +10,9 @@ for vary), with the t_e and J bounds. Per campaign case (scenario x variant, at 
 grid): one IPOPT solve of the N-interval OCP (the campaign's settings; ``--jax`` adds one
 warm JAX solve, its compile excluded and reported apart) and the relative gaps
 (t_e* - t_bound) / t_bound and (J* - J_bound) / J_bound. Results go to ``--out`` as
-{"machine", "commit", "grid_rows", "cases"} and a markdown table beside it (.md).
+{"machine", "commit", "grid_rows", "cases"} and a markdown table beside it (.md). The
+warm-start study of issue 16 (the bound's profile as the solver's initial guess) is
+``benchmarks/warm_start.py``.
 """
 
 from __future__ import annotations

@@ -114,12 +114,16 @@ def markdown(out: dict) -> str:
                   f"therefore {'becomes the bound guess' if faster and conv and same < 1e-6 else 'stays the septic guess'}; "
                   "the bound guess is an option: `planner.solve_ocp(scn, opts, guess=\"bound\")` (or an "
                   "`InitialGuess` of `jaxgrasp.warm_start.bound_guess`).", "",
-                  f"Why it saves so little: started from the plan's own optimum the solver takes {no} Newton steps "
+                  (f"Why it saves so little: started from the plan's own optimum the solver takes {no} Newton steps "
                   f"({no / ns:.2f} of the septic's), so at N = {rows[0]['N']} no primal guess can save more; the step "
                   "count is set by the multiplier and penalty schedule (the PBM phase starts every inequality "
                   "multiplier at pbm_z0 and the penalty at pbm_rho0 whatever the point, then walks down its inner "
                   "tolerances), not by the distance to the optimum. A warm start of the multipliers (from the "
-                  "SOCP's duals of the cone rows) would be the next thing to try."]
+                  "SOCP's duals of the cone rows) would be the next thing to try.") if conv and same < 1e-6 else
+                  (f"The two guesses end in different local optima of this transcription (largest |J rel. diff| "
+                   f"{same:.1e}; the bound guess's J is the "
+                   f"{'higher' if sum(r['objective_rel_diff'] for r in rows) > 0 else 'lower'}): its Newton steps "
+                   "lead to another point, so they do not measure a warm start of the same solve.")]
     lines += ["", "Newton steps: the solver's inner iterations over all phases (independent of the machine's load); "
               "in brackets the steps from the septic plan's own optimum as the primal guess, the limit of any primal "
               "warm start (the multipliers start as they always do). "

@@ -15,7 +15,7 @@ so it is made jerk-feasible in three steps, each with a one-line reason:
    :func:`_warped`), then a uniform time scaling by the least factor of a ladder that keeps
    the squeeze force needed under fp_max;
 3. **the solver's own dynamics**: the tau-jerks v_k of the N intervals are fitted to the
-   filtered states at the nodes by a small QP (clarabel) with |v| <= jerk_max T^3 and the
+   filtered, warped states at the nodes by a small QP (clarabel) with |v| <= jerk_max T^3 and the
    boundary conditions as equalities, and the states are propagated from them exactly, so
    states and jerks are consistent (zero defects) and jerk-feasible by construction.
 

@@ -306,7 +306,7 @@ def test_warm_start_guess_is_consistent(scenarios, bounds, guesses, variant):
     assert bounds[("3D1", variant)].t_e * (1 - 2e-3) <= g.t_bound < g.t_e < 2 * g.t_bound
 
 
-def test_warm_start_same_optimum(scenarios, guesses):
+def test_warm_start_same_optimum(scenarios, grids, guesses):
     """From the bound guess the JAX solver reaches the septic guess's optimum (3D1, N = 20,
     both variants; the same scaled NLP, only the starting point differs), which is also the
     independent IPOPT optimum of that transcription."""
@@ -320,5 +320,7 @@ def test_warm_start_same_optimum(scenarios, guesses):
         cs = casadi_ref.solve_casadi(scn, v, "reduced", opts.N, opts.constraint_points)
         assert cs.status == "converged" and float(sol.objective) == pytest.approx(cs.objective, rel=1e-6), v
     assert planner.solve_ocp(scn, WARM_OPTS["const"], guess="bound").converged    # built inside
+    # no motion holds the box at mu = 0.15 (test_infeasible_at_mu_015): no guess, the septic one
+    assert warm_start.bound_guess(scn.replace(mu=0.15), WARM_OPTS["const"], grids["3D1"]) is None
     with pytest.raises(ValueError, match="guess"):
         planner.solve_ocp(scn, WARM_OPTS["const"], guess="quintic")
