@@ -141,6 +141,7 @@ def _add_contact_rows(prog: _Program, scn_num: dict, coef: np.ndarray, Bm, Am, F
 
 
 def _numbers(scn: Scenario) -> dict[str, Any]:
+    """The scenario's numbers the rows use, as host floats (SI units)."""
     f = lambda v: np.asarray(v, dtype=float)
     return {"mu": float(f(scn.mu)), "mu_star": float(f(scn.mu_star)), "torsion": float(f(scn.torsion_coeff)),
             "fp_min": float(f(scn.fp_min)), "fp_max": float(f(scn.fp_max)), "k1": float(f(scn.k1)),
@@ -203,6 +204,7 @@ def _build(grid: Grid, num: dict, variant: Variant, *, timed: bool, f_fixed: flo
 
 
 def _check(scn: Scenario, variant: str) -> dict:
+    """:func:`_numbers` of ``scn``, with ValueError naming the first bad value (before clarabel sees it)."""
     if variant not in ("const", "vary"):
         raise ValueError(f"variant = {variant!r}: expected 'const' or 'vary'")
     num = _numbers(scn)
