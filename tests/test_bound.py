@@ -324,3 +324,20 @@ def test_warm_start_same_optimum(scenarios, grids, guesses):
     assert warm_start.bound_guess(scn.replace(mu=0.15), WARM_OPTS["const"], grids["3D1"]) is None
     with pytest.raises(ValueError, match="guess"):
         planner.solve_ocp(scn, WARM_OPTS["const"], guess="quintic")
+
+
+def test_package_entry_points():
+    """The package keeps the module's names and its ``python -m jaxgrasp.bound`` (bad input:
+    one error line, exit 2, before any model evaluation)."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    assert {"BoundResult", "Certificate", "FrontPoint", "Grid", "DEFAULT_GRID", "bound", "feasible", "format_gap",
+            "front", "gap_record", "make_grid", "min_mu", "min_time", "sweep_min_mu", "main"} <= set(bound.__all__)
+    assert all(hasattr(bound, n) for n in bound.__all__)
+    run = subprocess.run([sys.executable, "-m", "jaxgrasp.bound", "nope"], capture_output=True, text=True,
+                         cwd=ROOT, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert run.returncode == 2 and run.stderr.strip().startswith("error:"), run.stderr
