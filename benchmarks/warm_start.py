@@ -7,7 +7,8 @@ For each campaign case (reduced form) the JAX solver starts once from each guess
 scaled NLP (the bound guess is scaled with the septic guess's scales). Reported: status,
 Newton steps (``inner_iterations``: the load-independent measure), outer iterations, the
 phase that produced the plan, the Newton steps from the plan's own optimum as the guess
-(the limit of any primal warm start), t_e and J of both and their relative difference (same optimum
+(the limit of any primal warm start; with ``--duals`` also from its optimum and multipliers),
+t_e and J of both and their relative difference (same optimum
 or not), the guess's own t_e beside the bound's and the plan's, and the median solve time of
 ``--repeats`` runs of each, the two guesses alternating (septic, bound, septic, ...) so a
 slow spell of the shared machine falls on both; ratio = bound / septic. The bound guess's
@@ -20,6 +21,8 @@ a markdown table beside it (.md).
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import json
 import os
 import platform
@@ -29,10 +32,12 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms, planner, warm_start
+from jaxgrasp import arms, planner, problem, warm_start
 from jaxgrasp.problem import OCPOptions
+from jaxgrasp.solver import SolverConfig, solve_nlp
 from jaxgrasp.provenance import provenance
 from jaxgrasp.scenario import load_scenario
 
@@ -42,7 +47,27 @@ def machine() -> dict:
             "jax_backend": jax.default_backend(), "load_average": os.getloadavg()}
 
 
-def one_case(scn, opts: OCPOptions, repeats: int, grid: int) -> dict:
+@functools.lru_cache(maxsize=None)
+def _dual_program(opts: OCPOptions):
+    """The solver from given multipliers (solve_nlp's mult0, which the planner does not pass)."""
+    nlp = problem.build_nlp(opts)
+    fixed = jnp.asarray(problem.fixed_mask(opts))
+    data = jnp.arange(opts.N + 1)
+    return jax.jit(lambda w, p, prm, mult, cfg: solve_nlp(nlp, w, p, fixed, data, prm, cfg, mult0=mult))
+
+
+def from_optimum_with_duals(scn, opts: OCPOptions, sol) -> int:
+    """Newton steps from a plan's own optimum and multipliers, the PBM floor pbm_z0 on the
+    inequality multipliers lowered to 1e-6 (else it resets the inactive rows' duals): the
+    limit of a primal-dual warm start."""
+    cfg = dataclasses.replace(SolverConfig(), second_order=False, pbm_z0=1e-6)
+    w0, p0, prm, _, _ = planner._core_args(scn.unlabelled(), opts, cfg, False)
+    w, p = problem.scaled_guess(scn, opts, prm.scales, sol.t_e, sol.x, sol.u)
+    res = _dual_program(opts)(w, p, problem.solver_params(prm, opts), sol.multipliers, cfg)
+    return int(res.inner_iterations)
+
+
+def one_case(scn, opts: OCPOptions, repeats: int, grid: int, duals: bool = False) -> dict:
     planner.timed_solve(scn, opts, repeats=1)                      # compile (or load), warm-up
     warm_start.bound_guess(scn, opts, grid)                        # the grid's feature program, warm-up
     t0 = time.perf_counter()
@@ -61,7 +86,9 @@ def one_case(scn, opts: OCPOptions, repeats: int, grid: int) -> dict:
     best = warm_start.InitialGuess(t_e=float(sol_s.t_e), x=np.asarray(sol_s.x), u=np.asarray(sol_s.u),
                                    t_bound=g.t_bound, width=0.0, stretch=0.0)
     sol_o = planner.solve_ocp(scn, opts, guess=best)
+    extra = {"optimum_dual_newton": from_optimum_with_duals(scn, opts, sol_s)} if duals else {}
     return {
+        **extra,
         "scenario": scn.name, "variant": opts.variant, "N": opts.N, "constraint_points": opts.constraint_points,
         "grid": grid,
         "septic_status": sol_s.status_enum.label, "bound_status": sol_b.status_enum.label,
@@ -90,7 +117,8 @@ def markdown(out: dict) -> str:
     for r in out["rows"]:
         lines.append(
             f"| {r['scenario']} | {r['variant']} | {r['septic_status']} / {r['bound_status']} | "
-            f"{r['septic_newton']} / {r['bound_newton']} ({r['optimum_newton']}) | {r['septic_outer']} / {r['bound_outer']} | "
+            f"{r['septic_newton']} / {r['bound_newton']} ({r['optimum_newton']}"
+            f"{'; ' + str(r['optimum_dual_newton']) if 'optimum_dual_newton' in r else ''}) | {r['septic_outer']} / {r['bound_outer']} | "
             f"{r['objective_rel_diff']:+.1e} | {r['septic_t_e']:.4f} | {r['guess_t_e']:.3f} ({r['guess_t_bound']:.3f}) | "
             f"{r['septic_time_s']:.3f} | {r['bound_time_s']:.3f} | {r['ratio']:.2f} | {r['build_s']:.2f} | "
             f"{r['ratio_with_build']:.2f} |")
@@ -124,6 +152,13 @@ def markdown(out: dict) -> str:
                    f"{same:.1e}; the bound guess's J is the "
                    f"{'higher' if sum(r['objective_rel_diff'] for r in rows) > 0 else 'lower'}): its Newton steps "
                    "lead to another point, so they do not measure a warm start of the same solve.")]
+        if all("optimum_dual_newton" in r for r in rows):
+            nd = sum(r["optimum_dual_newton"] for r in rows)
+            lines += ["", f"With the plan's multipliers as well (second number in brackets; pbm_z0 lowered to 1e-6 so "
+                          f"that the PBM phase keeps them) the solver takes {nd} Newton steps ({nd / ns:.2f} of the "
+                          "septic's): a primal-dual warm start close to the solution is what saves steps, e.g. from a "
+                          "neighbouring solved problem of a sweep; the SOCP gives a primal profile only a jerk-free "
+                          "relaxation away, and duals of other rows."]
     lines += ["", "Newton steps: the solver's inner iterations over all phases (independent of the machine's load); "
               "in brackets the steps from the septic plan's own optimum as the primal guess, the limit of any primal "
               "warm start (the multipliers start as they always do). "
@@ -141,6 +176,8 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--grid", type=int, default=warm_start.GUESS_GRID)
+    ap.add_argument("--duals", action="store_true",
+                    help="also the steps from the plan's optimum and multipliers (compiles one more program per variant)")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/warm_start.json"))
     args = ap.parse_args()
     out = {"machine": machine(), "commit": provenance().get("git_commit"), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -149,7 +186,7 @@ def main() -> None:
         scn = arms.resolve_ik(load_scenario(name))
         for v in args.variants.split(","):
             opts = OCPOptions(variant=v, N=args.N, constraint_points=args.points)
-            out["rows"].append(one_case(scn, opts, args.repeats, args.grid))
+            out["rows"].append(one_case(scn, opts, args.repeats, args.grid, args.duals))
             print(json.dumps(out["rows"][-1]), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1, default=float))
