@@ -1,7 +1,7 @@
 """The warm start from the bound's profile (jaxgrasp.warm_start) against the septic guess.
 
     python benchmarks/warm_start.py [--scenarios 3D1,3D2,6D1,6D2] [--variants const,vary]
-        [--N 100] [--points 4] [--repeats 5] [--grid 200] [--out benchmarks/results/warm_start.json]
+        [--N 100] [--points 4] [--repeats 5] [--grid 200] [--duals] [--out benchmarks/results/warm_start.json]
 
 For each campaign case (reduced form) the JAX solver starts once from each guess, the same
 scaled NLP (the bound guess is scaled with the septic guess's scales). Reported: status,
@@ -111,7 +111,7 @@ def markdown(out: dict) -> str:
     lines = [f"# Warm start from the bound vs the septic guess ({out['date']}, commit {out['commit']})", "",
              f"Machine: {m['platform']}, {m['cpus']} CPUs, JAX {m['jax_backend']}, load average at start "
              f"{tuple(round(x, 2) for x in m['load_average'])}. `python benchmarks/warm_start.py` " + " ".join(out["argv"]),
-             "", ("| scenario | variant | status septic / bound | Newton steps septic / bound (from the optimum) | outer | J rel. diff "
+             "", ("| scenario | variant | status septic / bound | Newton steps septic / bound (from the optimum; with its multipliers) | outer | J rel. diff "
                   "| t_e* [s] | guess t_e [s] (bound) | solve septic [s] | solve bound [s] | ratio | build [s] "
                   "| ratio with build |"), "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
@@ -146,8 +146,7 @@ def markdown(out: dict) -> str:
                   f"({no / ns:.2f} of the septic's), so at N = {rows[0]['N']} no primal guess can save more; the step "
                   "count is set by the multiplier and penalty schedule (the PBM phase starts every inequality "
                   "multiplier at pbm_z0 and the penalty at pbm_rho0 whatever the point, then walks down its inner "
-                  "tolerances), not by the distance to the optimum. A warm start of the multipliers (from the "
-                  "SOCP's duals of the cone rows) would be the next thing to try.") if conv and same < 1e-6 else
+                  "tolerances), not by the distance to the optimum.") if conv and same < 1e-6 else
                   (f"The two guesses end in different local optima of this transcription (largest |J rel. diff| "
                    f"{same:.1e}; the bound guess's J is the "
                    f"{'higher' if sum(r['objective_rel_diff'] for r in rows) > 0 else 'lower'}): its Newton steps "
