@@ -21,7 +21,10 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
   cache; on a CPU the points are solved one after another, on a GPU as vmapped batches
   sharded over every device. ``casadi``: the CasADi + IPOPT reference, one NLP built per
   scenario and re-solved for every point), ``execution=auto|single|batch`` (JAX only:
-  ``auto`` picks single solves on a CPU and batches on a GPU).
+  ``auto`` picks single solves on a CPU and batches on a GPU), ``bound=yes`` (also the convex
+  lower bound at every converged point and the plan's gap to it, (t_e - t_bound) / t_bound
+  and likewise for J: in the results, summary.md and, dashed, the t_e plot; one SOCP per
+  point, so off by default).
 
 Examples::
 
@@ -30,6 +33,7 @@ Examples::
     python -m jaxgrasp.sweep scenario=my_path.toml com_offset.0=-0.03:0.03:7 --out runs/offset
     python -m jaxgrasp.sweep paths=random:64 seed=0 mu=0.5
     python -m jaxgrasp.sweep scenario=3D1 path.position.3.2=0.40:0.50:5
+    python -m jaxgrasp.sweep scenario=3D1 mu=0.3:0.7:5 bound=yes
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
@@ -74,7 +78,8 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 # simple validity rules, mirroring the scenario loader's
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
-OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution")
+OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
+               "bound")
 PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
@@ -121,6 +126,9 @@ class SweepConfig:
     """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
     over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
     and a batch runs as long as its slowest problem; batch on a GPU)."""
+    bound: bool = False
+    """Also the convex bound of every converged plan's point and the plan's gap to it
+    (:func:`jaxgrasp.bound.bound`: one SOCP per point, ~0.1-1 s each, hence off by default)."""
     out: Path | None = None
     overwrite: bool = False
     """Write into an ``out`` folder that already holds a sweep's results (else refused)."""
@@ -254,6 +262,11 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if t not in ("true", "false", "1", "0", "yes", "no"):
             raise SweepError(f"node_only={opts['node_only']}: expected true or false")
         cfg["node_only"] = t in ("true", "1", "yes")
+    if "bound" in opts:
+        t = opts["bound"].lower()
+        if t not in ("true", "false", "1", "0", "yes", "no"):
+            raise SweepError(f"bound={opts['bound']}: expected yes or no")
+        cfg["bound"] = t in ("true", "1", "yes")
     if "solver" in opts:
         if opts["solver"] not in ("casadi", "jax"):
             raise SweepError(f"solver={opts['solver']}: expected casadi or jax")
@@ -593,6 +606,8 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
                 row.update(status=status, message=message, iterations=iters, solve_time_s=t_solve)
                 if ver is not None:
                     row.update(_record(ver))
+                    if cfg.bound:
+                        row.update(_bound_gap(s, variant, t_e, obj))
             rows.append(row)
             if prog and row["status"] == "invalid":
                 prog.step(False)
@@ -614,6 +629,19 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
     _write(out, cfg, rows, min_mu, min_mu_bound)
     return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
+
+
+def _bound_gap(scn: Scenario, variant: str, t_e, objective) -> dict[str, float]:
+    """The convex bound at a plan's point and the plan's relative gaps to it (``bound=yes``)."""
+    from jaxgrasp import bound
+
+    try:
+        g = bound.gap_record(bound.bound(scn, variant), float(t_e), float(objective))
+    except ValueError as exc:          # e.g. a pose the bound's grid cannot reach
+        print(f"jaxgrasp.sweep: {scn.name}: no convex bound ({exc})", file=sys.stderr)
+        return {"t_e_bound": math.nan, "objective_bound": math.nan, "gap_t_e": math.nan, "gap_objective": math.nan}
+    return {"t_e_bound": g["t_e"], "objective_bound": g["objective"], "gap_t_e": g["gap_t_e"],
+            "gap_objective": g["gap_objective"]}
 
 
 def _bound_min_mu(base: Scenario) -> float | None:
@@ -675,13 +703,19 @@ def _write(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_b
                 m = min_mu[f"{scn}/{variant}"]
                 lines += [f"minimal feasible mu of the plans (bisection to 1e-3): {m:.4f}" if m is not None
                           else "minimal feasible mu of the plans: not bracketed (every swept mu feasible)", ""]
-            lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]) + " |")
-            lines.append("|" + "---|" * (len(keys) + 5))
+            gap = ["t_e_bound", "gap_t_e", "objective_bound", "gap_objective"] if cfg.bound else []
+            heads = ["t_e bound [s]", "t_e gap", "J bound", "J gap"] if cfg.bound else []
+            lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]
+                                           + heads) + " |")
+            lines.append("|" + "---|" * (len(keys) + 5 + len(heads)))
             for r in mine:
                 def f(k):
                     v = r.get(k)
+                    if isinstance(v, (int, float)) and k.startswith("gap_"):
+                        return f"{100 * v:+.2f} %"
                     return f"{v:.4g}" if isinstance(v, (int, float)) else "-"
-                lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]) + " |")
+                lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]
+                                               + [f(k) for k in gap]) + " |")
             lines.append("")
     (out / "summary.md").write_text("\n".join(lines))
     _plots(out, cfg, rows, min_mu)
@@ -705,6 +739,9 @@ def _plots(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
                 fmed = np.array([r.get("f_p_mean", np.nan) if r["status"] == "converged" else np.nan for r in mine], float)
                 lab = f"{scn} {variant}"
                 (l,) = ax[0].plot(xs, te, "o-", label=lab)
+                if cfg.bound:
+                    tb = np.array([r.get("t_e_bound", np.nan) for r in mine], float)
+                    ax[0].plot(xs, tb, "--", color=l.get_color(), lw=1, label=f"{lab} convex bound")
                 ax[0].plot(xs[~ok], np.full((~ok).sum(), np.nanmin(te) if np.any(ok) else 0.0), "x",
                            color=l.get_color())
                 ax[1].plot(xs, fmax, "o-", color=l.get_color(), label=f"{lab} f_p,max")
@@ -713,7 +750,8 @@ def _plots(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
                 if key == "mu" and m is not None:
                     for a in ax:
                         a.axvline(m, color=l.get_color(), ls=":", lw=1)
-        ax[0].set(xlabel=key, ylabel="t_e [s]", title="final time (x: infeasible / failed; dotted: minimal mu)")
+        ax[0].set(xlabel=key, ylabel="t_e [s]", title="final time (x: infeasible / failed; dotted: minimal mu"
+                  + ("; dashed: the convex lower bound)" if cfg.bound else ")"))
         ax[1].set(xlabel=key, ylabel="N", title="internal force")
         ax[0].legend(fontsize=7)
         ax[1].legend(fontsize=6, ncol=2)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from jaxgrasp.scenario import GRAVITY
-from jaxgrasp.sweep import SweepError, main, parse_args, parse_values, sweep, valid_keys
+from jaxgrasp.sweep import SweepError, load_bases, main, parse_args, parse_values, sweep, valid_keys
 
 
 def test_range_list_and_single_values():
@@ -75,6 +75,31 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
     summary = (tmp_path / "summary.md").read_text()
     assert len(data["rows"]) == 2 and "minimal feasible mu" in summary and "convex bound" in summary
     assert data["min_mu_bound"]["3D1"] == pytest.approx(mb)
+
+
+def test_sweep_bound_gap_of_every_plan(tmp_path):
+    """bound=yes: every converged point carries the convex bound at its own scenario (the
+    bound module called directly gives the same numbers), the plan lies above it, and the
+    summary and the plot show it."""
+    from jaxgrasp import bound
+    from jaxgrasp.sweep import apply_point
+
+    cfg = parse_args(["scenario=3D1", "mu=0.3,0.5", "N=10", "solver=casadi", "bound=yes", "--out", str(tmp_path)])
+    assert cfg.bound
+    res = sweep(cfg, progress=False)
+    base = res["rows"][0]
+    for r in res["rows"]:
+        assert r["status"] == "converged"
+        ref = bound.bound(apply_point(load_bases(cfg)["3D1"], {"mu": r["mu"]}), "const")
+        assert r["t_e_bound"] == pytest.approx(ref.t_e, rel=1e-9)
+        assert r["objective_bound"] == pytest.approx(ref.objective, rel=1e-9)
+        assert r["t_e"] >= r["t_e_bound"] and r["gap_t_e"] == pytest.approx((r["t_e"] - ref.t_e) / ref.t_e)
+        assert r["gap_objective"] >= 0.0
+    assert res["rows"][1]["t_e_bound"] < base["t_e_bound"]       # more friction, a faster bound
+    summary = (tmp_path / "summary.md").read_text()
+    assert "t_e bound [s]" in summary and "J gap" in summary
+    with pytest.raises(SweepError, match="bound=maybe"):
+        parse_args(["mu=0.4", "bound=maybe"])
 
 
 def test_paths_and_control_point_keys(tmp_path):
