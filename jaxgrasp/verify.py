@@ -97,6 +97,18 @@ def fp_mean(t_e, x, u):
     return integral / t_e
 
 
+def _require_finite(who: str, **arrays) -> None:
+    """ValueError naming the first non-finite entry of a plan's arrays: the fine grid's maxima
+    would otherwise drop a NaN (``max(0, nan)`` is 0) and report a broken plan as clean."""
+    for name, a in arrays.items():
+        a = np.asarray(a, dtype=float)
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            where = f" at index {tuple(int(i) for i in bad[0])}" if a.ndim else ""
+            raise ValueError(f"{who}: {name} has non-finite entries ({len(bad)}, first{where}: "
+                             f"{a[tuple(bad[0])]}): the fine-grid check needs a finite plan")
+
+
 def verify(sol, n_samples: int = 4001) -> Verification:
     """Re-check a (single, unbatched) :class:`jaxgrasp.planner.Solution` on a fine grid."""
     return verify_plan(sol.params.scn, sol.options, sol.t_e, sol.x, sol.u, sol.objective, n_samples)
@@ -109,6 +121,7 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
     """
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
+    _require_finite("verify_plan", t_e=t_e, x=x, u=u)
     t_e, x, u = jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u)
     g = jax.device_get(_fine_grid(scn.unlabelled(), t_e, x, u, n_samples))
     return _report(scn, opts, t_e, x, u, objective, g, n_samples)
@@ -125,6 +138,7 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> lis
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
     t_e, x, u, objective = (np.asarray(a) for a in (t_e, x, u, objective))
+    _require_finite("verify_batch", t_e=t_e, x=x, u=u)
     groups: dict = {}
     for j, scn in enumerate(scns):
         groups.setdefault(scn.unlabelled().shape_key(), []).append(j)

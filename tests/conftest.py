@@ -1,5 +1,8 @@
-"""Strict test environment: float64 everywhere (jaxgrasp enables x64 on import); the
-scenarios and plan records several test modules share."""
+"""Strict test environment: float64 everywhere (jaxgrasp enables x64 on import); every
+function and dataclass of jaxgrasp type-checked at call time, jaxtyping shapes included
+(jaxtyping's import hook with beartype, installed before jaxgrasp is first imported);
+warnings raised from jaxgrasp are errors (``filterwarnings`` in pyproject.toml). Also the
+scenarios, plan records and hand-built plans several test modules share."""
 
 import functools
 import os
@@ -7,11 +10,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-import jax
-import numpy as np
-import pytest
+import jaxtyping
 
-import jaxgrasp  # noqa: F401  (enables x64)
+if "jaxgrasp" in sys.modules:  # imported before this file (a plugin?): the checks would miss it
+    raise RuntimeError("jaxgrasp was imported before tests/conftest.py installed the type checks")
+jaxtyping.install_import_hook("jaxgrasp", "beartype.beartype")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxgrasp  # noqa: E402, F401  (enables x64)
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "experiments" / "scenarios"
@@ -25,6 +35,10 @@ def scenario_dir() -> Path:
 
 def pytest_configure(config):
     assert jax.config.jax_enable_x64
+    from jaxgrasp import problem
+
+    # the import hook wrapped the package's functions (jaxtyping's checker around each)
+    assert getattr(problem.propagate, "__wrapped__", None) is not None, "jaxtyping checks are not active"
 
 
 @functools.lru_cache(maxsize=None)
@@ -61,3 +75,54 @@ def run_without(modules: tuple[str, ...], code: str) -> subprocess.CompletedProc
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     return subprocess.run([sys.executable, "-c", shim + code], capture_output=True, text=True,
                           env=env, cwd=ROOT, timeout=300)
+
+
+# ---------------------------------------------------------------------------------------
+# Hand-built plans (numpy, independent of jaxgrasp.problem.propagate)
+# ---------------------------------------------------------------------------------------
+
+
+def cubic_nodes(x0, u, h: float) -> np.ndarray:
+    """Node states (N+1, 6) of the (s, f_p) triple integrator [s, f_p, s', f_p', s'', f_p'']
+    from x0 (6,) under piecewise-constant jerks u (N, 2) on intervals of length h."""
+    xs = [np.asarray(x0, dtype=float)]
+    for uk in np.asarray(u, dtype=float):
+        p, v, a = xs[-1][0:2], xs[-1][2:4], xs[-1][4:6]
+        xs.append(np.concatenate([p + h * v + h**2 / 2 * a + h**3 / 6 * uk, v + h * a + h**2 / 2 * uk, a + h * uk]))
+    return np.stack(xs)
+
+
+def cubic_sample(x, u, t_e: float, t) -> np.ndarray:
+    """States (len(t), 6) at the times t of the plan with node states x and jerks u."""
+    x, u, t = np.asarray(x, dtype=float), np.asarray(u, dtype=float), np.asarray(t, dtype=float)
+    N = u.shape[0]
+    h = t_e / N
+    k = np.clip(np.floor(t / h).astype(int), 0, N - 1)
+    d = (t - k * h)[:, None]
+    p, v, a, j = x[k, 0:2], x[k, 2:4], x[k, 4:6], u[k]
+    return np.concatenate([p + d * v + d**2 / 2 * a + d**3 / 6 * j, v + d * a + d**2 / 2 * j, a + d * j], -1)
+
+
+def rest_to_rest(N: int, t_e: float, fp: float = 20.0, dfp: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A plan in physical time, (x (N+1, 6), u (N, 2)): s from 0 to 1 and f_p from fp to
+    fp + dfp, both rest to rest, under the jerk pattern +c on the first quarter of the
+    intervals, -c on the middle half, +c on the last quarter (a symmetric jerk: the
+    acceleration is odd about t_e/2, so velocity and acceleration end at zero)."""
+    if N % 4:
+        raise ValueError(f"N = {N}: must be a multiple of 4")
+    pattern = np.concatenate([np.ones(N // 4), -np.ones(N // 2), np.ones(N // 4)])
+    h = t_e / N
+    unit = cubic_nodes(np.zeros(6), np.stack([pattern, pattern], -1), h)[-1, 0]
+    u = np.stack([pattern / unit, pattern * dfp / unit], -1)
+    return cubic_nodes(np.array([0.0, fp, 0.0, 0.0, 0.0, 0.0]), u, h), u
+
+
+def ik_speeds_fd(scn, x, u, t_e: float, t, dt: float = 1e-5) -> np.ndarray:
+    """Joint speeds (len(t), 12), left arm first, by central differences in time of the IK
+    path q(s(t)) (the joint angles themselves, not the q'(s) route of the planner)."""
+    from jaxgrasp import arms
+
+    t = np.asarray(t, dtype=float)
+    q = [np.concatenate(arms.joint_path(scn, jnp.asarray(cubic_sample(x, u, t_e, t + d)[:, 0])), -1)
+         for d in (dt, -dt)]
+    return (q[0] - q[1]) / (2 * dt)
