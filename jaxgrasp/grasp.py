@@ -24,11 +24,11 @@ from jaxgrasp.path import ObjectMotion
 from jaxgrasp.scenario import GRAVITY
 
 
-def _mv(M: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
+def _mv(M: Float[Array, "*#b 3 3"], v: Float[Array, "*#b 3"]) -> Float[Array, "*#b 3"]:
     return jnp.einsum("...ij,...j->...i", M, v)
 
 
-def _mtv(M: Float[Array, "*b 3 3"], v: Float[Array, "*b 3"]) -> Float[Array, "*b 3"]:
+def _mtv(M: Float[Array, "*#b 3 3"], v: Float[Array, "*#b 3"]) -> Float[Array, "*#b 3"]:
     return jnp.einsum("...ji,...j->...i", M, v)
 
 

@@ -37,6 +37,9 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from jaxgrasp.frames import bmm
 
+XArray = Array | np.ndarray
+"""An array of the module ``xp`` a function runs in (jax.numpy by default, or numpy)."""
+
 UR10E_A = (0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0)
 """m, DH link lengths a_i (UR10e, Universal Robots' published table)."""
 UR10E_D = (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655)
@@ -59,13 +62,13 @@ SINGULAR_EPS = 1e-6
 # Small NaN-safe helpers
 # ---------------------------------------------------------------------------------------
 
-def wrap_angle(x: Float[ArrayLike, "*b"], *, xp=jnp) -> Float[Array, "*b"]:
+def wrap_angle(x: Float[ArrayLike, "*b"], *, xp=jnp) -> Float[XArray, "*b"]:
     """Angle wrapped to (-pi, pi] (derivative 1 almost everywhere)."""
     x = xp.asarray(x, dtype=xp.float64)
     return xp.pi - xp.mod(xp.pi - x, 2.0 * xp.pi)
 
 
-def _safe_acos(x: Array, xp) -> tuple[Array, Array]:
+def _safe_acos(x: XArray, xp) -> tuple[XArray, XArray]:
     """acos(x) with ok = |x| < 1; outside, acos(clip(x)) with zero (not NaN) derivative."""
     ok = xp.abs(x) < 1.0
     xs = xp.where(ok, x, 0.0)
@@ -73,13 +76,13 @@ def _safe_acos(x: Array, xp) -> tuple[Array, Array]:
     return y, ok
 
 
-def _safe_atan2(y: Array, x: Array, xp) -> Array:
+def _safe_atan2(y: XArray, x: XArray, xp) -> XArray:
     """atan2 with finite derivatives at (0, 0) (value 0 there)."""
     zero = (xp.abs(x) + xp.abs(y)) == 0.0
     return xp.arctan2(xp.where(zero, 0.0, y), xp.where(zero, 1.0, x))
 
 
-def _safe_sqrt(x: Array, xp) -> Array:
+def _safe_sqrt(x: XArray, xp) -> XArray:
     """sqrt(max(x, 0)) with finite derivative at 0."""
     pos = x > 0.0
     return xp.where(pos, xp.sqrt(xp.where(pos, x, 1.0)), 0.0)
@@ -91,7 +94,7 @@ def _safe_sqrt(x: Array, xp) -> Array:
 
 def dh_transform(
     q: Float[ArrayLike, "*b"], a: float, d: float, ca: float, sa: float, *, xp=jnp
-) -> Float[Array, "*b 4 4"]:
+) -> Float[XArray, "*b 4 4"]:
     """Rz(q) Tz(d) Tx(a) Rx(alpha) with ca = cos(alpha), sa = sin(alpha)."""
     q = xp.asarray(q, dtype=xp.float64)
     c, s = xp.cos(q), xp.sin(q)
@@ -107,12 +110,12 @@ def dh_transform(
     )
 
 
-def _link_transforms(q: Array, xp) -> list[Array]:
+def _link_transforms(q: XArray, xp) -> list[XArray]:
     return [dh_transform(q[..., i], UR10E_A[i], UR10E_D[i], _CA[i], _SA[i], xp=xp)
             for i in range(6)]
 
 
-def link_frames(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "*b 7 4 4"]:
+def link_frames(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[XArray, "*b 7 4 4"]:
     """Poses of DH frames 0..6 in the base frame (frame 0 = identity, 6 = flange)."""
     q = xp.asarray(q, dtype=xp.float64)
     assert q.shape[-1] == 6, f"q must end in 6 joints, got shape {q.shape}"
@@ -124,7 +127,7 @@ def link_frames(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "*b 7 4 
     return xp.stack(frames, -3)
 
 
-def forward_kinematics(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "*b 4 4"]:
+def forward_kinematics(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[XArray, "*b 4 4"]:
     """Flange pose T_06(q) in the base frame (4x4, m)."""
     q = xp.asarray(q, dtype=xp.float64)
     assert q.shape[-1] == 6, f"q must end in 6 joints, got shape {q.shape}"
@@ -134,7 +137,7 @@ def forward_kinematics(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "
     return T
 
 
-def jacobian(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "*b 6 6"]:
+def jacobian(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[XArray, "*b 6 6"]:
     """Geometric Jacobian J(q) in the base frame: [v; omega] = J q_dot (eq. 30b-c, 34).
 
     Rows 0-2: linear velocity of the flange origin (m/rad); rows 3-5: angular velocity.
@@ -149,12 +152,12 @@ def jacobian(q: Float[ArrayLike, "*b 6"], *, xp=jnp) -> Float[Array, "*b 6 6"]:
     return xp.swapaxes(xp.concatenate([Jv, z], -1), -1, -2)
 
 
-def sigma_min(J: Float[ArrayLike, "*b m n"], *, xp=jnp) -> Float[Array, "*b"]:
+def sigma_min(J: Float[ArrayLike, "*b m n"], *, xp=jnp) -> Float[XArray, "*b"]:
     """Smallest singular value of J (m/rad for the geometric Jacobian's mixed rows)."""
     return xp.linalg.svd(xp.asarray(J, dtype=xp.float64), compute_uv=False)[..., -1]
 
 
-def manipulability(J: Float[ArrayLike, "*b 6 6"], *, xp=jnp) -> Float[Array, "*b"]:
+def manipulability(J: Float[ArrayLike, "*b 6 6"], *, xp=jnp) -> Float[XArray, "*b"]:
     """Yoshikawa manipulability sqrt(det(J J^T)) = |det J| for the square Jacobian."""
     return xp.abs(xp.linalg.det(xp.asarray(J, dtype=xp.float64)))
 
@@ -173,7 +176,7 @@ _SIG5 = np.array([branch_signs(k)[1] for k in range(N_BRANCHES)], dtype=np.float
 _SIG3 = np.array([branch_signs(k)[2] for k in range(N_BRANCHES)], dtype=np.float64)
 
 
-def _inv_transform(T: Array, xp) -> Array:
+def _inv_transform(T: XArray, xp) -> XArray:
     R, p = T[..., :3, :3], T[..., :3, 3]
     Rt = xp.swapaxes(R, -1, -2)
     top = xp.concatenate([Rt, -bmm(Rt, p[..., None])], -1)
@@ -183,12 +186,12 @@ def _inv_transform(T: Array, xp) -> Array:
 
 def inverse_kinematics_diagnostics(
     T: Float[ArrayLike, "*b 4 4"], *, xp=jnp
-) -> tuple[Float[Array, "*b 8 6"], Bool[Array, "*b 8"], dict[str, Float[Array, "*b 8"]]]:
+) -> tuple[Float[XArray, "*b 8 6"], Bool[XArray, "*b 8"], dict[str, Float[XArray, "*b 8"]]]:
     """:func:`inverse_kinematics` plus the reach indicators of :func:`ik_indicators`."""
     return _ik(xp.asarray(T, dtype=xp.float64), xp)
 
 
-def ik_indicators(T: Float[ArrayLike, "*b 4 4"], *, xp=jnp) -> dict[str, Array]:
+def ik_indicators(T: Float[ArrayLike, "*b 4 4"], *, xp=jnp) -> dict[str, XArray]:
     """Reach and singularity indicators of the 8 branches (for diagnostics).
 
     Returns a dict of (*b, 8) arrays: ``shoulder`` = (d4/rho)^2 - 1 (< 0 reachable; the
@@ -202,7 +205,7 @@ def ik_indicators(T: Float[ArrayLike, "*b 4 4"], *, xp=jnp) -> dict[str, Array]:
 
 def inverse_kinematics(
     T: Float[ArrayLike, "*b 4 4"], *, xp=jnp
-) -> tuple[Float[Array, "*b 8 6"], Bool[Array, "*b 8"]]:
+) -> tuple[Float[XArray, "*b 8 6"], Bool[XArray, "*b 8"]]:
     """All 8 closed-form IK solutions of the UR10e flange pose T (base frame).
 
     Returns ``q`` (*b, 8, 6) rad in (-pi, pi] in the branch order of the module docstring,
@@ -216,7 +219,7 @@ def inverse_kinematics(
 
 def inverse_kinematics_branch(
     T: Float[ArrayLike, "*b 4 4"], branch: ArrayLike, *, xp=jnp
-) -> Float[Array, "*b 6"]:
+) -> Float[XArray, "*b 6"]:
     """The one IK solution of branch ``branch`` (int, broadcastable to the batch; may be
     traced) — the same closed form as :func:`inverse_kinematics` at an eighth of the cost."""
     T = xp.asarray(T, dtype=xp.float64)
@@ -225,7 +228,7 @@ def inverse_kinematics_branch(
     return _ik(T, xp, sig)[0][..., 0, :]
 
 
-def _ik(T: Array, xp, sig=None) -> tuple[Array, Array, dict[str, Array]]:
+def _ik(T: XArray, xp, sig=None) -> tuple[XArray, XArray, dict[str, XArray]]:
     assert T.shape[-2:] == (4, 4), f"T must end in (4, 4), got shape {T.shape}"
     # branch signs of q1, q5, q3: all 8 branches, or the given ones
     sig1, sig5, sig3 = (_SIG1, _SIG5, _SIG3) if sig is None else sig
@@ -279,7 +282,7 @@ def _ik(T: Array, xp, sig=None) -> tuple[Array, Array, dict[str, Array]]:
 
 
 def elbow_up(q: Float[ArrayLike, "*b 6"], R_base: Float[ArrayLike, "*b 3 3"] | None = None,
-             *, xp=jnp) -> Bool[Array, "*b"]:
+             *, xp=jnp) -> Bool[XArray, "*b"]:
     """Whether the elbow (origin of frame 2) lies above the shoulder-wrist line.
 
     "Above" is along the world z axis: the elbow's offset from the line through the

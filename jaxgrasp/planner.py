@@ -38,9 +38,9 @@ class Solution:
     """s, final time."""
     objective: jax.Array
     """cost integral of 1 + k1 f_p + k2 u'u (SI)."""
-    x: Float[Array, "*b N+1 nx"]
+    x: Float[Array, "*b nodes nx"]
     """node states [s, f_p, s_dot, fp_dot, s_ddot, fp_ddot (, q_l, q_r)]."""
-    u: Float[Array, "*b N 2"]
+    u: Float[Array, "*b nodes-1 2"]
     """piecewise-constant jerks [s, f_p] on each interval (time derivatives, 1/s^3, N/s^3)."""
     multipliers: Multipliers
     """multipliers of the scaled NLP (see problem.unscale_multipliers for SI)."""

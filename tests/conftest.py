@@ -120,9 +120,19 @@ def rest_to_rest(N: int, t_e: float, fp: float = 20.0, dfp: float = 0.0) -> tupl
 def ik_speeds_fd(scn, x, u, t_e: float, t, dt: float = 1e-5) -> np.ndarray:
     """Joint speeds (len(t), 12), left arm first, by central differences in time of the IK
     path q(s(t)) (the joint angles themselves, not the q'(s) route of the planner)."""
-    from jaxgrasp import arms
-
     t = np.asarray(t, dtype=float)
-    q = [np.concatenate(arms.joint_path(scn, jnp.asarray(cubic_sample(x, u, t_e, t + d)[:, 0])), -1)
+    q = [np.concatenate(joint_path(scn, jnp.asarray(cubic_sample(x, u, t_e, t + d)[:, 0])), -1)
          for d in (dt, -dt)]
     return (q[0] - q[1]) / (2 * dt)
+
+
+def joint_path(scn, s):
+    """:func:`jaxgrasp.arms.joint_path`, jitted (one trace per scenario shape and batch)."""
+    return _jitted("joint_path")(scn, s)
+
+
+@functools.lru_cache(maxsize=None)
+def _jitted(name: str):
+    from jaxgrasp import arms
+
+    return jax.jit(getattr(arms, name))

@@ -125,10 +125,9 @@ def test_a_weak_squeeze_is_reported_by_row_with_its_magnitude(scn, grid_times):
     assert groups[worst].max() > 1.0
     assert ver.worst() == (worst, ver.violations[worst])
     assert ver.violations["fp_bounds"] == 0.0 and not ver.within()
-    # the worst row by name, in the samples the report keeps
-    ns = ver.samples["no_slip"]
-    row = NO_SLIP_NAMES[int(np.argmax(ns.max(axis=0)))]
-    assert row == NO_SLIP_NAMES[int(np.argmax(rows.max(axis=0)))]
+    # the worst row by name, in the samples the report keeps (the pose-only statics agree on it)
+    row = NO_SLIP_NAMES[int(np.argmax(ver.samples["no_slip"].max(axis=0)))]
+    assert rows[:, NO_SLIP_NAMES.index(row)].max() == pytest.approx(rows.max(), abs=1e-3), row
     status, message = outcome.verified_status("converged", "", ver)
     assert status == outcome.UNVERIFIED and worst in message
 
@@ -239,9 +238,9 @@ def test_a_non_finite_plan_is_refused(scn, slow_ok, where):
         u[2, 0] = np.inf
     else:
         t_e = np.nan
-    with pytest.raises(ValueError, match=f"{where}.*non-finite"):
+    with pytest.raises(ValueError, match=rf"\b{where} has non-finite"):
         _check(scn, x, u, t_e)
-    with pytest.raises(ValueError, match=f"{where}.*non-finite"):
+    with pytest.raises(ValueError, match=rf"\b{where} has non-finite"):
         verify.verify_batch([scn], CONST, np.array([t_e]), x[None], u[None], np.array([1.0]), N_SAMPLES)
 
 

@@ -217,7 +217,7 @@ def terminate(st: OuterState):
 
 def solve_nlp(
     nlp: StagewiseNLP,
-    w0: Float[Array, "N+1 n"],
+    w0: Float[Array, "nodes n"],
     p0: Float[Array, "n_p"],
     fixed_w: jax.Array,
     data: Any,

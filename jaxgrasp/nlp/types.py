@@ -71,13 +71,13 @@ class StagewiseNLP:
 class Multipliers:
     """Lagrange multipliers (scaled problem): equality ones y free in sign, inequality ones z >= 0."""
 
-    node_eq: Float[Array, "N+1 m_eq"]
+    node_eq: Float[Array, "*b nodes m_eq"]
     """y of the node equalities."""
-    node_in: Float[Array, "N+1 m_in"]
+    node_in: Float[Array, "*b nodes m_in"]
     """z of the node inequalities (point rows first)."""
-    link_eq: Float[Array, "N l_eq"]
+    link_eq: Float[Array, "*b nodes-1 l_eq"]
     """y of the link equalities."""
-    link_in: Float[Array, "N l_in"]
+    link_in: Float[Array, "*b nodes-1 l_in"]
     """z of the link inequalities."""
 
     @staticmethod
@@ -105,9 +105,9 @@ class Residuals:
 class NLPResult:
     """Result of :func:`jaxgrasp.nlp.solve_nlp` (the last iterate when not converged)."""
 
-    w: Float[Array, "N+1 n"]
+    w: Float[Array, "*b nodes n"]
     """Stage vectors."""
-    p: Float[Array, "n_p"]
+    p: Float[Array, "*b n_p"]
     """Global variables."""
     mult: Multipliers
     """Multipliers (the cleaned copy when that is the one that passed the KKT test)."""
