@@ -102,11 +102,12 @@ def _require_finite(who: str, **arrays) -> None:
     would otherwise drop a NaN (``max(0, nan)`` is 0) and report a broken plan as clean."""
     for name, a in arrays.items():
         a = np.asarray(a, dtype=float)
-        bad = np.argwhere(~np.isfinite(a))
-        if bad.size:
-            where = f" at index {tuple(int(i) for i in bad[0])}" if a.ndim else ""
-            raise ValueError(f"{who}: {name} has non-finite entries ({len(bad)}, first{where}: "
-                             f"{a[tuple(bad[0])]}): the fine-grid check needs a finite plan")
+        bad = ~np.isfinite(a)
+        if np.any(bad):
+            first = np.unravel_index(int(np.argmax(bad)), a.shape)
+            where = f" at index {tuple(int(i) for i in first)}" if a.ndim else ""
+            raise ValueError(f"{who}: {name} has non-finite entries ({int(bad.sum())}, the first{where} "
+                             f"{a[first]}): the fine-grid check needs a finite plan")
 
 
 def verify(sol, n_samples: int = 4001) -> Verification:

@@ -2,22 +2,24 @@
 computed here without it: the statics of the held box from the path pose alone, joint speeds
 from finite differences of the IK path, jerks and f_p bounds in closed form."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import cubic_nodes, cubic_sample, ik_speeds_fd, rest_to_rest
-from jaxgrasp import arms, frames, outcome, path, verify
+from conftest import cubic_nodes, cubic_sample, ik_speeds_fd, joint_path, rest_to_rest
+from jaxgrasp import frames, outcome, path, verify
 from jaxgrasp.friction import NO_SLIP_NAMES
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import GRAVITY
 
 N = 8
 N_SAMPLES = 4001
-SLOW, FAST = 200.0, 2.5
-"""s, durations of a quasi-static plan (dynamic loads below a micronewton) and of one that
-exceeds the joint-speed and jerk limits."""
+SLOW, FAST = 2000.0, 1.6
+"""s, durations of a quasi-static plan (its dynamic loads change the pad forces by < 0.1 mN)
+and of one that exceeds the joint-speed and jerk limits."""
 CONST = OCPOptions(variant="const", N=N)
+_pose = jax.jit(path.object_pose)
 
 
 def _check(scn, x, u, t_e, opts=CONST, objective=1.0):
@@ -27,7 +29,7 @@ def _check(scn, x, u, t_e, opts=CONST, objective=1.0):
 def _static_rows(scn, s, fp):
     """The eight contact rows (N) of the box at rest at s under prestress fp, from the pose alone:
     f_{l,r} = -m g / 2 +- fp z_l, t_{l,r} = -r_BE{l,r} x f_{l,r} (the net torque is zero at rest)."""
-    r, R = (np.asarray(a) for a in path.object_pose(scn, jnp.asarray(s)))
+    r, R = (np.asarray(a) for a in _pose(scn, jnp.asarray(s)))
     R0l = R @ np.asarray(frames.R_BL)                                   # (n, 3, 3), F_l in F_0
     z = R0l[:, :, 2]
     f_b = float(scn.mass) * np.array([0.0, 0.0, GRAVITY])               # m (r_ddot - g) at rest
@@ -163,7 +165,7 @@ def test_a_fast_plan_reports_joint_speed_and_jerk_with_their_magnitudes(scn, fas
     assert ver.violations["joint_speed"] > at_nodes.max() - 1.0 + 1e-3
     # the object's speed: central differences of r(s(t))
     dt = 1e-5
-    r = [np.asarray(path.object_pose(scn, jnp.asarray(cubic_sample(x, u, FAST, t + d)[:, 0]))[0]) for d in (dt, -dt)]
+    r = [np.asarray(_pose(scn, jnp.asarray(cubic_sample(x, u, FAST, t + d)[:, 0]))[0]) for d in (dt, -dt)]
     speed = np.linalg.norm((r[0] - r[1]) / (2 * dt), axis=-1)
     assert ver.metrics["max_speed"] == pytest.approx(speed.max(), rel=1e-6)
 
@@ -215,12 +217,12 @@ def test_boundary_and_continuity_measure_a_moved_node(scn, slow_ok):
 
 def test_full_form_joint_angles_off_the_ik_path(scn, slow_ok):
     x, u, ver = slow_ok
-    ql, qr = arms.joint_path(scn, jnp.asarray(x[:, 0]))
+    ql, qr = joint_path(scn, jnp.asarray(x[:, 0]))
     x18 = np.concatenate([x, np.asarray(ql), np.asarray(qr)], -1)
     full = OCPOptions(formulation="full", N=N)
     x18[:, 9] += 2 * np.pi                                  # a whole turn is the same pose
     assert _check(scn, x18, u, SLOW, full).violations["joint_path"] <= 1e-9
-    x18[5, 3] += 0.01
+    x18[5, 10] += 0.01
     ver18 = _check(scn, x18, u, SLOW, full)
     assert ver18.violations["joint_path"] == pytest.approx(0.01, rel=1e-6)
     for k in ver.violations:                                # the fine grid reads only the (s, f_p) states
