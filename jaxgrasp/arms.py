@@ -101,8 +101,8 @@ def flange_targets(
 
 
 def flange_twists(
-    scn, s: Float[ArrayLike, "*b"], s_dot: Float[ArrayLike, "*b"]
-) -> tuple[Float[Array, "*b 6"], Float[Array, "*b 6"]]:
+    scn, s: Float[ArrayLike, "*#b"], s_dot: Float[ArrayLike, "*#b"]
+) -> tuple[Float[Array, "*#b 6"], Float[Array, "*#b 6"]]:
     """Flange twists xi_j = [v; omega] (m/s, rad/s) in base frame j (eq. 30b-c).
 
     v = r_dot + omega x (p_flange - r) is the velocity of the flange origin, omega the
@@ -167,8 +167,8 @@ def _branch_ik(scn, s: Array) -> Array:
 
 
 def joint_speeds_path(
-    scn, s: Float[ArrayLike, "*b"], s_dot: Float[ArrayLike, "*b"]
-) -> Float[Array, "*b 12"]:
+    scn, s: Float[ArrayLike, "*#b"], s_dot: Float[ArrayLike, "*#b"]
+) -> Float[Array, "*#b 12"]:
     """Reduced formulation: q_dot = [q_left'(s); q_right'(s)] s_dot (rad/s), left first."""
     dql, dqr = joint_path_derivative(scn, s)
     sd = jnp.asarray(s_dot, dtype=jnp.float64)[..., None]
@@ -177,11 +177,11 @@ def joint_speeds_path(
 
 def joint_velocities(
     scn,
-    q_left: Float[ArrayLike, "*b 6"],
-    q_right: Float[ArrayLike, "*b 6"],
-    s: Float[ArrayLike, "*b"],
-    s_dot: Float[ArrayLike, "*b"],
-) -> Float[Array, "*b 12"]:
+    q_left: Float[ArrayLike, "*#b 6"],
+    q_right: Float[ArrayLike, "*#b 6"],
+    s: Float[ArrayLike, "*#b"],
+    s_dot: Float[ArrayLike, "*#b"],
+) -> Float[Array, "*#b 12"]:
     """Full formulation: q_dot_j = J_j(q_j)^-1 xi_j(s, s_dot) (eq. 34), left then right."""
     xl, xr = flange_twists(scn, s, s_dot)
     out = []

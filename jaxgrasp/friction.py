@@ -73,13 +73,13 @@ def _tangential(x: Array, y: Array, eps: float) -> Array:
 
 
 def no_slip_from_wrenches(
-    scn, cw: ContactWrenches, f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
-) -> Float[Array, "*b 10"]:
+    scn, cw: ContactWrenches, f_p: Float[ArrayLike, "*#b"], eps: float = 1e-3
+) -> Float[Array, "*#b 10"]:
     """The ten rows of :data:`NO_SLIP_NAMES` (N, <= 0 when satisfied) from pad wrenches."""
     return no_slip_from_local(scn, _local_components(cw), f_p, eps)
 
 
-def _local_components(cw: ContactWrenches) -> Float[Array, "*b 8"]:
+def _local_components(cw: ContactWrenches) -> Float[Array, "*#b 8"]:
     """The components of :data:`LOCAL_NAMES` of the pad wrenches."""
     return jnp.concatenate([cw.f_l_local, cw.f_r_local, cw.t_l_local[..., 2:], cw.t_r_local[..., 2:]], -1)
 
@@ -90,8 +90,8 @@ LOCAL_NAMES: tuple[str, ...] = ("f_lTx", "f_lTy", "f_lN", "f_rTx", "f_rTy", "f_r
 
 
 def no_slip_from_local(
-    scn, local: Float[Array, "*b 8"], f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
-) -> Float[Array, "*b 10"]:
+    scn, local: Float[Array, "*#b 8"], f_p: Float[ArrayLike, "*#b"], eps: float = 1e-3
+) -> Float[Array, "*#b 10"]:
     """The ten no-slip rows from the pad wrench components of :data:`LOCAL_NAMES`."""
     f_p = jnp.asarray(f_p, dtype=jnp.float64)
     mu = scn.mu_star
@@ -116,26 +116,26 @@ def no_slip_from_local(
 
 
 def no_slip_from_motion(
-    scn, motion: ObjectMotion, f_p: Float[ArrayLike, "*b"], eps: float = 1e-3
-) -> Float[Array, "*b 10"]:
+    scn, motion: ObjectMotion, f_p: Float[ArrayLike, "*#b"], eps: float = 1e-3
+) -> Float[Array, "*#b 10"]:
     """No-slip rows (N, <= 0 when satisfied) for an :class:`ObjectMotion` and prestress f_p."""
     return no_slip_from_wrenches(scn, contact_wrenches(scn, motion, f_p), f_p, eps)
 
 
 def no_slip_constraints(
     scn,
-    s: Float[ArrayLike, "*b"],
-    s_dot: Float[ArrayLike, "*b"],
-    s_ddot: Float[ArrayLike, "*b"],
-    f_p: Float[ArrayLike, "*b"],
+    s: Float[ArrayLike, "*#b"],
+    s_dot: Float[ArrayLike, "*#b"],
+    s_ddot: Float[ArrayLike, "*#b"],
+    f_p: Float[ArrayLike, "*#b"],
     eps: float = 1e-3,
-) -> Float[Array, "*b 10"]:
+) -> Float[Array, "*#b 10"]:
     """No-slip rows (N, <= 0 when satisfied) at path parameter s, with s_dot (1/s),
     s_ddot (1/s^2) and prestress f_p (N); see the module docstring for the rows."""
     return no_slip_from_motion(scn, object_motion(scn, s, s_dot, s_ddot), f_p, eps)
 
 
-def local_coefficients(scn, geo: PathGeometry) -> Float[Array, "*b 8 4"]:
+def local_coefficients(scn, geo: PathGeometry) -> Float[Array, "*#b 8 4"]:
     """Coefficients of the pad wrench components (:data:`LOCAL_NAMES`) in the basis
     [s_dot^2, s_ddot, 1, f_p] at the path geometry ``geo``: the components are exactly
     linear in these (eqs. 1, 10, 19-21: r_ddot = r'' s_dot^2 + r' s_ddot,
@@ -152,7 +152,7 @@ def local_coefficients(scn, geo: PathGeometry) -> Float[Array, "*b 8 4"]:
     return jnp.stack(cols, -1)
 
 
-def required_fp_from_motion(scn, motion: ObjectMotion, eps: float = 1e-3) -> Float[Array, "*b"]:
+def required_fp_from_motion(scn, motion: ObjectMotion, eps: float = 1e-3) -> Float[Array, "*#b"]:
     """Smallest f_p (N) meeting the eight contact rows (not the f_p bounds) for ``motion``.
 
     Each row is g_i(f_p) = g_i(0) - f_p, so the answer is max_i g_i(0).
@@ -163,11 +163,11 @@ def required_fp_from_motion(scn, motion: ObjectMotion, eps: float = 1e-3) -> Flo
 
 def required_fp(
     scn,
-    s: Float[ArrayLike, "*b"],
-    s_dot: Float[ArrayLike, "*b"],
-    s_ddot: Float[ArrayLike, "*b"],
+    s: Float[ArrayLike, "*#b"],
+    s_dot: Float[ArrayLike, "*#b"],
+    s_ddot: Float[ArrayLike, "*#b"],
     eps: float = 1e-3,
-) -> Float[Array, "*b"]:
+) -> Float[Array, "*#b"]:
     """Smallest prestress f_p (N) that satisfies every no-slip row except the f_p bounds.
 
     At rest and upright it is m g / (2 mu*) (plus at most eps/mu*, and more if the COM
@@ -178,11 +178,11 @@ def required_fp(
 
 def contact_report(
     scn,
-    s: Float[ArrayLike, "*b"],
-    s_dot: Float[ArrayLike, "*b"],
-    s_ddot: Float[ArrayLike, "*b"],
-    f_p: Float[ArrayLike, "*b"],
-) -> dict[str, Float[Array, "*b"]]:
+    s: Float[ArrayLike, "*#b"],
+    s_dot: Float[ArrayLike, "*#b"],
+    s_ddot: Float[ArrayLike, "*#b"],
+    f_p: Float[ArrayLike, "*#b"],
+) -> dict[str, Float[Array, "*#b"]]:
     """Per-pad force levels for plots (paper Figs. 10-11), all in N.
 
     Keys ``f_N_{left,right}`` = |f_N|, ``f_T_over_mu_{left,right}`` = |f_T| / mu*,

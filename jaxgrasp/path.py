@@ -107,7 +107,7 @@ class ObjectMotion:
 
 
 def motion_from_path_point(
-    pp: PathPoint, s_dot: Float[ArrayLike, "*b"], s_ddot: Float[ArrayLike, "*b"]
+    pp: PathPoint, s_dot: Float[ArrayLike, "*#b"], s_ddot: Float[ArrayLike, "*#b"]
 ) -> ObjectMotion:
     """ObjectMotion from precomputed path geometry and the motion law (eqs. 19-21)."""
     return motion_from_geometry(_geometry(pp), s_dot, s_ddot)
@@ -115,9 +115,9 @@ def motion_from_path_point(
 
 def object_motion(
     scn,
-    s: Float[ArrayLike, "*b"],
-    s_dot: Float[ArrayLike, "*b"],
-    s_ddot: Float[ArrayLike, "*b"],
+    s: Float[ArrayLike, "*#b"],
+    s_dot: Float[ArrayLike, "*#b"],
+    s_ddot: Float[ArrayLike, "*#b"],
 ) -> ObjectMotion:
     """Object motion in F_0 for the motion law (s, s_dot 1/s, s_ddot 1/s^2) (eqs. 19-21).
 
@@ -174,7 +174,7 @@ def _geometry(pp: PathPoint) -> PathGeometry:
 
 
 def motion_from_geometry(
-    geo: PathGeometry, s_dot: Float[ArrayLike, "*b"], s_ddot: Float[ArrayLike, "*b"]
+    geo: PathGeometry, s_dot: Float[ArrayLike, "*#b"], s_ddot: Float[ArrayLike, "*#b"]
 ) -> ObjectMotion:
     """ObjectMotion from the path geometry and the motion law (eqs. 19-21)."""
     sd = jnp.asarray(s_dot, dtype=jnp.float64)[..., None]

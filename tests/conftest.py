@@ -10,16 +10,67 @@ import subprocess
 import sys
 from pathlib import Path
 
+import dataclasses
+import inspect
+
+import jax
+import jax.numpy as jnp
 import jaxtyping
+import numpy as np
+import pytest
+
+# -- the type checks ---------------------------------------------------------------------
+# JAX rebuilds a registered dataclass through its __init__ with whatever leaves a
+# transformation carries: None and ints of an in_axes spec (tree_map(lambda _: None, scn)),
+# numpy copies after device_get, ShapeDtypeStructs. A node whose data leaves are all JAX
+# arrays (tracers included) is checked like any call; one holding such placeholders, whose
+# check fails, is built unchecked. Every function stays checked.
+_PYTREE_DATACLASSES: set = set()
+_register_dataclass = jax.tree_util.register_dataclass
+
+
+def _register_and_note(nodetype, *args, **kwargs):
+    _PYTREE_DATACLASSES.add(nodetype)
+    return _register_dataclass(nodetype, *args, **kwargs)
+
+
+def _placeholder_tolerant(cls):
+    checked = cls.__init__
+    unchecked = checked.__wrapped__
+    signature = inspect.signature(unchecked)
+    data = [f.name for f in dataclasses.fields(cls) if not f.metadata.get("static", False)]
+
+    @functools.wraps(unchecked)
+    def __init__(self, *args, **kwargs):
+        try:
+            checked(self, *args, **kwargs)
+        except jaxtyping.TypeCheckError:
+            bound = signature.bind(self, *args, **kwargs).arguments
+            leaves = jax.tree_util.tree_leaves([bound[k] for k in data if k in bound])
+            if leaves and all(isinstance(x, jax.Array) for x in leaves):
+                raise
+            unchecked(self, *args, **kwargs)
+
+    cls.__init__ = __init__
+
+
+_jaxtyped = jaxtyping.jaxtyped
+
+
+def _jaxtyped_for_pytrees(fn=None, *, typechecker):
+    if fn is None:
+        return functools.partial(_jaxtyped_for_pytrees, typechecker=typechecker)
+    out = _jaxtyped(fn, typechecker=typechecker)
+    if inspect.isclass(fn) and fn in _PYTREE_DATACLASSES and hasattr(fn.__init__, "__wrapped__"):
+        _placeholder_tolerant(fn)
+    return out
+
 
 if "jaxgrasp" in sys.modules:  # imported before this file (a plugin?): the checks would miss it
     raise RuntimeError("jaxgrasp was imported before tests/conftest.py installed the type checks")
+jax.tree_util.register_dataclass = _register_and_note
+jaxtyping.jaxtyped = _jaxtyped_for_pytrees   # what the import hook's decorator calls
 jaxtyping.install_import_hook("jaxgrasp", "beartype.beartype")
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
 
 import jaxgrasp  # noqa: E402, F401  (enables x64)
 
