@@ -24,7 +24,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Float, Real
 
 
 def jet2(f: Callable[[Array], Array], s: Float[ArrayLike, ""]) -> Float[Array, "3 m"]:
@@ -138,7 +138,7 @@ def tabulate_spans(f: Callable[[Array], Array], spans: int, per_span: int, order
 
 
 def evaluate(table: Float[Array, "R 6 m"], s: Float[ArrayLike, ""],
-             pieces: Float[ArrayLike, ""] | None = None) -> Float[Array, "m"]:
+             pieces: Real[ArrayLike, ""] | None = None) -> Float[Array, "m"]:
     """The piecewise quintic of ``table`` (from :func:`tabulate`) at the scalar s.
 
     ``pieces``: the table's piece count when it is padded (may be traced); default its rows.

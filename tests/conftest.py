@@ -54,6 +54,23 @@ def _placeholder_tolerant(cls):
     cls.__init__ = __init__
 
 
+def _own_validation_first(cls):
+    """A dataclass that validates its fields (``__post_init__``) keeps its ValueError and its
+    message for a value it rejects; a mismatch it accepts still fails the check."""
+    checked = cls.__init__
+    unchecked = checked.__wrapped__
+
+    @functools.wraps(unchecked)
+    def __init__(self, *args, **kwargs):
+        try:
+            checked(self, *args, **kwargs)
+        except jaxtyping.TypeCheckError as err:
+            unchecked(self, *args, **kwargs)
+            raise err
+
+    cls.__init__ = __init__
+
+
 _jaxtyped = jaxtyping.jaxtyped
 
 
@@ -61,8 +78,11 @@ def _jaxtyped_for_pytrees(fn=None, *, typechecker):
     if fn is None:
         return functools.partial(_jaxtyped_for_pytrees, typechecker=typechecker)
     out = _jaxtyped(fn, typechecker=typechecker)
-    if inspect.isclass(fn) and fn in _PYTREE_DATACLASSES and hasattr(fn.__init__, "__wrapped__"):
-        _placeholder_tolerant(fn)
+    if inspect.isclass(fn) and dataclasses.is_dataclass(fn) and hasattr(fn.__init__, "__wrapped__"):
+        if fn in _PYTREE_DATACLASSES:
+            _placeholder_tolerant(fn)
+        elif "__post_init__" in vars(fn):
+            _own_validation_first(fn)
     return out
 
 

@@ -23,14 +23,14 @@ from jaxgrasp.nlp.types import Multipliers, StagewiseNLP
 class StageDerivatives:
     """Newton-model pieces of one kind of stage (nodes or links), stacked over the K stages."""
 
-    grad: Float[Array, "K nv"]
+    grad: Float[Array, "*K nv"]
     """Gradient over v of the stage's cost and equality-penalty terms."""
-    hess: Float[Array, "K nv nv"]
+    hess: Float[Array, "*K nv nv"]
     """Their Hessian: the cost's (and, with second order, every row's curvature weighted by
     its multiplier estimate) plus rho Je'Je of the equality rows."""
-    jac_in: Float[Array, "K m nv"]
+    jac_in: Float[Array, "*K m nv"]
     """Jacobian of the stage's inequality rows (their penalty is added by the piecewise model)."""
-    ineq: Float[Array, "K m"]
+    ineq: Float[Array, "*K m"]
     """Values of the inequality rows."""
 
 
