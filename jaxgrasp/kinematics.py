@@ -281,8 +281,8 @@ def _ik(T: XArray, xp, sig=None) -> tuple[XArray, XArray, dict[str, XArray]]:
     return q, valid, ind
 
 
-def elbow_up(q: Float[ArrayLike, "*b 6"], R_base: Float[ArrayLike, "*b 3 3"] | None = None,
-             *, xp=jnp) -> Bool[XArray, "*b"]:
+def elbow_up(q: Float[ArrayLike, "*#b 6"], R_base: Float[ArrayLike, "*#b 3 3"] | None = None,
+             *, xp=jnp) -> Bool[XArray, "*#b"]:
     """Whether the elbow (origin of frame 2) lies above the shoulder-wrist line.
 
     "Above" is along the world z axis: the elbow's offset from the line through the

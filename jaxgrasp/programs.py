@@ -169,7 +169,7 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
     return call, found
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def _write_atomic(path: Path, data: bytes | bytearray) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")

@@ -52,30 +52,30 @@ class SolverConfig:
     problem in a batch, does not recompile. The fixed tuning is in the module constants.
     """
 
-    tol_primal: float = 1e-8
+    tol_primal: float | jax.Array = 1e-8
     """Convergence: max |eq| and max(ineq, 0) (scaled constraints)."""
-    tol_dual: float = 1e-6
+    tol_dual: float | jax.Array = 1e-6
     """Convergence: max |grad of the Lagrangian| over the free variables, scaled as IPOPT's s_d."""
-    tol_compl: float = 1e-7
+    tol_compl: float | jax.Array = 1e-7
     """Convergence: max |min(-ineq, z)| over the inequality rows and their multipliers z."""
-    max_outer: int = 80
+    max_outer: int | jax.Array = 80
     """Outer (multiplier) iterations of one phase before MAX_ITERATIONS."""
-    max_inner: int = 100
+    max_inner: int | jax.Array = 100
     """Newton steps per outer iteration."""
-    rho0: float = 10.0
+    rho0: float | jax.Array = 10.0
     """Initial penalty of the PHR phase (overridden by ``solve_nlp``'s ``rho0`` argument)."""
-    pbm_first: bool = True
+    pbm_first: bool | jax.Array = True
     """Start with the penalty/barrier multiplier (PBM) phase and fall back to PHR when it
     fails; False: PHR alone (thousands of Newton steps on the campaign problems, against
     ~70: benchmarks/results/solver_suite_tuning.md)."""
-    pbm_rho0: float = 1000.0
+    pbm_rho0: float | jax.Array = 1000.0
     """Initial penalty of the PBM phase."""
-    pbm_z0: float = 0.5
+    pbm_z0: float | jax.Array = 0.5
     """Initial multiplier of every inequality row in the PBM phase (> 0): 1.0 failed a PBM
     phase in a mu scan of 3D1 vary, 0.1-0.2 reached a worse local optimum of 3D1 const at N = 20."""
-    pbm_budget: int = 400
+    pbm_budget: int | jax.Array = 400
     """Newton steps a PBM phase may take before it counts as failed."""
-    pbm_retry_rho0: float = 100.0
+    pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
     (benchmarks/results/solver_suite_tuning.md, retry off)."""
