@@ -180,7 +180,7 @@ def is_stored(name: str, static: Any, args: tuple) -> bool:
     return root is not None and (root / "programs" / f"{name}-{key}.jaxexport").is_file()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def _write_atomic(path: Path, data: bytes | bytearray) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
