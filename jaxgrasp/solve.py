@@ -2,12 +2,18 @@
 
     python -m jaxgrasp.solve SCENARIO.toml [--variant const|vary] [--formulation full|reduced]
         [--N 100] [--node-only] [--solver jax|casadi] [--json OUT.json] [--plot OUT.png]
+        [--sensitivity mu,mass,com_offset.0,path.position.2.1]
 
 SCENARIO is a TOML file or a bundled name (3D1, 3D2, 6D1, 6D2). The exit code is 0 for a
 converged plan that passes its fine-grid check, 1 for any other status (printed on stderr:
 ``converged_unverified`` when the check fails, ``infeasible`` with the static certificate's
 reason when the box cannot be held at rest at an end, then no NLP is solved and --json gets
 the status and reason only), 2 for bad input.
+
+``--sensitivity FIELDS`` (JAX solver) adds the derivatives of t_e*, J*, f_p(0) and f_p,max
+with respect to the named scenario fields (the sweep's names) by the implicit function
+theorem at the optimum (:mod:`jaxgrasp.sensitivity`), the envelope theorem's dJ*/d(field)
+as a check, and the degeneracy report of the active set: the JSON key ``"sensitivity"``.
 """
 
 from __future__ import annotations
@@ -70,12 +76,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", type=Path, help="write the paper's figures of the plan (PNG)")
     ap.add_argument("--bound", action="store_true",
                     help="also the SOCP lower bound (jaxgrasp.bound) and the plan's gap to it")
+    ap.add_argument("--sensitivity", metavar="FIELDS",
+                    help="comma-separated scenario fields (sweep names: mu, mass, com_offset.0, qdot_max, "
+                         "path.position.I.J, ...): derivatives of t_e*, J*, f_p(0), f_p,max (JAX solver)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
         scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))
         opts = OCPOptions(variant=args.variant, formulation=args.formulation, N=args.N,
                           constraint_points=1 if args.node_only else args.points)
+        names = None
+        if args.sensitivity is not None:
+            from jaxgrasp import sensitivity
+
+            if args.solver != "jax":
+                raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
+            names = sensitivity.parse_fields(args.sensitivity, scn)
     except (ScenarioError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -101,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
 
         rec["bound"] = bound.gap_record(bound.bound(scn, opts.variant), rec["t_e"], rec["objective"])
         print(bound.format_gap(rec["bound"]))
+    if names is not None:
+        rec["sensitivity"] = sensitivity.sensitivity_record(scn, opts, names)
+        print(sensitivity.format_record(rec["sensitivity"]))
     if args.json and not _write_json(args.json, rec):
         return 2
     if args.plot:

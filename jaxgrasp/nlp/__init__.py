@@ -37,7 +37,8 @@ infeasibility stalled: a stationary point of the infeasibility), NONFINITE.
 """
 
 from jaxgrasp.nlp.config import SolverConfig, Status
+from jaxgrasp.nlp.implicit import ActiveSet, ImplicitConfig, implicit_point
 from jaxgrasp.nlp.outer import solve_nlp
 from jaxgrasp.nlp.types import Multipliers, NLPResult, Residuals, StagewiseNLP
 
-__all__ = ["Multipliers", "NLPResult", "Residuals", "SolverConfig", "StagewiseNLP", "Status", "solve_nlp"]
+__all__ = ["ActiveSet", "ImplicitConfig", "Multipliers", "NLPResult", "Residuals", "SolverConfig", "StagewiseNLP", "Status", "implicit_point", "solve_nlp"]

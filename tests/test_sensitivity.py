@@ -1,0 +1,221 @@
+"""The differentiable solve (issue 15): implicit derivatives of the optimum against central
+finite differences of tight re-solves, the envelope theorem, forward against reverse mode,
+vmap, the structured KKT solve against a dense one, degenerate and non-converged points, the
+command line. One bundled scenario at small N so that the file runs in minutes on 2 cores."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgrasp import problem, sensitivity
+from jaxgrasp.nlp import implicit
+from jaxgrasp.planner import timed_solve
+from jaxgrasp.problem import OCPOptions
+from jaxgrasp.solver import SolverConfig, Status
+
+from conftest import resolved
+
+OPTS = OCPOptions(variant="const", N=20, constraint_points=1)
+TIGHT = SolverConfig(tol_primal=1e-11, tol_dual=1e-10, tol_compl=1e-11, max_outer=200)
+"""Tight tolerances: the finite differences divide the re-solves' error by the step."""
+CP = "path.position.2.1"
+"""One interior control point coordinate of 3D1 (y of control point 2)."""
+
+
+def _solve(scn, cfg=TIGHT):
+    sol, _, _ = timed_solve(scn, OPTS, cfg)
+    return sol
+
+
+@pytest.fixture(scope="module")
+def base():
+    scn = resolved("3D1")
+    sol = _solve(scn)
+    assert sol.converged, sol.message
+    vals, grads, env, deg = jax.device_get(sensitivity.gradients_at(sol))
+    return scn, sol, vals, grads, env, deg
+
+
+def _grad(base, fig: str, name: str) -> float:
+    scn, _, _, grads, _, _ = base
+    i = sensitivity.FIGURES.index(fig)
+    return sensitivity.contract({f: np.asarray(v)[i] for f, v in grads.items()}, name, scn)
+
+
+def _perturbed(scn, name: str, value: float):
+    field, idx = sensitivity.field_index(name, scn)
+    arr = np.array(getattr(scn, field), dtype=float)
+    if idx is None:
+        arr[...] = value
+    else:
+        arr[idx] = value
+    return scn.replace(**{field: arr})
+
+
+def _value(scn, name):
+    field, idx = sensitivity.field_index(name, scn)
+    arr = np.asarray(getattr(scn, field))
+    return float(arr if idx is None else arr[idx])
+
+
+def _central(scn, name: str, rel: float, fig: str):
+    x0 = _value(scn, name)
+    h = rel * max(abs(x0), 1.0)
+    out = []
+    for sgn in (1.0, -1.0):
+        sol = _solve(_perturbed(scn, name, x0 + sgn * h))
+        assert sol.converged, (name, sgn, sol.message)
+        out.append(float(getattr(sol, fig) if fig != "f_p0" else sol.x[0, 1]))
+    return (out[0] - out[1]) / (2 * h)
+
+
+@pytest.mark.parametrize("fig,name,rel", [("t_e", "mu", 1e-4), ("objective", "mass", 1e-4),
+                                          ("objective", "com_offset.0", 1e-3), ("t_e", CP, 1e-4)])
+def test_against_finite_differences(base, fig, name, rel):
+    """Issue 15: relative agreement <= 1e-3 with central differences of re-solves."""
+    fd = _central(base[0], name, rel, fig)
+    ift = _grad(base, fig, name)
+    assert np.isfinite(ift)
+    assert abs(ift - fd) <= 1e-3 * abs(fd) + 1e-9, (fig, name, ift, fd)
+
+
+def test_envelope_theorem(base):
+    """dJ*/dθ = ∂L/∂θ at (x*, λ*) (one reverse pass of the Lagrangian) against the implicit route."""
+    scn, _, _, _, env, _ = base
+    for name in ("mu", "mass", "com_offset.0", "k1", "fp_max", "qdot_max", "jerk_max.0", CP):
+        ift = _grad(base, "objective", name)
+        e = sensitivity.contract(env, name, scn)
+        assert abs(ift - e) <= 1e-6 * max(abs(e), 1e-3), (name, ift, e)
+
+
+def test_forward_and_reverse_agree(base):
+    """jvp along a random direction of every numeric field = the reverse gradient dotted with it."""
+    scn, sol, vals, grads, _, _ = base
+    point = sensitivity.plan_point(sol)
+    num = sensitivity.numeric(scn.unlabelled())
+    key = jax.random.PRNGKey(0)
+    leaves, tree = jax.tree_util.tree_flatten(num)
+    keys = jax.random.split(key, len(leaves))
+    tan = jax.tree_util.tree_unflatten(tree, [jax.random.normal(k, jnp.shape(x)) * 1e-2
+                                              for k, x in zip(keys, leaves)])
+
+    def figs(nm):
+        out = sensitivity.outputs_at(sensitivity.with_numeric(scn.unlabelled(), nm), point, OPTS)
+        return jnp.stack([getattr(out, k) for k in sensitivity.FIGURES])
+
+    _, jv = jax.jit(lambda t: jax.jvp(figs, (num,), (t,)))(tan)
+    for i in range(len(sensitivity.FIGURES)):
+        rev = sum(float(np.sum(np.asarray(grads[f])[i] * np.asarray(tan[f]))) for f in num)
+        assert abs(float(jv[i]) - rev) <= 1e-8 * max(abs(rev), 1.0), (sensitivity.FIGURES[i], float(jv[i]), rev)
+
+
+def test_vmap_over_two_mu(base):
+    """One vmapped program: dt_e*/dmu of the whole differentiable solve at two mu values, each
+    equal to the single plan's."""
+    scn, _, _, _, _, _ = base
+    scn_u = scn.unlabelled()
+    mus = jnp.array([float(scn.mu), float(scn.mu) * 1.05])
+
+    def t_e(mu):
+        return sensitivity.plan_outputs(scn_u.replace(mu=mu), OPTS, TIGHT).t_e
+
+    vals, grads = jax.jit(jax.vmap(jax.value_and_grad(t_e)))(mus)
+    assert abs(float(grads[0]) - _grad(base, "t_e", "mu")) <= 1e-6 * abs(float(grads[0]))
+    sol1 = _solve(scn.replace(mu=mus[1]))
+    v1 = jax.device_get(sensitivity.gradients_at(sol1))
+    g1 = float(np.asarray(v1[1]["mu"])[sensitivity.FIGURES.index("t_e")])
+    assert abs(float(vals[1]) - float(sol1.t_e)) <= 1e-8 * float(sol1.t_e)
+    assert abs(float(grads[1]) - g1) <= 1e-6 * abs(g1)
+
+
+def test_structured_solve_against_dense(base):
+    """The refinement on the banded penalty-regularised system solves the same KKT system as a
+    dense solve of it (free variables and active rows), to tight tolerance."""
+    scn, sol, _, _, _, deg = base
+    assert float(deg["kkt_residual"]) <= 1e-10
+    point = sensitivity.plan_point(sol)
+    nlp = problem.build_nlp(OPTS)
+    fixed = jnp.asarray(problem.fixed_mask(OPTS))
+    data = jnp.arange(OPTS.N + 1)
+    prm = sensitivity.solver_params(scn.unlabelled(), OPTS, point.scales)
+    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm)
+    mult = implicit.active_multipliers(point.mult, active)
+    sysk = implicit.kkt_system(nlp, point.w, point.p, mult, fixed, data, prm, active)
+    num = sensitivity.numeric(scn.unlabelled())
+    tan = {f: jnp.zeros_like(v) for f, v in num.items()}
+    tan["mass"] = jnp.ones(())
+    _, dprm = jax.jvp(lambda nm: sensitivity.solver_params(sensitivity.with_numeric(scn.unlabelled(), nm), OPTS,
+                                                           point.scales), (num,), (tan,))
+    a_w, a_p, b_n, b_l = implicit.parametric_rhs(nlp, point.w, point.p, mult, data, prm, active, dprm)
+    dw, dp, ln, ll, res = implicit.solve_kkt(sysk, a_w, a_p, b_n, b_l, 5)
+    assert float(res) <= 1e-10
+    K = np.asarray(implicit.dense_kkt(sysk))
+    rhs = -np.concatenate([np.asarray(a).reshape(-1) * m for a, m in
+                           ((a_w, np.asarray(sysk.free_w).reshape(-1)), (a_p, 1.0), (b_n, 1.0), (b_l, 1.0))])
+    # keep the free variables and the rows that are active (nonzero Jacobian rows)
+    nw = sysk.free_w.size + sysk.free_p.size
+    keep_x = np.concatenate([np.asarray(sysk.free_w).reshape(-1) > 0, np.ones(sysk.free_p.size, bool)])
+    rows_n = np.concatenate([np.ones((OPTS.N + 1, nlp.m_eq)), np.asarray(active.node_in)], 1).reshape(-1) > 0
+    rows_l = np.concatenate([np.ones((OPTS.N, nlp.l_eq)), np.asarray(active.link_in)], 1).reshape(-1) > 0
+    keep = np.concatenate([keep_x, rows_n, rows_l])
+    Kr = K[np.ix_(keep, keep)]
+    z = np.linalg.solve(Kr, rhs[keep])
+    dx_dense = z[:keep_x.sum()]
+    dx = np.concatenate([np.asarray(dw).reshape(-1), np.asarray(dp)])[keep_x]
+    assert np.max(np.abs(dx - dx_dense)) <= 1e-8 * np.max(np.abs(dx_dense))
+    assert nw == keep_x.size
+
+
+def test_degeneracy_report(base):
+    scn, sol, _, _, _, _ = base
+    rep = sensitivity.degeneracy(sol)
+    assert rep["count"] >= 0 and rep["active_rows"] > 0
+    assert isinstance(rep["closest"]["row"], str) and rep["closest"]["margin"] >= 0.0
+    names = {sensitivity.row_name(OPTS, 0, 3, i)["row"] for i in range(OPTS.constraint_points * 34 + 5)}
+    assert {"cone_left", "joint_right_6_neg", "jerk_s_pos", "t_min"} <= names
+
+
+def test_not_converged_gives_nan_and_status(base):
+    scn = base[0]
+    sol = _solve(scn, dataclasses.replace(TIGHT, max_outer=1))
+    assert sol.status_enum != Status.CONVERGED
+    vals, grads, _, _ = jax.device_get(sensitivity.gradients_at(sol))
+    assert np.all(np.isnan(np.asarray(grads["mu"])))
+    rec = sensitivity.sensitivity_record(scn, OPTS, ["mu"], sol=sol)
+    assert rec["status"] == sol.status_enum.label and np.isnan(rec["t_e"]["mu"])
+
+
+def test_field_names(base):
+    """Every numeric key the sweep accepts is accepted; static and unknown ones are one-line errors."""
+    from jaxgrasp import sweep
+
+    scn = base[0]
+    for key in sweep.valid_keys():
+        if key in sweep.OPTION_KEYS:
+            continue
+        sensitivity.field_index(key.replace(".I.J", ".1.2"), scn)
+    for bad, word in (("N", "static"), ("degree", "static"), ("viscosity", "unknown"), ("mu.3", "mu"),
+                      ("path.position.99.0", "out of range")):
+        with pytest.raises(ValueError, match=word) as exc:
+            sensitivity.field_index(bad, scn)
+        assert bad.split(".")[0] in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_command_line(base, tmp_path, capsys):
+    from jaxgrasp import solve
+
+    out = tmp_path / "plan.json"
+    rc = solve.main(["3D1", "--N", "20", "--node-only", "--sensitivity", "mu,mass,com_offset.0", "--json", str(out)])
+    assert rc in (0, 1)
+    rec = json.loads(out.read_text())["sensitivity"]
+    assert set(rec["t_e"]) == {"mu", "mass", "com_offset.0"}
+    assert {"t_e", "objective", "degenerate", "objective_envelope", "kkt_residual"} <= set(rec)
+    rc = solve.main(["3D1", "--N", "20", "--sensitivity", "mu,N"])
+    assert rc == 2
+    assert "N: a static field" in capsys.readouterr().err
