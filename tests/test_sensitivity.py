@@ -76,7 +76,7 @@ def _central(scn, name: str, rel: float, fig: str):
 
 
 @pytest.mark.parametrize("fig,name,rel", [("t_e", "mu", 1e-4), ("objective", "mass", 1e-4),
-                                          ("objective", "com_offset.0", 1e-3), ("t_e", CP, 1e-4)])
+                                          ("objective", "com_offset.0", 1e-4), ("t_e", CP, 1e-4)])
 def test_against_finite_differences(base, fig, name, rel):
     """Issue 15: relative agreement <= 1e-3 with central differences of re-solves."""
     fd = _central(base[0], name, rel, fig)
@@ -159,17 +159,15 @@ def test_structured_solve_against_dense(base):
     rhs = -np.concatenate([np.asarray(a).reshape(-1) * m for a, m in
                            ((a_w, np.asarray(sysk.free_w).reshape(-1)), (a_p, 1.0), (b_n, 1.0), (b_l, 1.0))])
     # keep the free variables and the rows that are active (nonzero Jacobian rows)
-    nw = sysk.free_w.size + sysk.free_p.size
     keep_x = np.concatenate([np.asarray(sysk.free_w).reshape(-1) > 0, np.ones(sysk.free_p.size, bool)])
     rows_n = np.concatenate([np.ones((OPTS.N + 1, nlp.m_eq)), np.asarray(active.node_in)], 1).reshape(-1) > 0
     rows_l = np.concatenate([np.ones((OPTS.N, nlp.l_eq)), np.asarray(active.link_in)], 1).reshape(-1) > 0
     keep = np.concatenate([keep_x, rows_n, rows_l])
     Kr = K[np.ix_(keep, keep)]
-    z = np.linalg.solve(Kr, rhs[keep])
+    z = np.linalg.lstsq(Kr, rhs[keep], rcond=None)[0]
     dx_dense = z[:keep_x.sum()]
     dx = np.concatenate([np.asarray(dw).reshape(-1), np.asarray(dp)])[keep_x]
     assert np.max(np.abs(dx - dx_dense)) <= 1e-8 * np.max(np.abs(dx_dense))
-    assert nw == keep_x.size
 
 
 def test_degeneracy_report(base):

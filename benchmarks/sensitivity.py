@@ -1,0 +1,124 @@
+"""Cost of the implicit derivative of the optimum against a solve and against finite differences.
+
+    python benchmarks/sensitivity.py [--scenario 3D1] [--variant const] [--N 100] [--points 4]
+        [--repeats 3] [--out benchmarks/results/sensitivity]
+
+On one plan (CPU): the median time of the solve (set-up and solver programs, as
+``planner.timed_solve`` times it), of one reverse-mode gradient of t_e* with respect to every
+numeric scenario field (control points included: one program, one transposed KKT solve), of
+the four-figure gradient program of the command line (t_e*, J*, f_p(0), f_p,max, envelope and
+degeneracy report), and of one forward-mode derivative (one direction); finite differences
+would cost 2 re-solves per parameter (the number of parameters times twice the solve time).
+Compile times are reported apart (lower + compile, then a blocked call). Writes
+``OUT.json`` and ``OUT.md``. The issue's target: one reverse gradient <= 0.3 x a solve.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxgrasp  # noqa: F401  (x64)
+from jaxgrasp import arms, sensitivity
+from jaxgrasp.planner import timed_solve
+from jaxgrasp.problem import OCPOptions
+from jaxgrasp.scenario import bundled_path, load_scenario
+
+
+def _time(fn, args, repeats):
+    t0 = time.perf_counter()
+    exe = jax.jit(fn).lower(*args).compile()
+    t_compile = time.perf_counter() - t0
+    times = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(exe(*args))
+        times.append(time.perf_counter() - t0)
+    return out, t_compile, float(np.median(times))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="3D1")
+    ap.add_argument("--variant", default="const", choices=("const", "vary"))
+    ap.add_argument("--N", type=int, default=100)
+    ap.add_argument("--points", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/sensitivity"))
+    args = ap.parse_args(argv)
+    scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))
+    opts = OCPOptions(variant=args.variant, N=args.N, constraint_points=args.points)
+    sol, t_solve_compile, t_solve = timed_solve(scn, opts, repeats=args.repeats)
+    print(f"solve: {t_solve:.3f} s (compile {t_solve_compile:.1f} s), status {sol.status_enum.label}, "
+          f"t_e {float(sol.t_e):.6g} s", flush=True)
+    scn_u = scn.unlabelled()
+    point = sensitivity.plan_point(sol)
+    num = sensitivity.numeric(scn_u)
+    n_params = int(sum(np.size(v) for v in num.values()))
+
+    def grad_te(scn_, point_):
+        return jax.grad(lambda nm: sensitivity.outputs_at(sensitivity.with_numeric(scn_, nm), point_, opts).t_e)(
+            sensitivity.numeric(scn_))
+
+    g, c_rev, t_rev = _time(grad_te, (scn_u, point), args.repeats)
+    print(f"reverse gradient of t_e over {n_params} parameters: {t_rev:.3f} s (compile {c_rev:.1f} s), "
+          f"{t_rev / t_solve:.2f} x the solve", flush=True)
+
+    def jvp_mu(scn_, point_):
+        nm = sensitivity.numeric(scn_)
+        tan = {f: jnp.zeros_like(v) for f, v in nm.items()}
+        tan["mu"] = jnp.ones_like(nm["mu"])
+        return jax.jvp(lambda x: sensitivity.outputs_at(sensitivity.with_numeric(scn_, x), point_, opts).t_e,
+                       (nm,), (tan,))[1]
+
+    d_mu, c_fwd, t_fwd = _time(jvp_mu, (scn_u, point), args.repeats)
+    print(f"forward derivative dt_e/dmu: {t_fwd:.3f} s (compile {c_fwd:.1f} s); {float(d_mu):.6g} "
+          f"(reverse {float(g['mu']):.6g})", flush=True)
+    prog = sensitivity._gradient_program(opts, sensitivity.ImplicitConfig().refine)
+    _, c_all, t_all = _time(lambda s, p: prog(s, p, sensitivity.ImplicitConfig()), (scn_u, point), args.repeats)
+    print(f"command-line program (4 gradients + envelope + degeneracy): {t_all:.3f} s (compile {c_all:.1f} s)",
+          flush=True)
+    deg = sensitivity.degeneracy(sol)
+    rec = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "command": "python benchmarks/sensitivity.py " + " ".join(argv or []),
+        "machine": f"{platform.processor() or platform.machine()}, {jax.devices()[0].platform}",
+        "scenario": args.scenario, "variant": args.variant, "N": args.N, "constraint_points": args.points,
+        "status": sol.status_enum.label, "t_e": float(sol.t_e), "n_params": n_params,
+        "solve_s": t_solve, "solve_compile_s": t_solve_compile,
+        "reverse_gradient_s": t_rev, "reverse_gradient_compile_s": c_rev, "reverse_over_solve": t_rev / t_solve,
+        "forward_derivative_s": t_fwd, "forward_compile_s": c_fwd,
+        "cli_program_s": t_all, "cli_program_compile_s": c_all,
+        "finite_differences_s": 2 * n_params * t_solve,
+        "kkt_residual": float(jax.device_get(sensitivity.degeneracy_arrays(scn_u, point, opts))["kkt_residual"]),
+        "degenerate": deg,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(rec, indent=1))
+    md = [f"# Implicit sensitivities: cost against a solve ({rec['date']})", "",
+          f"`{rec['command']}` on {rec['machine']}; {args.scenario} {args.variant}, N = {args.N}, "
+          f"{args.points} constraint points per interval; medians of {args.repeats}.", "",
+          "| what | time (s) | compile (s) | x solve |", "|---|---|---|---|",
+          f"| solve (set-up + solver) | {t_solve:.3f} | {t_solve_compile:.1f} | 1 |",
+          f"| reverse gradient of t_e*, all {n_params} numeric fields | {t_rev:.3f} | {c_rev:.1f} | "
+          f"{t_rev / t_solve:.2f} |",
+          f"| forward derivative dt_e*/dmu (one direction) | {t_fwd:.3f} | {c_fwd:.1f} | {t_fwd / t_solve:.2f} |",
+          f"| CLI program: 4 gradients + envelope + degeneracy | {t_all:.3f} | {c_all:.1f} | "
+          f"{t_all / t_solve:.2f} |",
+          f"| finite differences (2 re-solves x {n_params}) | {2 * n_params * t_solve:.1f} | | {2 * n_params} |",
+          "", f"KKT solve relative residual {rec['kkt_residual']:.1e}; degenerate rows {deg['count']}."]
+    args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
