@@ -83,7 +83,7 @@ def main(argv=None):
     d_mu, c_fwd, t_fwd = _time(jvp_mu, (scn_u, point), args.repeats)
     print(f"forward derivative dt_e/dmu: {t_fwd:.3f} s (compile {c_fwd:.1f} s); {float(d_mu):.6g} "
           f"(reverse {float(g['mu']):.6g})", flush=True)
-    prog = sensitivity._gradient_program(opts, sensitivity.ImplicitConfig().refine)
+    prog = sensitivity._gradient_program(opts)
     _, c_all, t_all = _time(lambda s, p: prog(s, p, sensitivity.ImplicitConfig()), (scn_u, point), args.repeats)
     print(f"command-line program (4 gradients + envelope + degeneracy): {t_all:.3f} s (compile {c_all:.1f} s)",
           flush=True)

@@ -273,20 +273,96 @@ FIGURES = ("t_e", "objective", "f_p0", "f_p_max")
 """The scalar figures whose gradients :func:`gradients_at` returns."""
 
 
-@functools.lru_cache(maxsize=None)
-def _gradient_program(opts: OCPOptions, refine: int):
-    def run(scn, point, icfg):
-        def figs(num):
-            out = outputs_at(with_numeric(scn, num), point, opts, icfg)
-            return jnp.stack([getattr(out, k) for k in FIGURES])
+def params_tangent(prm: Params, fields: dict[str, Any]) -> Params:
+    """A tangent of the solver's parameters that moves only scenario fields the feature table
+    does not read (mu, safety, pad_radius, qdot_max, fp bounds, jerk bounds, k1, k2): the
+    table's tangent is zero, so no derivative of the IK is traced."""
+    def zero(x):
+        x = jnp.asarray(x)
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return jnp.zeros_like(x)
+        return np.zeros(x.shape, jax.dtypes.float0)
 
-        vals, pull = jax.vjp(figs, numeric(scn))
-        grads = jax.vmap(pull)(jnp.eye(len(FIGURES), dtype=vals.dtype))[0]
-        env = envelope_objective(scn, point, opts, icfg)
-        deg = degeneracy_arrays(scn, point, opts, icfg)
-        return vals, grads, env, deg
+    dprm = jax.tree_util.tree_map(zero, prm)
+    scn_t = dataclasses.replace(dprm.scn, **{k: jnp.broadcast_to(jnp.asarray(v, jnp.float64),
+                                                                  jnp.shape(getattr(prm.scn, k)))
+                                             for k, v in fields.items()})
+    return dataclasses.replace(dprm, scn=scn_t)
 
-    return jax.jit(run)
+
+def _float_leaves(tree):
+    """(the inexact leaves of ``tree``, leaves -> tree, leaves -> cotangent tree with float0
+    zeros for the integer leaves): differentiation over the floats alone."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    is_f = [jnp.issubdtype(jnp.result_type(x), jnp.inexact) for x in leaves]
+    floats = [x for x, f in zip(leaves, is_f) if f]
+
+    def fill(fl, other):
+        it = iter(fl)
+        return jax.tree_util.tree_unflatten(treedef, [next(it) if f else other(x) for x, f in zip(leaves, is_f)])
+
+    def merge(fl):
+        return fill(fl, lambda x: x)
+
+    def cot_merge(fl):
+        return fill(fl, lambda x: np.zeros(np.shape(x), jax.dtypes.float0))
+
+    return floats, merge, cot_merge
+
+
+def _params_of(scn: Scenario, opts: OCPOptions, scales: Scales):
+    """(numeric fields -> solver parameters) at ``scn``, the function the gradient pulls back."""
+    def prm_of(num):
+        return solver_params(with_numeric(scn, num), opts, scales)
+
+    return prm_of
+
+
+def gradient_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()):
+    """(values of FIGURES, their gradients over every numeric field (a dict of (4, ...) arrays),
+    the envelope gradient of J, the degeneracy arrays): traceable.
+
+    The figures are pulled back to the solver's parameters first (one transposed KKT solve per
+    figure, vmapped), the envelope's ∂L/∂(parameters) joins them, and the five cotangents go
+    through one vmapped pullback of the parameters (the feature table's reverse pass) together.
+    """
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    prm_of = _params_of(scn, opts, point.scales)
+    prm, prm_pull = jax.vjp(prm_of, numeric(scn))
+    sg = jax.lax.stop_gradient
+    prm0 = sg(prm)
+    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm0, icfg.degenerate_tol)
+    mult = implicit.active_multipliers(point.mult, active)
+
+    floats, merge, cot_merge = _float_leaves(prm0)
+
+    def figs(fl):
+        prm_ = merge(fl)
+        w, p = implicit.implicit_point(nlp, point.w, point.p, point.mult, point.status, fixed, data, prm_, active,
+                                       icfg)
+        out = _figures(nlp, w, p, prm_, opts, point.status)
+        return jnp.stack([getattr(out, k) for k in FIGURES])
+
+    vals, pull = jax.vjp(figs, floats)
+    cot = jax.vmap(pull)(jnp.eye(len(FIGURES), dtype=vals.dtype))[0]
+    env = jax.grad(lambda fl: implicit.lagrangian(nlp, point.w, point.p, mult, data, merge(fl)))(floats)
+    env = [e * point.scales.J0 for e in env]
+    both = [jnp.concatenate([c, e[None]]) for c, e in zip(cot, env)]
+    grads = jax.vmap(lambda fl: prm_pull(cot_merge(fl))[0])(both)
+    env_g = jax.tree_util.tree_map(lambda g: g[-1], grads)
+    grads = jax.tree_util.tree_map(lambda g: g[:-1], grads)
+    deg = _degeneracy(nlp, scn, point, opts, icfg, prm0, active, mult, fixed, data)
+    return vals, grads, env_g, deg
+
+
+def _degeneracy(nlp, scn, point, opts, icfg, prm, active, mult, fixed, data):
+    kind, k, i, margin = active.worst()
+    # the structured solve's accuracy along one direction (mu): the residual the report gives
+    dprm = params_tangent(prm, {"mu": 1.0})
+    res = implicit.tangent_residual(nlp, point.w, point.p, mult, fixed, data, prm, active, dprm, icfg)
+    return dict(count=active.n_degenerate, active=active.n_active, kind=kind, stage=k, row=i, margin=margin,
+                kkt_residual=res)
 
 
 def degeneracy_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()):
@@ -294,23 +370,15 @@ def degeneracy_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: I
     report's numbers and the relative residual of the structured KKT solve (traceable)."""
     nlp = problem.build_nlp(opts)
     fixed, data = _fixed_and_data(opts)
-    sg = jax.lax.stop_gradient
-    prm = sg(solver_params(scn, opts, point.scales))
+    prm = jax.lax.stop_gradient(solver_params(scn, opts, point.scales))
     active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm, icfg.degenerate_tol)
-    kind, k, i, margin = active.worst()
-    # the structured solve's accuracy along one direction (mu): the residual the report gives
-    num = numeric(scn)
-    tangent = {f: jnp.zeros_like(v) for f, v in num.items()}
-    tangent["mu"] = jnp.ones_like(num["mu"])
+    mult = implicit.active_multipliers(point.mult, active)
+    return _degeneracy(nlp, scn, point, opts, icfg, prm, active, mult, fixed, data)
 
-    def prm_of(nm):
-        return solver_params(with_numeric(scn, nm), opts, point.scales)
 
-    _, dprm = jax.jvp(prm_of, (num,), (tangent,))
-    res = implicit.tangent_residual(nlp, point.w, point.p, implicit.active_multipliers(point.mult, active), fixed,
-                                    data, prm, active, dprm, icfg)
-    return dict(count=active.n_degenerate, active=active.n_active, kind=kind, stage=k, row=i, margin=margin,
-                kkt_residual=res)
+@functools.lru_cache(maxsize=None)
+def _gradient_program(opts: OCPOptions):
+    return jax.jit(lambda scn, point, icfg: gradient_arrays(scn, point, opts, icfg))
 
 
 def row_name(opts: OCPOptions, kind: int, stage: int, row: int) -> dict[str, Any]:
@@ -342,8 +410,7 @@ def gradients_at(sol, icfg: ImplicitConfig = ImplicitConfig()):
     reverse pass per figure of :data:`FIGURES` over every numeric field, in one program."""
     scn = sol.scenario
     opts = sol.options
-    prog = _gradient_program(opts, icfg.refine)
-    return prog(scn.unlabelled(), plan_point(sol), icfg)
+    return _gradient_program(opts)(scn.unlabelled(), plan_point(sol), icfg)
 
 
 def degeneracy(sol, icfg: ImplicitConfig = ImplicitConfig()) -> dict[str, Any]:
@@ -405,5 +472,5 @@ def format_record(rec: dict[str, Any]) -> str:
 
 
 __all__ = ["DiffPlan", "FIGURES", "ImplicitConfig", "PlanPoint", "contract", "degeneracy", "envelope_objective",
-           "field_index", "format_record", "gradients_at", "numeric", "outputs_at", "parse_fields", "plan_outputs", "plan_point",
+           "field_index", "format_record", "gradient_arrays", "gradients_at", "numeric", "outputs_at", "params_tangent", "parse_fields", "plan_outputs", "plan_point",
            "row_name", "sensitivity_record", "solve_point", "solver_params", "with_numeric"]

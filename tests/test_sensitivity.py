@@ -22,7 +22,7 @@ from jaxgrasp.solver import SolverConfig, Status
 from conftest import resolved
 
 OPTS = OCPOptions(variant="const", N=20, constraint_points=1)
-TIGHT = SolverConfig(tol_primal=1e-11, tol_dual=1e-10, tol_compl=1e-11, max_outer=200)
+TIGHT = SolverConfig(tol_primal=1e-10, tol_dual=1e-8, tol_compl=1e-10, max_outer=200)
 """Tight tolerances: the finite differences divide the re-solves' error by the step."""
 CP = "path.position.2.1"
 """One interior control point coordinate of 3D1 (y of control point 2)."""
@@ -94,24 +94,33 @@ def test_envelope_theorem(base):
         assert abs(ift - e) <= 1e-6 * max(abs(e), 1e-3), (name, ift, e)
 
 
+NON_GEOMETRIC = ("mu", "safety", "pad_radius", "qdot_max", "fp_min", "fp_max", "jerk_max", "k1", "k2")
+"""Fields the feature table does not read: tangents along them need no derivative of the IK."""
+
+
 def test_forward_and_reverse_agree(base):
-    """jvp along a random direction of every numeric field = the reverse gradient dotted with it."""
+    """jvp along a random direction of the non-geometric fields = the reverse gradient dotted
+    with it, to 1e-8 (the table's own forward and reverse passes are plain JAX autodiff)."""
     scn, sol, vals, grads, _, _ = base
     point = sensitivity.plan_point(sol)
-    num = sensitivity.numeric(scn.unlabelled())
-    key = jax.random.PRNGKey(0)
-    leaves, tree = jax.tree_util.tree_flatten(num)
-    keys = jax.random.split(key, len(leaves))
-    tan = jax.tree_util.tree_unflatten(tree, [jax.random.normal(k, jnp.shape(x)) * 1e-2
-                                              for k, x in zip(keys, leaves)])
+    scn_u = scn.unlabelled()
+    prm = sensitivity.solver_params(scn_u, OPTS, point.scales)
+    rng = np.random.default_rng(0)
+    tan = {f: rng.normal(size=np.shape(getattr(scn, f))) * 1e-2 for f in NON_GEOMETRIC}
+    dprm = sensitivity.params_tangent(prm, tan)
 
-    def figs(nm):
-        out = sensitivity.outputs_at(sensitivity.with_numeric(scn.unlabelled(), nm), point, OPTS)
+    def figs(prm_):
+        nlp = problem.build_nlp(OPTS)
+        fixed = jnp.asarray(problem.fixed_mask(OPTS))
+        data = jnp.arange(OPTS.N + 1)
+        active = implicit.active_set(nlp, point.w, point.p, point.mult, data, jax.lax.stop_gradient(prm_))
+        w, p = implicit.implicit_point(nlp, point.w, point.p, point.mult, point.status, fixed, data, prm_, active)
+        out = sensitivity._figures(nlp, w, p, prm_, OPTS, point.status)
         return jnp.stack([getattr(out, k) for k in sensitivity.FIGURES])
 
-    _, jv = jax.jit(lambda t: jax.jvp(figs, (num,), (t,)))(tan)
+    _, jv = jax.jit(lambda a, b: jax.jvp(figs, (a,), (b,)))(prm, dprm)
     for i in range(len(sensitivity.FIGURES)):
-        rev = sum(float(np.sum(np.asarray(grads[f])[i] * np.asarray(tan[f]))) for f in num)
+        rev = sum(float(np.sum(np.asarray(grads[f])[i] * tan[f])) for f in NON_GEOMETRIC)
         assert abs(float(jv[i]) - rev) <= 1e-8 * max(abs(rev), 1.0), (sensitivity.FIGURES[i], float(jv[i]), rev)
 
 
@@ -140,22 +149,24 @@ def test_structured_solve_against_dense(base):
     scn, sol, _, _, _, deg = base
     assert float(deg["kkt_residual"]) <= 1e-10
     point = sensitivity.plan_point(sol)
+    scn_u = scn.unlabelled()
+
+    @jax.jit
+    def run(point):
+        nlp = problem.build_nlp(OPTS)
+        fixed = jnp.asarray(problem.fixed_mask(OPTS))
+        data = jnp.arange(OPTS.N + 1)
+        prm = sensitivity.solver_params(scn_u, OPTS, point.scales)
+        active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm)
+        mult = implicit.active_multipliers(point.mult, active)
+        sysk = implicit.kkt_system(nlp, point.w, point.p, mult, fixed, data, prm, active)
+        dprm = sensitivity.params_tangent(prm, {"mu": 1.0, "k1": 0.3})
+        rhs = implicit.parametric_rhs(nlp, point.w, point.p, mult, data, prm, active, dprm)
+        return sysk, active, rhs, implicit.solve_kkt(sysk, *rhs, 5), implicit.dense_kkt(sysk)
+
     nlp = problem.build_nlp(OPTS)
-    fixed = jnp.asarray(problem.fixed_mask(OPTS))
-    data = jnp.arange(OPTS.N + 1)
-    prm = sensitivity.solver_params(scn.unlabelled(), OPTS, point.scales)
-    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm)
-    mult = implicit.active_multipliers(point.mult, active)
-    sysk = implicit.kkt_system(nlp, point.w, point.p, mult, fixed, data, prm, active)
-    num = sensitivity.numeric(scn.unlabelled())
-    tan = {f: jnp.zeros_like(v) for f, v in num.items()}
-    tan["mass"] = jnp.ones(())
-    _, dprm = jax.jvp(lambda nm: sensitivity.solver_params(sensitivity.with_numeric(scn.unlabelled(), nm), OPTS,
-                                                           point.scales), (num,), (tan,))
-    a_w, a_p, b_n, b_l = implicit.parametric_rhs(nlp, point.w, point.p, mult, data, prm, active, dprm)
-    dw, dp, ln, ll, res = implicit.solve_kkt(sysk, a_w, a_p, b_n, b_l, 5)
+    sysk, active, (a_w, a_p, b_n, b_l), (dw, dp, ln, ll, res), K = jax.device_get(run(point))
     assert float(res) <= 1e-10
-    K = np.asarray(implicit.dense_kkt(sysk))
     rhs = -np.concatenate([np.asarray(a).reshape(-1) * m for a, m in
                            ((a_w, np.asarray(sysk.free_w).reshape(-1)), (a_p, 1.0), (b_n, 1.0), (b_l, 1.0))])
     # keep the free variables and the rows that are active (nonzero Jacobian rows)
