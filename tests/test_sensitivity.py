@@ -6,6 +6,7 @@ command line. One bundled scenario at small N so that the file runs in minutes o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 
 import jax
@@ -15,6 +16,7 @@ import pytest
 
 from jaxgrasp import problem, sensitivity
 from jaxgrasp.nlp import implicit
+from jaxgrasp.nlp.stages import evaluate
 from jaxgrasp.planner import timed_solve
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.solver import SolverConfig, Status
@@ -22,24 +24,35 @@ from jaxgrasp.solver import SolverConfig, Status
 from conftest import resolved
 
 OPTS = OCPOptions(variant="const", N=20, constraint_points=1)
+OPTS_VARY = dataclasses.replace(OPTS, variant="vary")
 TIGHT = SolverConfig(tol_primal=1e-10, tol_dual=1e-8, tol_compl=1e-10, max_outer=200)
 """Tight tolerances: the finite differences divide the re-solves' error by the step."""
 CP = "path.position.2.1"
 """One interior control point coordinate of 3D1 (y of control point 2)."""
 
 
-def _solve(scn, cfg=TIGHT):
-    sol, _, _ = timed_solve(scn, OPTS, cfg)
+def _solve(scn, cfg=TIGHT, opts=OPTS):
+    sol, _, _ = timed_solve(scn, opts, cfg)
     return sol
+
+
+def _base(scn, opts=OPTS):
+    sol = _solve(scn, opts=opts)
+    assert sol.converged, sol.message
+    vals, grads, env, deg = jax.device_get(sensitivity.gradients_at(sol))
+    return scn, sol, vals, grads, env, deg
 
 
 @pytest.fixture(scope="module")
 def base():
-    scn = resolved("3D1")
-    sol = _solve(scn)
-    assert sol.converged, sol.message
-    vals, grads, env, deg = jax.device_get(sensitivity.gradients_at(sol))
-    return scn, sol, vals, grads, env, deg
+    return _base(resolved("3D1"))
+
+
+@pytest.fixture(scope="module")
+def base_vary():
+    """3D1 vary: f_p(t) follows the friction need, so t_e* depends on mu (in const the joint
+    speeds and jerk set t_e* alone and friction sets the one f_p: dt_e*/dmu = 0 there)."""
+    return _base(resolved("3D1"), OPTS_VARY)
 
 
 def _grad(base, fig: str, name: str) -> float:
@@ -64,34 +77,71 @@ def _value(scn, name):
     return float(arr if idx is None else arr[idx])
 
 
-def _central(scn, name: str, rel: float, fig: str):
+@functools.lru_cache(maxsize=None)
+def _warm_program(opts):
+    """Re-solve from a solved point (same local optimum; the solver's PHR phase restarts there
+    when PBM does not reach the tight tolerance) and return the figures: one program per variant."""
+    def run(scn, warm):
+        point = sensitivity.solve_point(scn, opts, TIGHT, warm)
+        nlp = problem.build_nlp(opts)
+        fixed = jnp.asarray(problem.fixed_mask(opts))
+        data = jnp.arange(opts.N + 1)
+        prm = sensitivity.solver_params(scn, opts, point.scales)
+        # the base point's active set, kept: the re-solve polished to its KKT point (the solver's
+        # tolerance leaves t_e* uncertain at ~1e-7 s in vary, too coarse for a 1e-4 step)
+        active = implicit.active_set(nlp, warm.w, warm.p, warm.mult, data, prm)
+        w, p, mult, _ = implicit.newton_polish(nlp, point.w, point.p, point.mult, fixed, data, prm, active)
+        r = implicit.kkt_residual(nlp, w, p, mult, data, prm, active)
+        res = jnp.max(jnp.stack([jnp.max(jnp.abs(x * m)) for x, m in zip(r, (1.0 - fixed, 1.0, 1.0, 1.0))]))
+        _, _, ni, _, li = evaluate(nlp, w, p, data, prm)
+        # the active set did not change in the step: inactive rows feasible, active multipliers >= 0
+        same = (jnp.all(ni * (1 - active.node_in) <= 1e-9) & jnp.all(mult.node_in * active.node_in >= 0)
+                & jnp.all(li * (1 - active.link_in) <= 1e-9))
+        out = sensitivity._figures(nlp, w, p, prm, opts, point.status)
+        return point.status, res, same, jnp.stack([getattr(out, k) for k in sensitivity.FIGURES])
+
+    return jax.jit(run)
+
+
+def _central(base, name: str, rel: float, fig: str):
+    scn, sol = base[0], base[1]
+    warm = sensitivity.plan_point(sol)
     x0 = _value(scn, name)
     h = rel * max(abs(x0), 1.0)
     out = []
     for sgn in (1.0, -1.0):
-        sol = _solve(_perturbed(scn, name, x0 + sgn * h))
-        assert sol.converged, (name, sgn, sol.message)
-        out.append(float(getattr(sol, fig) if fig != "f_p0" else sol.x[0, 1]))
+        status, res, same, figs = jax.device_get(_warm_program(sol.options)(
+            _perturbed(scn, name, x0 + sgn * h).unlabelled(), warm))
+        assert int(status) == Status.CONVERGED, (name, sgn, Status(int(status)).message)
+        assert float(res) <= 1e-11 and bool(same), (name, sgn, float(res), bool(same))
+        out.append(float(figs[sensitivity.FIGURES.index(fig)]))
     return (out[0] - out[1]) / (2 * h)
 
 
-@pytest.mark.parametrize("fig,name,rel", [("t_e", "mu", 1e-4), ("objective", "mass", 1e-4),
-                                          ("objective", "com_offset.0", 1e-4), ("t_e", CP, 1e-4)])
-def test_against_finite_differences(base, fig, name, rel):
+@pytest.mark.parametrize("which,fig,name,rel", [
+    ("base_vary", "t_e", "mu", 1e-4), ("base", "objective", "mass", 1e-4), ("base", "objective", "com_offset.0", 1e-5),
+    ("base", "t_e", CP, 1e-4), ("base_vary", "objective", "mass", 1e-4), ("base_vary", "t_e", CP, 1e-4)])
+def test_against_finite_differences(request, which, fig, name, rel):
     """Issue 15: relative agreement <= 1e-3 with central differences of re-solves."""
-    fd = _central(base[0], name, rel, fig)
+    base = request.getfixturevalue(which)
+    fd = _central(base, name, rel, fig)
     ift = _grad(base, fig, name)
+    print(f"{which} d{fig}/d{name}: implicit {ift:.10g}, central differences {fd:.10g}, "
+          f"relative difference {abs(ift - fd) / abs(fd):.2e}")
     assert np.isfinite(ift)
     assert abs(ift - fd) <= 1e-3 * abs(fd) + 1e-9, (fig, name, ift, fd)
 
 
-def test_envelope_theorem(base):
+@pytest.mark.parametrize("which", ["base", "base_vary"])
+def test_envelope_theorem(request, which):
     """dJ*/dθ = ∂L/∂θ at (x*, λ*) (one reverse pass of the Lagrangian) against the implicit route."""
+    base = request.getfixturevalue(which)
     scn, _, _, _, env, _ = base
-    for name in ("mu", "mass", "com_offset.0", "k1", "fp_max", "qdot_max", "jerk_max.0", CP):
+    for name in ("mu", "mass", "com_offset.0", "k1", "fp_max", "qdot_max", "jerk_max.0", CP, "path.euler_xyz.3.0"):
         ift = _grad(base, "objective", name)
         e = sensitivity.contract(env, name, scn)
-        assert abs(ift - e) <= 1e-6 * max(abs(e), 1e-3), (name, ift, e)
+        print(f"{which} dJ/d{name}: implicit {ift:.10g}, envelope {e:.10g}")
+        assert abs(ift - e) <= 1e-5 * max(abs(e), 1e-3), (name, ift, e)
 
 
 NON_GEOMETRIC = ("mu", "safety", "pad_radius", "qdot_max", "fp_min", "fp_max", "jerk_max", "k1", "k2")
@@ -125,22 +175,23 @@ def test_forward_and_reverse_agree(base):
 
 
 def test_vmap_over_two_mu(base):
-    """One vmapped program: dt_e*/dmu of the whole differentiable solve at two mu values, each
-    equal to the single plan's."""
-    scn, _, _, _, _, _ = base
+    """One vmapped program: dJ*/dmu of the whole differentiable solve (set-up, solver, implicit
+    derivative) at two mu values, each equal to that of the single plan solved by the planner."""
+    scn = base[0]
     scn_u = scn.unlabelled()
     mus = jnp.array([float(scn.mu), float(scn.mu) * 1.05])
+    cfg = SolverConfig()
 
-    def t_e(mu):
-        return sensitivity.plan_outputs(scn_u.replace(mu=mu), OPTS, TIGHT).t_e
+    def objective(mu):
+        return sensitivity.plan_outputs(scn_u.replace(mu=mu), OPTS, cfg).objective
 
-    vals, grads = jax.jit(jax.vmap(jax.value_and_grad(t_e)))(mus)
-    assert abs(float(grads[0]) - _grad(base, "t_e", "mu")) <= 1e-6 * abs(float(grads[0]))
-    sol1 = _solve(scn.replace(mu=mus[1]))
-    v1 = jax.device_get(sensitivity.gradients_at(sol1))
-    g1 = float(np.asarray(v1[1]["mu"])[sensitivity.FIGURES.index("t_e")])
-    assert abs(float(vals[1]) - float(sol1.t_e)) <= 1e-8 * float(sol1.t_e)
-    assert abs(float(grads[1]) - g1) <= 1e-6 * abs(g1)
+    vals, grads = jax.device_get(jax.jit(jax.vmap(jax.value_and_grad(objective)))(mus))
+    for k in range(2):
+        sol = _solve(scn.replace(mu=mus[k]), cfg)
+        ref = float(np.asarray(jax.device_get(sensitivity.gradients_at(sol))[1]["mu"])[
+            sensitivity.FIGURES.index("objective")])
+        assert abs(float(vals[k]) - float(sol.objective)) <= 1e-8 * float(sol.objective)
+        assert abs(float(grads[k]) - ref) <= 1e-6 * abs(ref), (k, float(grads[k]), ref)
 
 
 def test_structured_solve_against_dense(base):

@@ -327,6 +327,37 @@ def tangent_residual(nlp: StagewiseNLP, w, p, mult: Multipliers, fixed_w, data, 
                           dparams)[2]
 
 
+def kkt_residual(nlp: StagewiseNLP, w, p, mult: Multipliers, data, params, active: ActiveSet):
+    """(r_w, r_p, r_n, r_l): the KKT equations of the active set at (w, p, mult): the gradient of
+    the Lagrangian over (w, p) and the active rows' values (layout of KKTSystem.Jn, Jl)."""
+    mult = active_multipliers(mult, active)
+    r_w, r_p = jax.grad(lambda w_, p_: lagrangian(nlp, w_, p_, mult, data, params), argnums=(0, 1))(w, p)
+    _, ne, ni, le, li = evaluate(nlp, w, p, data, params)
+    return r_w, r_p, jnp.concatenate([ne, ni * active.node_in], 1), jnp.concatenate([le, li * active.link_in], 1)
+
+
+def newton_polish(nlp: StagewiseNLP, w, p, mult: Multipliers, fixed_w, data, params, active: ActiveSet,
+                  steps: int = 3, cfg: ImplicitConfig = ImplicitConfig()):
+    """Newton's method on the KKT equations of a fixed active set from (w, p, mult): the KKT point
+    of that active set to rounding, beyond the solver's tolerances (a reference for finite
+    differences of re-solves). Returns (w, p, mult, max residual before the last step)."""
+    m_eq, l_eq = nlp.m_eq, nlp.l_eq
+    free_w = (~fixed_w).astype(w.dtype)
+
+    def step(_, carry):
+        w, p, mult, _ = carry
+        r_w, r_p, r_n, r_l = kkt_residual(nlp, w, p, mult, data, params, active)
+        res = _maxabs(r_w * free_w, r_p, r_n, r_l)
+        sys = kkt_system(nlp, w, p, mult, fixed_w, data, params, active, cfg)
+        dw, dp, ln, ll, _ = solve_kkt(sys, r_w, r_p, r_n, r_l, cfg.refine)
+        mult = Multipliers(node_eq=mult.node_eq + ln[:, :m_eq], node_in=mult.node_in + ln[:, m_eq:] * active.node_in,
+                           link_eq=mult.link_eq + ll[:, :l_eq], link_in=mult.link_in + ll[:, l_eq:] * active.link_in)
+        return w + dw, p + dp, mult, res
+
+    # a loop, not unrolled: one copy of the KKT assembly in the program (this is not differentiated)
+    return jax.lax.fori_loop(0, steps, step, (w, p, active_multipliers(mult, active), jnp.zeros((), w.dtype)))
+
+
 def dense_kkt(sys: KKTSystem):
     """The KKT matrix as a dense array over [w (flattened), p, node rows, link rows] (for tests at
     small N: the structured solve is checked against a dense one of the same matrix)."""
@@ -349,4 +380,4 @@ def dense_kkt(sys: KKTSystem):
 
 
 __all__ = ["ActiveSet", "ImplicitConfig", "KKTSystem", "active_multipliers", "active_set", "dense_kkt", "implicit_point", "kkt_apply",
-           "kkt_system", "lagrangian", "parametric_rhs", "solve_kkt", "tangent_residual"]
+           "kkt_residual", "kkt_system", "lagrangian", "newton_polish", "parametric_rhs", "solve_kkt", "tangent_residual"]
