@@ -118,6 +118,8 @@ def _central(base, name: str, rel: float, fig: str):
     return (out[0] - out[1]) / (2 * h)
 
 
+# 3D1 const has a neighbouring local optimum in com_offset.0 (a step of -1e-4 m re-solves onto it,
+# t_e* 4.836 s against 4.903 s; the polished KKT check refuses it): its step is 1e-5 m
 @pytest.mark.parametrize("which,fig,name,rel", [
     ("base_vary", "t_e", "mu", 1e-4), ("base", "objective", "mass", 1e-4), ("base", "objective", "com_offset.0", 1e-5),
     ("base", "t_e", CP, 1e-4), ("base_vary", "objective", "mass", 1e-4), ("base_vary", "t_e", CP, 1e-4)])
