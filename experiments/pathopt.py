@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -76,6 +77,7 @@ def reach_penalty(scn: Scenario) -> jax.Array:
     return PENALTY_WEIGHT * total
 
 
+@functools.lru_cache(maxsize=None)
 def make_step(opts: OCPOptions, cfg: SolverConfig):
     """The jitted (theta, scn, warm) -> (t_e, penalty, gradient, new point, status)."""
     def run(theta, scn, warm):
@@ -93,6 +95,9 @@ def make_step(opts: OCPOptions, cfg: SolverConfig):
     return jax.jit(run)
 
 
+_first_solve = jax.jit(sensitivity.solve_point, static_argnums=1)
+
+
 def optimise(scn: Scenario, opts: OCPOptions, steps: int = 30, lr: float = 5e-3,
              cfg: SolverConfig = SolverConfig(), log=print):
     """Adam on the interior control points; returns (optimised scenario, history list).
@@ -105,7 +110,7 @@ def optimise(scn: Scenario, opts: OCPOptions, steps: int = 30, lr: float = 5e-3,
     theta = interior(scn)
     opt = optax.adam(lr)
     state = opt.init(theta)
-    warm = jax.jit(sensitivity.solve_point, static_argnums=1)(base, opts, cfg)
+    warm = _first_solve(base, opts, cfg)
     history = []
     best = (np.inf, scn)
     for k in range(steps + 1):
@@ -131,10 +136,16 @@ def optimise(scn: Scenario, opts: OCPOptions, steps: int = 30, lr: float = 5e-3,
         upd, state = opt.update(jnp.asarray(g), state, theta)
         cand = optax.apply_updates(theta, upd)
         try:
-            arms.resolve_ik(dataclasses.replace(scn, position=with_interior(base, cand).position,
-                                                euler_xyz=with_interior(base, cand).euler_xyz))
+            checked = arms.resolve_ik(dataclasses.replace(scn, position=with_interior(base, cand).position,
+                                                          euler_xyz=with_interior(base, cand).euler_xyz))
         except ScenarioError as exc:
             entry["stop"] = f"the next path fails the IK check, stopping: {exc.reason}"
+            log(entry["stop"])
+            break
+        if not (np.array_equal(np.asarray(checked.ik_branch), np.asarray(scn.ik_branch))
+                and np.allclose(np.asarray(checked.ik_wrap), np.asarray(scn.ik_wrap))):
+            entry["stop"] = (f"the next path would switch the IK branch (from {np.asarray(scn.ik_branch).tolist()} "
+                             f"to {np.asarray(checked.ik_branch).tolist()}), stopping")
             log(entry["stop"])
             break
         theta = cand
