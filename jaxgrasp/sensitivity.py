@@ -129,6 +129,7 @@ def _figures(nlp, w, p, prm: Params, opts: OCPOptions, status) -> DiffPlan:
 
 def _at(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig):
     """(nlp, parameters, active set, differentiable (w, p)) at ``point``."""
+    check_options(opts)
     nlp = problem.build_nlp(opts)
     fixed, data = _fixed_and_data(opts)
     prm = solver_params(scn, opts, point.scales)
@@ -251,8 +252,19 @@ def field_index(name: str, scn: Scenario) -> tuple[str, tuple[int, ...] | None]:
     return field, (int(parts[1]),)
 
 
-def parse_fields(text: str, scn: Scenario) -> list[str]:
-    """The comma-separated names of ``--sensitivity``, each checked (:func:`field_index`)."""
+def check_options(opts: OCPOptions) -> None:
+    """ValueError for options the differentiable solve does not cover: the full formulation fixes
+    q(0) at the IK's value, a function of the kinematic fields outside the stage functions."""
+    if opts.formulation != "reduced":
+        raise ValueError(f"formulation = {opts.formulation!r}: sensitivities need the reduced formulation "
+                         "(the full one's fixed q(0) from the IK is not differentiated)")
+
+
+def parse_fields(text: str, scn: Scenario, opts: OCPOptions | None = None) -> list[str]:
+    """The comma-separated names of ``--sensitivity``, each checked (:func:`field_index`), and
+    the options (:func:`check_options`)."""
+    if opts is not None:
+        check_options(opts)
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
         raise ValueError("--sensitivity: no field given")
@@ -326,6 +338,7 @@ def gradient_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: Imp
     figure, vmapped), the envelope's ∂L/∂(parameters) joins them, and the five cotangents go
     through one vmapped pullback of the parameters (the feature table's reverse pass) together.
     """
+    check_options(opts)
     nlp = problem.build_nlp(opts)
     fixed, data = _fixed_and_data(opts)
     prm_of = _params_of(scn, opts, point.scales)
@@ -472,5 +485,5 @@ def format_record(rec: dict[str, Any]) -> str:
 
 
 __all__ = ["DiffPlan", "FIGURES", "ImplicitConfig", "PlanPoint", "contract", "degeneracy", "envelope_objective",
-           "field_index", "format_record", "gradient_arrays", "gradients_at", "numeric", "outputs_at", "params_tangent", "parse_fields", "plan_outputs", "plan_point",
+           "check_options", "field_index", "format_record", "gradient_arrays", "gradients_at", "numeric", "outputs_at", "params_tangent", "parse_fields", "plan_outputs", "plan_point",
            "row_name", "sensitivity_record", "solve_point", "solver_params", "with_numeric"]

@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
 
             if args.solver != "jax":
                 raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
-            names = sensitivity.parse_fields(args.sensitivity, scn)
+            names = sensitivity.parse_fields(args.sensitivity, scn, opts)
     except (ScenarioError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -41,4 +41,5 @@ from jaxgrasp.nlp.implicit import ActiveSet, ImplicitConfig, implicit_point
 from jaxgrasp.nlp.outer import solve_nlp
 from jaxgrasp.nlp.types import Multipliers, NLPResult, Residuals, StagewiseNLP
 
-__all__ = ["ActiveSet", "ImplicitConfig", "Multipliers", "NLPResult", "Residuals", "SolverConfig", "StagewiseNLP", "Status", "implicit_point", "solve_nlp"]
+__all__ = ["ActiveSet", "ImplicitConfig", "Multipliers", "NLPResult", "Residuals", "SolverConfig", "StagewiseNLP",
+           "Status", "implicit_point", "solve_nlp"]
