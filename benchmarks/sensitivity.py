@@ -19,6 +19,7 @@ import argparse
 import datetime
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -84,13 +85,14 @@ def main(argv=None):
     print(f"forward derivative dt_e/dmu: {t_fwd:.3f} s (compile {c_fwd:.1f} s); {float(d_mu):.6g} "
           f"(reverse {float(g['mu']):.6g})", flush=True)
     prog = sensitivity._gradient_program(opts)
-    _, c_all, t_all = _time(lambda s, p: prog(s, p, sensitivity.ImplicitConfig()), (scn_u, point), args.repeats)
+    (_, _, _, deg_arr), c_all, t_all = _time(lambda s, p: prog(s, p, sensitivity.ImplicitConfig()), (scn_u, point),
+                                             args.repeats)
     print(f"command-line program (4 gradients + envelope + degeneracy): {t_all:.3f} s (compile {c_all:.1f} s)",
           flush=True)
-    deg = sensitivity.degeneracy(sol)
+    deg = sensitivity._degeneracy_record(jax.device_get(deg_arr), sol, sensitivity.ImplicitConfig())
     rec = {
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "command": "python benchmarks/sensitivity.py " + " ".join(argv or []),
+        "command": "python benchmarks/sensitivity.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": f"{platform.processor() or platform.machine()}, {jax.devices()[0].platform}",
         "scenario": args.scenario, "variant": args.variant, "N": args.N, "constraint_points": args.points,
         "status": sol.status_enum.label, "t_e": float(sol.t_e), "n_params": n_params,
@@ -99,7 +101,7 @@ def main(argv=None):
         "forward_derivative_s": t_fwd, "forward_compile_s": c_fwd,
         "cli_program_s": t_all, "cli_program_compile_s": c_all,
         "finite_differences_s": 2 * n_params * t_solve,
-        "kkt_residual": float(jax.device_get(sensitivity.degeneracy_arrays(scn_u, point, opts))["kkt_residual"]),
+        "kkt_residual": float(deg_arr["kkt_residual"]),
         "degenerate": deg,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
