@@ -101,17 +101,19 @@ def source_hash() -> str:
 
 
 _REGISTERED: set[type] = set()
+_REGISTER_LOCK = threading.Lock()
 
 
 def register_pytree_types(*types: type) -> None:
     """Make dataclass pytree node types serialisable in exported programs (aux data pickled)."""
-    for cls in types:
-        if cls in _REGISTERED:
-            continue
-        jax.export.register_pytree_node_serialization(
-            cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}",
-            serialize_auxdata=pickle.dumps, deserialize_auxdata=pickle.loads)
-        _REGISTERED.add(cls)
+    with _REGISTER_LOCK:  # threads of planner.solve_each register at once
+        for cls in types:
+            if cls in _REGISTERED:
+                continue
+            jax.export.register_pytree_node_serialization(
+                cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}",
+                serialize_auxdata=pickle.dumps, deserialize_auxdata=pickle.loads)
+            _REGISTERED.add(cls)
 
 
 def _program_key(name: str, static: Any, args: tuple) -> str:
@@ -169,7 +171,16 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
     return call, found
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
+def is_stored(name: str, static: Any, args: tuple) -> bool:
+    """Whether :func:`exported` would find this program (in this process or in the store)."""
+    key = _program_key(name, static, args)
+    if key in _LOADED:
+        return True
+    root = cache_dir()
+    return root is not None and (root / "programs" / f"{name}-{key}.jaxexport").is_file()
+
+
+def _write_atomic(path: Path, data: bytes | bytearray) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")

@@ -21,7 +21,10 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
   cache; on a CPU the points are solved one after another, on a GPU as vmapped batches
   sharded over every device. ``casadi``: the CasADi + IPOPT reference, one NLP built per
   scenario and re-solved for every point), ``execution=auto|single|batch`` (JAX only:
-  ``auto`` picks single solves on a CPU and batches on a GPU).
+  ``auto`` picks single solves on a CPU and batches on a GPU), ``bound=yes`` (also the convex
+  lower bound at every converged point and the plan's gap to it, (t_e - t_bound) / t_bound
+  and likewise for J: in the results, summary.md and, dashed, the t_e plot; one SOCP per
+  point, so off by default).
 
 Examples::
 
@@ -30,6 +33,7 @@ Examples::
     python -m jaxgrasp.sweep scenario=my_path.toml com_offset.0=-0.03:0.03:7 --out runs/offset
     python -m jaxgrasp.sweep paths=random:64 seed=0 mu=0.5
     python -m jaxgrasp.sweep scenario=3D1 path.position.3.2=0.40:0.50:5
+    python -m jaxgrasp.sweep scenario=3D1 mu=0.3:0.7:5 bound=yes
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
@@ -50,8 +54,10 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -148,6 +154,15 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     backend = make_backend(cfg, devices=devices, n_points=len(points) * len(bases))
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
     rows, min_mu, min_mu_bound = [], {}, {}
+    # on a spare thread while the first solve compiles the solver program: the convex
+    # bound's minimal mu of every path and the fine-grid check's programs
+    spare = ThreadPoolExecutor(1)
+    bound_mu = {name: spare.submit(_bound_min_mu, base) for name, base in bases.items()} \
+        if "mu" in cfg.values and len(cfg.values) == 1 else {}
+    from jaxgrasp import verify
+
+    for variant in cfg.variants:
+        spare.submit(verify.warm_up, list(bases.values()), sweep_options(cfg, variant))
     for variant in cfg.variants:
         cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
         for name, base in bases.items():
@@ -173,13 +188,15 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
                            solve_time_s=plan.solve_time_s)
                 if plan.metrics is not None:
                     row.update(_record(plan))
+                    if cfg.bound:
+                        row.update(_bound_gap(s, variant, plan.t_e, plan.objective))
             rows.append(row)
             if prog and row["status"] == "invalid":
                 prog.step(False)
         if "mu" in cfg.values and len(cfg.values) == 1:
             for name, base in bases.items():
                 if name not in min_mu_bound:
-                    min_mu_bound[name] = _bound_min_mu(base)
+                    min_mu_bound[name] = bound_mu[name].result()
                 mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
                 feas = [r["mu"] for r in mine if r["status"] == "converged"]
                 infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
@@ -189,10 +206,24 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
                     min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
                 elif feas:
                     min_mu[f"{name}/{variant}"] = None
+    spare.shutdown(wait=True)
     order = {name: i for i, name in enumerate(bases)}
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
     write_results(out, cfg, rows, min_mu, min_mu_bound)
     return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
+
+
+def _bound_gap(scn: Scenario, variant: str, t_e, objective) -> dict[str, float]:
+    """The convex bound at a plan's point and the plan's relative gaps to it (``bound=yes``)."""
+    from jaxgrasp import bound
+
+    try:
+        g = bound.gap_record(bound.bound(scn, variant), float(t_e), float(objective))
+    except ValueError as exc:          # e.g. a pose the bound's grid cannot reach
+        print(f"jaxgrasp.sweep: {scn.name}: no convex bound ({exc})", file=sys.stderr)
+        return {"t_e_bound": math.nan, "objective_bound": math.nan, "gap_t_e": math.nan, "gap_objective": math.nan}
+    return {"t_e_bound": g["t_e"], "objective_bound": g["objective"], "gap_t_e": g["gap_t_e"],
+            "gap_objective": g["gap_objective"]}
 
 
 def _bound_min_mu(base: Scenario) -> float | None:

@@ -52,7 +52,7 @@ class _CasadiBackend:
 
 
 class _JaxSingleBackend:
-    """The compiled JAX solver, one problem after another (the CPU's fastest way: on two
+    """The compiled JAX solver, single problems, one per CPU core at a time (the CPU's fastest way: on two
     cores vmap gains no parallelism and a batch waits on its slowest problem;
     ``benchmarks/results/solver_vs_casadi.md``: a 64-mu batch at 1.1-1.6x IPOPT looped
     against ~4-5x for single solves)."""
@@ -70,17 +70,25 @@ class _JaxSingleBackend:
         from jaxgrasp.certificate import static_certificate
 
         opts = sweep_options(self.cfg, variant)
-        out = []
-        for scn in scns:
+        out: list[Plan | None] = [None] * len(scns)
+        todo = []
+        for i, scn in enumerate(scns):
             t0 = time.perf_counter()
             cert = static_certificate(scn, opts.eps)
             if cert.infeasible:  # no plan exists: nothing to compile or solve
-                out.append(Plan.certified(scn, opts, "jax", cert, time.perf_counter() - t0))
+                out[i] = Plan.certified(scn, opts, "jax", cert, time.perf_counter() - t0)
+                if on_result is not None:
+                    on_result(False)
             else:
-                sol = jax.device_get(jax.block_until_ready(planner.solve_ocp(scn, opts)))
-                out.append(sol.to_plan(solve_time_s=time.perf_counter() - t0))
+                todo.append(i)
+
+        def row(j, sol, dt):
+            out[todo[j]] = plan = jax.device_get(sol).to_plan(solve_time_s=dt)
             if on_result is not None:
-                on_result(out[-1].converged)
+                on_result(plan.converged)
+
+        # one solve per core at a time (planner.solve_each)
+        planner.solve_each([scns[i] for i in todo], opts, on_result=row)
         return out
 
 

@@ -65,13 +65,19 @@ def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, m
                 m = min_mu[f"{scn}/{variant}"]
                 lines += [f"minimal feasible mu of the plans (bisection to 1e-3): {m:.4f}" if m is not None
                           else "minimal feasible mu of the plans: not bracketed (every swept mu feasible)", ""]
-            lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]) + " |")
-            lines.append("|" + "---|" * (len(keys) + 5))
+            gap = ["t_e_bound", "gap_t_e", "objective_bound", "gap_objective"] if cfg.bound else []
+            heads = ["t_e bound [s]", "t_e gap", "J bound", "J gap"] if cfg.bound else []
+            lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]
+                                           + heads) + " |")
+            lines.append("|" + "---|" * (len(keys) + 5 + len(heads)))
             for r in mine:
                 def f(k):
                     v = r.get(k)
+                    if isinstance(v, (int, float)) and k.startswith("gap_"):
+                        return f"{100 * v:+.2f} %"
                     return f"{v:.4g}" if isinstance(v, (int, float)) else "-"
-                lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]) + " |")
+                lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]
+                                               + [f(k) for k in gap]) + " |")
             lines.append("")
     (out / "summary.md").write_text("\n".join(lines))
     _plots(out, cfg, rows, min_mu)
@@ -96,6 +102,9 @@ def _plots(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
                 fmed = np.array([r.get("f_p_mean", np.nan) if r["status"] == "converged" else np.nan for r in mine], float)
                 lab = f"{scn} {variant}"
                 (l,) = ax[0].plot(xs, te, "o-", label=lab)
+                if cfg.bound:
+                    tb = np.array([r.get("t_e_bound", np.nan) for r in mine], float)
+                    ax[0].plot(xs, tb, "--", color=l.get_color(), lw=1, label=f"{lab} convex bound")
                 ax[0].plot(xs[~ok], np.full((~ok).sum(), np.nanmin(te) if np.any(ok) else 0.0), "x",
                            color=l.get_color())
                 ax[1].plot(xs, fmax, "o-", color=l.get_color(), label=f"{lab} f_p,max")
@@ -104,7 +113,8 @@ def _plots(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):
                 if key == "mu" and m is not None:
                     for a in ax:
                         a.axvline(m, color=l.get_color(), ls=":", lw=1)
-        ax[0].set(xlabel=key, ylabel="t_e [s]", title="final time (x: infeasible / failed; dotted: minimal mu)")
+        ax[0].set(xlabel=key, ylabel="t_e [s]", title="final time (x: infeasible / failed; dotted: minimal mu"
+                  + ("; dashed: the convex lower bound)" if cfg.bound else ")"))
         ax[1].set(xlabel=key, ylabel="N", title="internal force")
         ax[0].legend(fontsize=7)
         ax[1].legend(fontsize=6, ncol=2)

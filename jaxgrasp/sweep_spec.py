@@ -25,7 +25,8 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 # simple validity rules, mirroring the scenario loader's
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
-OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution")
+OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
+               "bound")
 PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
@@ -78,6 +79,9 @@ class SweepConfig:
     """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
     over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
     and a batch runs as long as its slowest problem; batch on a GPU)."""
+    bound: bool = False
+    """Also the convex bound of every converged plan's point and the plan's gap to it
+    (:func:`jaxgrasp.bound.bound`: one SOCP per point, ~0.1-1 s each, hence off by default)."""
     out: Path | None = None
     """Output folder (default runs/sweep-YYYYmmdd-HHMMSS)."""
     overwrite: bool = False
@@ -213,6 +217,11 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if t not in ("true", "false", "1", "0", "yes", "no"):
             raise SweepError(f"node_only={opts['node_only']}: expected true or false")
         cfg["node_only"] = t in ("true", "1", "yes")
+    if "bound" in opts:
+        t = opts["bound"].lower()
+        if t not in ("true", "false", "1", "0", "yes", "no"):
+            raise SweepError(f"bound={opts['bound']}: expected yes or no")
+        cfg["bound"] = t in ("true", "1", "yes")
     if "solver" in opts:
         if opts["solver"] not in ("casadi", "jax"):
             raise SweepError(f"solver={opts['solver']}: expected casadi or jax")
