@@ -1,9 +1,10 @@
 """Plan a grasped motion: build the OCP of :mod:`jaxgrasp.problem` and solve it.
 
 ``solve_ocp(scn, OCPOptions(...))`` returns a :class:`Solution` (trajectory, t_e,
-multipliers, KKT residuals, status). ``solve_ocp_batch`` solves a stacked batch of
-scenarios (any numeric field may differ: mu, mass, com_offset, fp_max, path control points
-of one shape, ...) through a single compilation of the vmapped solver.
+multipliers, KKT residuals, status). ``solve_ocp_batch`` (:mod:`jaxgrasp.batch`, re-exported
+here) solves a stacked batch of scenarios (any numeric field may differ: mu, mass,
+com_offset, fp_max, path control points of one shape, ...) through a single compilation of
+the vmapped solver.
 """
 
 from __future__ import annotations
@@ -345,189 +346,6 @@ def _solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
     return _program(opts, cfg, False, args).lower(*args).compile()
 
 
-def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                    slots: int | None = None) -> Solution:
-    """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis.
-
-    ``slots``: solve that many at a time, a finished problem making way for the next
-    (:mod:`jaxgrasp.nlp.compact`), instead of the whole batch in lockstep until its slowest
-    problem stops; same plans either way."""
-    args = _core_args(scns.unlabelled(), opts, cfg, True)
-    return _with_scenario(_program(opts, cfg, True, args, slots)(*args), scns)
-
-
-def batch_size(scns: Scenario) -> int:
-    """Leading (batch) axis length of a stacked Scenario."""
-    return int(jnp.shape(scns.mass)[0])
-
-
-@functools.lru_cache(maxsize=None)
-def _sharded(opts: OCPOptions, cfg_static: tuple, devices: tuple, slots: int | None = None):
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    P = jax.sharding.PartitionSpec
-    run_b = _core_body(opts, True, slots)
-    fn = jax.jit(jax.shard_map(run_b, mesh=mesh, in_specs=(P("batch"),) * 4 + (P(),), out_specs=P("batch"),
-                               check_vma=False))
-    split = jax.sharding.NamedSharding(mesh, P("batch"))
-    whole = jax.sharding.NamedSharding(mesh, P())
-
-    def call(w0, p0, prm, certificate, cfg):
-        # the set-up's output lies on one device: spread it over the mesh first
-        batched = jax.device_put((w0, p0, prm, certificate), split)
-        return fn(*batched, jax.device_put(cfg, whole))
-
-    return call
-
-
-def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                      devices=None, slots: int | None = None) -> Solution:
-    """Solve a stacked batch split over ``devices`` (default: every local device).
-
-    The set-up runs as one vmapped program; then each device solves its share of the batch
-    with its own vmapped loops (``jax.shard_map`` over a one-axis mesh): no device waits on
-    another's iterations. The batch is padded to a multiple of the device count by
-    repeating its last problem; the pads are dropped from the result. With one device this
-    is :func:`solve_ocp_batch`. ``slots``: per device, as in :func:`solve_ocp_batch`.
-    """
-    devices = tuple(jax.devices() if devices is None else devices)
-    if len(devices) == 1:
-        with jax.default_device(devices[0]):
-            return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg, slots)
-    args = _core_args(scns.unlabelled(), opts, cfg, True)
-    sol = _solve_batched(args[:4], opts, cfg, devices, slots)
-    return _with_scenario(sol, scns)
-
-
-def _solve_batched(batched: tuple, opts: OCPOptions, cfg: SolverConfig, devices: tuple,
-                   slots: int | None = None) -> Solution:
-    """The solver program on a batch of set-up outputs (w0, p0, prm, certificate), on one
-    device or split over several; a batch that does not divide among the devices is padded
-    with copies of its last problem, dropped from the result."""
-    B = int(jnp.shape(batched[0])[0])
-    pad = (-B) % len(devices)
-    if pad:
-        batched = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), batched)
-    args = (*batched, cfg)
-    if len(devices) == 1:
-        with jax.default_device(devices[0]):
-            sol = _program(opts, cfg, True, args, slots)(*args)
-    else:
-        sol = _sharded(opts, _cfg_key(cfg), devices, slots)(*args)
-    return jax.tree_util.tree_map(lambda a: a[:B], sol) if pad else sol
-
-
-def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                   devices=None, slots: int | None = None) -> list[Solution]:
-    """Solve problems on paths of any shapes (control-point counts, degrees) as one batch.
-
-    The set-up runs once per path shape (a vmapped program each); the reduced form's solver
-    program, which does not depend on the path's shape, then solves every problem in one
-    batch, split over ``devices`` (default: every local device) as
-    :func:`solve_ocp_sharded` does. The full form solves each shape group as its own batch.
-    ``slots``: solve that many at a time per device (:func:`solve_ocp_batch`).
-    Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
-    """
-    devices = tuple(jax.devices() if devices is None else devices)
-    scns = [arms.ensure_ik(s) for s in scns]
-    groups: dict[Any, list[int]] = {}
-    for i, scn in enumerate(scns):
-        groups.setdefault(scn.unlabelled().shape_key(), []).append(i)
-    if opts.formulation == "full" or opts.feature_pieces == 0:
-        out: list[Solution | None] = [None] * len(scns)
-        for idx in groups.values():
-            sol = jax.device_get(solve_ocp_sharded(stack_scenarios([scns[i] for i in idx]), opts, cfg, devices,
-                                                   slots))
-            for j, i in enumerate(idx):
-                out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
-        return out
-    order = [i for idx in groups.values() for i in idx]
-    parts = [_core_args(stack_scenarios([scns[i].unlabelled() for i in idx]), opts, cfg, True)[:4]
-             for idx in groups.values()]
-    batched = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts)
-    sol = _solve_batched(batched, opts, cfg, devices, slots)
-    sol = jax.device_get(sol)   # one transfer, then host slices
-    out = [None] * len(scns)
-    for j, i in enumerate(order):
-        out[i] = _with_scenario(jax.tree_util.tree_map(lambda a: a[j], sol), scns[i])
-    return out
-
-
-def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-               workers: int | None = None, on_result=None) -> list[Solution]:
-    """Solve problems one by one with the single-problem program, ``workers`` at a time
-    (default: one per CPU core the process may use); a list of host (numpy) Solutions in order.
-
-    On a CPU one solve keeps about one core busy, and XLA runs programs dispatched from
-    several threads at once: on 2 cores two threads solve the bundled mu sweep 1.8x as fast
-    as one (``benchmarks/end_to_end.py``). The first problem is solved alone: it compiles (or
-    loads) the solver program, which the reduced form's paths of every shape share, while the
-    other shapes' set-up programs compile beside it; then the rest, ``workers`` at a time.
-    (The full form's solver program depends on the shape: there the first problem of each
-    shape is solved alone.) ``on_result(i, solution, seconds)`` is called in queue order as
-    results arrive (``seconds``: that solve's wall time, overlapping others').
-    """
-    import os
-    from concurrent.futures import ThreadPoolExecutor
-
-    if workers is None:
-        workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-    def one(j):
-        t0 = time.perf_counter()
-        sol = jax.device_get(jax.block_until_ready(solve_ocp(scns[j], opts, cfg)))
-        return sol, time.perf_counter() - t0
-
-    out: list[tuple[Solution, float] | None] = [None] * len(scns)
-    shapes: dict[Any, int] = {}
-    for i, scn in enumerate(scns):
-        shapes.setdefault(scn.unlabelled().shape_key(), i)
-    reported = 0
-
-    def report():
-        nonlocal reported
-        while reported < len(out) and out[reported] is not None:
-            if on_result is not None:
-                on_result(reported, *out[reported])
-            reported += 1
-
-    firsts = list(shapes.values())
-    with ThreadPoolExecutor(max(1, int(workers))) as ex:
-        # the other shapes' set-up programs compile (or load) while the first problem
-        # compiles the solver program they all share (reduced form)
-        if opts.formulation == "full" or opts.feature_pieces == 0:
-            for i in firsts:
-                out[i] = one(i)
-                report()
-        else:
-            ready = [ex.submit(_core_args, arms.ensure_ik(scns[i]).unlabelled(), opts, cfg, False)
-                     for i in firsts[1:]]
-            out[firsts[0]] = one(firsts[0])
-            for f in ready:
-                f.result()
-        rest = [i for i in range(len(scns)) if out[i] is None]
-        for i, res in zip(rest, ex.map(one, rest)):
-            out[i] = res
-            report()
-    report()
-    return [sol for sol, _ in out]
-
-
-def stack_scenarios(scns: list[Scenario]) -> Scenario:
-    """Stack scenarios of one shape into a batched Scenario (leading axis)."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scns)
-
-
-def broadcast_scenario(scn: Scenario, size: int, **fields: Any) -> Scenario:
-    """A batch of ``size`` copies of ``scn`` with some fields given per element."""
-    base = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (size,) + jnp.shape(x)), scn)
-    conv = {}
-    for k, v in fields.items():
-        arr = jnp.asarray(v, dtype=jnp.float64)
-        conv[k] = jnp.broadcast_to(arr.reshape((size,) + (1,) * (getattr(scn, k).ndim) if arr.ndim == 1 else arr.shape),
-                                   (size,) + getattr(scn, k).shape)
-    return dataclasses.replace(base, **conv)
-
-
 _EXECUTABLES: dict = {}
 
 
@@ -608,3 +426,15 @@ def solution_to_numpy(sol: Solution) -> Solution:
 
 # the pytree node types of a solver program's arguments and result (exported programs)
 _PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales)
+
+
+# the batched entry points live in jaxgrasp.batch (which imports this module)
+_BATCH_NAMES = frozenset({'solve_ocp_batch', 'batch_size', 'solve_ocp_sharded', 'solve_ocp_many', 'solve_each', 'stack_scenarios', 'broadcast_scenario', '_sharded', '_solve_batched'})
+
+
+def __getattr__(name: str):
+    if name in _BATCH_NAMES:
+        from jaxgrasp import batch
+
+        return getattr(batch, name)
+    raise AttributeError(f"module 'jaxgrasp.planner' has no attribute {name!r}")
