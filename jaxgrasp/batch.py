@@ -146,6 +146,8 @@ def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: Solve
     import os
     from concurrent.futures import ThreadPoolExecutor
 
+    if not scns:
+        return []
     if workers is None:
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 

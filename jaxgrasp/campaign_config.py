@@ -24,7 +24,7 @@ CROSSCHECK_TOL = 1e-3
 # ---------------------------------------------------------------------------------------
 
 
-def force_accuracy(fN_exp: Sequence[float], fN_mod: Sequence[float]) -> tuple[float, float]:
+def force_accuracy(fN_exp: Sequence[float] | np.ndarray, fN_mod: Sequence[float] | np.ndarray) -> tuple[float, float]:
     """(eps_max, eps_med) in % of eqs. 36-37 from the normal force of one pad, measured (or
     simulated) and modelled, at the same N_tot instants of the motion: eps_max compares the
     largest |f_N|, eps_med the mean |f_N| of eq. 38, each relative to the model's."""

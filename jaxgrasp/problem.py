@@ -120,7 +120,7 @@ class Scales:
     """N, force scale."""
     J0: jax.Array
     """objective scale."""
-    w: Float[Array, "n"]
+    w: Float[Array, "*b n"]
     """scale of each stage-vector entry."""
 
 
@@ -131,7 +131,7 @@ class Params:
 
     scn: Scenario
     scales: Scales
-    features: Float[Array, "R 6 44"] | None = None
+    features: Float[Array, "*b R 6 44"] | None = None
     """Hermite table of :func:`point_features` (reduced form, ``feature_pieces`` > 0), padded
     to R rows."""
     pieces: jax.Array | None = None

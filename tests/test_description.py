@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import mujoco
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -172,8 +173,8 @@ def test_two_prefixed_arms_in_one_scene():
     model = mujoco.MjModel.from_xml_string(xml)
     assert model.nq == 12 and model.nu == 12
     ql, qr = Q[:20], Q[20:40]
-    Bl = np.asarray(base_transform(xyz_l, rpy_l))
-    Br = np.asarray(base_transform(xyz_r, rpy_r))
+    Bl = np.asarray(base_transform(jnp.asarray(xyz_l), jnp.asarray(rpy_l)))
+    Br = np.asarray(base_transform(jnp.asarray(xyz_r), jnp.asarray(rpy_r)))
     data = mujoco.MjData(model)
     for a, b in zip(ql, qr):
         data.qpos[:6], data.qpos[6:] = a, b

@@ -94,7 +94,9 @@ def test_coarse_grid_that_fails_its_fine_grid_check_is_unverified(tmp_path, caps
 
 
 def test_verified_status_keeps_a_plan_that_passes():
-    class V:
+    from jaxgrasp.verify import Verification
+
+    class V(Verification):       # a stand-in whose check passes or fails as told
         n_samples = 4001
 
         def __init__(self, ok):

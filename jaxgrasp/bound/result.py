@@ -119,7 +119,7 @@ def _binding(sol: _Solve, prog: _Program, grid: Grid, num: dict, variant: Varian
     return {k: v for k, v in out.items() if v}
 
 
-def bound(scn: Scenario, variant: Variant = "const", grid: int | Grid = DEFAULT_GRID, *,
+def bound(scn: Scenario, variant: str = "const", grid: int | Grid = DEFAULT_GRID, *,
           objective: bool = True, j_rtol: float = 1e-4, max_solves: int = 40) -> BoundResult:
     """The SOCP lower bounds on t_e* and J* of ``scn`` (module docstring).
 

@@ -33,7 +33,7 @@ class Certificate:
     @property
     def valid(self) -> bool:
         tol = 1e-6 * max(1.0, -self.rhs_dot_y)
-        return self.rhs_dot_y < 0 and self.residual < tol and self.cone_residual < tol
+        return bool(self.rhs_dot_y < 0 and self.residual < tol and self.cone_residual < tol)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -101,7 +101,7 @@ _RGBA = {"blue": "0.49 0.678 0.8 1", "gray": "0.82 0.82 0.82 1", "dark": "0.2 0.
 # Numbers and rotations
 # ---------------------------------------------------------------------------------------
 
-def _f(x: float) -> str:
+def _f(x: float | int) -> str:
     """Text of a float rounded to 1e-12 (lengths: pm), -0 written as 0."""
     x = round(float(x), 12)
     if x == 0.0:
@@ -109,7 +109,7 @@ def _f(x: float) -> str:
     return repr(x)
 
 
-def _v(xs: Sequence[float]) -> str:
+def _v(xs: Sequence[float | int] | np.ndarray) -> str:
     return " ".join(_f(x) for x in xs)
 
 
@@ -140,7 +140,7 @@ def link_inertial(i: int) -> tuple[float, np.ndarray, np.ndarray]:
     return LINK_MASS[i], com, R @ I @ R.T
 
 
-def _segments(i: int) -> list[tuple[str, tuple[float, ...], tuple[float, ...], float, str]]:
+def _segments(i: int) -> list[tuple[str, tuple[float | int, ...], tuple[float | int, ...], float, str]]:
     """Simple shapes of link i in body frame B_i: (kind, from, to, radius, colour)."""
     d, a = UR10E_D, UR10E_A
     so, eo = SHOULDER_OFFSET, ELBOW_OFFSET
@@ -169,11 +169,11 @@ def _segments(i: int) -> list[tuple[str, tuple[float, ...], tuple[float, ...], f
 def mjcf_arm(
     prefix: str = "",
     *,
-    pos: Sequence[float] = (0.0, 0.0, 0.0),
-    quat: Sequence[float] = (1.0, 0.0, 0.0, 0.0),
+    pos: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
+    quat: Sequence[float] | np.ndarray = (1.0, 0.0, 0.0, 0.0),
     collision: bool = True,
     armature: float = 0.1,
-    damping: Sequence[float] = (10.0, 10.0, 5.0, 2.0, 2.0, 2.0),
+    damping: Sequence[float] | np.ndarray = (10.0, 10.0, 5.0, 2.0, 2.0, 2.0),
     indent: int = 4,
 ) -> str:
     """One UR10e as an MJCF ``<body>`` subtree for ``<worldbody>``, names prefixed.

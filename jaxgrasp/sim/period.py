@@ -17,7 +17,7 @@ back end mutates an ``MjData`` in a Python loop, MJX returns new data inside a
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, runtime_checkable
 
 import jax.numpy as jnp
 import numpy as np
@@ -27,6 +27,7 @@ from jaxgrasp.sim.config import RolloutConfig
 from jaxgrasp.sim.records import Records
 
 
+@runtime_checkable
 class Physics(Protocol):
     """What a control period needs from a physics back end; ``d`` is its simulation state."""
 

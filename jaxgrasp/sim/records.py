@@ -18,21 +18,21 @@ from jaxgrasp.sim.reference import Reference
 class Records:
     """What a rollout records at every control instant (leading axis n)."""
 
-    q: Float[Array, "n 2 6"]
+    q: Float[Array, "*n 2 6"]
     """rad, measured joints."""
-    box_pos: Float[Array, "n 3"]
+    box_pos: Float[Array, "*n 3"]
     """m, box centre C (body frame origin) in F_0."""
-    box_quat: Float[Array, "n 4"]
+    box_quat: Float[Array, "*n 4"]
     """box orientation (w, x, y, z)."""
-    pad_pos: Float[Array, "n 2 3"]
+    pad_pos: Float[Array, "*n 2 3"]
     """m, pad centres (tcp sites) in F_0."""
-    pad_mat: Float[Array, "n 2 3 3"]
+    pad_mat: Float[Array, "*n 2 3 3"]
     """pad (tool) axes in F_0."""
-    wrench: Float[Array, "n 2 6"]
+    wrench: Float[Array, "*n 2 6"]
     """sensed pad-on-box wrenches [f; t] in F_0 (N, N m about the pad centre)."""
-    qd_c: Float[Array, "n 2 6"]
+    qd_c: Float[Array, "*n 2 6"]
     """rad/s, commanded joint velocities."""
-    dh_p: Float[Array, "n 6"]
+    dh_p: Float[Array, "*n 6"]
     """internal-wrench error Delta h_p (N, N m) seen by the controller."""
 
 

@@ -52,6 +52,7 @@ import re
 from typing import Sequence
 
 import mujoco
+import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp import frames
@@ -171,7 +172,7 @@ def base_poses(scn) -> list[tuple[np.ndarray, np.ndarray]]:
     out = []
     for xyz, rpy in ((scn.left_base_xyz, scn.left_base_rpy),
                      (scn.right_base_xyz, scn.right_base_rpy)):
-        out.append((np.asarray(frames.rotation_rpy(np.asarray(rpy))), np.asarray(xyz, float)))
+        out.append((np.asarray(frames.rotation_rpy(jnp.asarray(rpy))), np.asarray(xyz, float)))
     return out
 
 
@@ -181,13 +182,13 @@ def ring_radius(scn, cfg: SceneConfig) -> float:
                  else 2.0 / 3.0 * float(scn.pad_radius))
 
 
-def box_inertia(mass: float, size: Sequence[float]) -> np.ndarray:
+def box_inertia(mass: float, size: Sequence[float] | np.ndarray) -> np.ndarray:
     """(3,) kg m^2, diag of Theta_b = m/12 diag(b^2 + c^2, a^2 + c^2, a^2 + b^2)."""
     a, b, c = (float(x) for x in size)
     return float(mass) / 12.0 * np.array([b * b + c * c, a * a + c * c, a * a + b * b])
 
 
-def com_in_box(com_offset: Sequence[float]) -> np.ndarray:
+def com_in_box(com_offset: Sequence[float] | np.ndarray) -> np.ndarray:
     """(3,) m, COM B relative to the geometric centre C in F_b: [0, e_y, -e_x]."""
     ex, ey = (float(x) for x in com_offset)
     return np.array([0.0, ey, -ex])
@@ -284,7 +285,7 @@ def _pairs(mu: float, cfg: SceneConfig) -> str:
 
 
 def scene_xml(scn, mu_true: float | None = None, *, mass: float | None = None,
-              com_offset: Sequence[float] | None = None,
+              com_offset: Sequence[float] | np.ndarray | None = None,
               cfg: SceneConfig = SceneConfig()) -> str:
     """MJCF text of the cell for scenario ``scn`` (module docstring).
 
@@ -318,7 +319,7 @@ def scene_xml(scn, mu_true: float | None = None, *, mass: float | None = None,
 
 
 def build_model(scn, mu_true: float | None = None, *, mass: float | None = None,
-                com_offset: Sequence[float] | None = None,
+                com_offset: Sequence[float] | np.ndarray | None = None,
                 cfg: SceneConfig = SceneConfig()) -> mujoco.MjModel:
     """Compiled MjModel of :func:`scene_xml`."""
     return mujoco.MjModel.from_xml_string(
