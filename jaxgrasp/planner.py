@@ -23,6 +23,7 @@ from jaxtyping import Array, Float
 
 from jaxgrasp import arms, problem, programs
 from jaxgrasp.problem import OCPOptions, Params, Scales
+from jaxgrasp.robust import RobustSet
 from jaxgrasp.scenario import Scenario
 from jaxgrasp.nlp.compact import solve_nlp_compacted
 from jaxgrasp.solver import Multipliers, Residuals, SolverConfig, Status, solve_nlp
@@ -171,7 +172,7 @@ def _core_queue(w0, p0, prm: Params, certificate, opts: OCPOptions, cfg: SolverC
 def _setup_options(opts: OCPOptions) -> OCPOptions:
     """The options the set-up depends on (not the variant nor the constraint points), so
     const and vary plans on one path share a set-up program."""
-    return dataclasses.replace(opts, variant="const", constraint_points=1)
+    return dataclasses.replace(opts, variant="const", constraint_points=1, robust=0)
 
 
 @functools.lru_cache(maxsize=None)
@@ -265,10 +266,21 @@ def _guess(scn: Scenario, opts: OCPOptions, guess) -> Any:
     return guess
 
 
-def _core_args(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, batched: bool, guess=None) -> tuple:
+def _with_robust(prm: Params, opts: OCPOptions, robust: RobustSet | None) -> Params:
+    """The parameters with the realisations of a robust problem (``opts.robust`` of them)."""
+    count = 0 if robust is None else robust.count
+    if count != opts.robust:
+        raise ValueError(f"robust: {count} realisations given for OCPOptions(robust={opts.robust})")
+    return prm if robust is None else dataclasses.replace(prm, robust=robust)
+
+
+def _core_args(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, batched: bool, guess=None,
+               robust: RobustSet | None = None) -> tuple:
     """Run the set-up program; the solver program's arguments (with ``guess``, an
-    InitialGuess of one problem, in place of the septic w0, p0 and in the same scaling)."""
+    InitialGuess of one problem, in place of the septic w0, p0 and in the same scaling;
+    ``robust``: the realisations of a robust problem, batched like ``scn``)."""
     w0, p0, prm, certificate = _setup_program(opts, batched, scn)(scn)
+    prm = _with_robust(prm, opts, robust)
     if guess is not None:
         if batched:
             raise ValueError("guess: one InitialGuess serves an unbatched solve only")
@@ -282,18 +294,19 @@ def _with_scenario(sol: Solution, scn: Scenario) -> Solution:
 
 
 def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-              guess="septic") -> Solution:
+              guess="septic", robust: RobustSet | None = None) -> Solution:
     """Solve one OCP: a set-up program per path shape, a solver program per options (the
     reduced form's serves paths of every shape); compiled once, across processes with the
     cache on. An unresolved scenario gets its IK branches first (:func:`arms.ensure_ik`).
 
     ``guess``: "septic" (the set-up's, :func:`problem.initial_guess`), "bound" (from the
     convex bound's profile, :mod:`jaxgrasp.warm_start`: a host SOCP first) or an
-    :class:`jaxgrasp.warm_start.InitialGuess`; the guess changes no program."""
+    :class:`jaxgrasp.warm_start.InitialGuess`; the guess changes no program. ``robust``: the
+    realisations of a robust problem (``opts.robust`` of them, :mod:`jaxgrasp.robust_plan`)."""
     scn = arms.ensure_ik(scn)
     plain = scn.unlabelled()
-    ahead = _compile_ahead(plain, opts, cfg)
-    args = _core_args(plain, opts, cfg, False, _guess(scn, opts, guess))
+    ahead = _compile_ahead(plain, opts, cfg, robust)
+    args = _core_args(plain, opts, cfg, False, _guess(scn, opts, guess), robust)
     exe = ahead.result() if ahead is not None else None
     if exe is not None:
         try:
@@ -307,7 +320,7 @@ _AHEAD: dict[Any, Any] = {}
 _AHEAD_LOCK = threading.Lock()
 
 
-def _compile_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
+def _compile_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, robust: RobustSet | None = None):
     """The solver program compiled from the set-up's output shapes on a thread of its own,
     beside the set-up program's compilation: a first plan waits for the longer of the two,
     not for their sum (the sweep's cold run, benchmarks/end_to_end.py). Returns a Future of
@@ -324,35 +337,36 @@ def _compile_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
         from concurrent.futures import ThreadPoolExecutor
 
         pool = ThreadPoolExecutor(1)
-        _AHEAD[key] = fut = pool.submit(_solver_program_ahead, scn, opts, cfg)
+        _AHEAD[key] = fut = pool.submit(_solver_program_ahead, scn, opts, cfg, robust)
         pool.shutdown(wait=False)
     return fut
 
 
-def _solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig):
+def _solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, robust: RobustSet | None = None):
     """The compiled single-problem solver program for the set-up output of ``scn``'s shape."""
     so = _setup_options(opts)
 
-    def shapes(s):
+    def shapes(s, rs):
         w0, p0, prm, certificate = _setup_one(s, so)
-        return w0, p0, problem.solver_params(prm, opts), certificate
+        return w0, p0, problem.solver_params(_with_robust(prm, opts, rs), opts), certificate
 
     # placed as the set-up's outputs will be (committed to the default device)
     dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
     abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev),
-                                      jax.eval_shape(shapes, scn))
+                                      jax.eval_shape(shapes, scn, robust))
     args = (*abstract, cfg)
     return _program(opts, cfg, False, args).lower(*args).compile()
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                    slots: int | None = None) -> Solution:
+                    slots: int | None = None, robust: RobustSet | None = None) -> Solution:
     """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis.
 
     ``slots``: solve that many at a time, a finished problem making way for the next
     (:mod:`jaxgrasp.nlp.compact`), instead of the whole batch in lockstep until its slowest
-    problem stops; same plans either way."""
-    args = _core_args(scns.unlabelled(), opts, cfg, True)
+    problem stops; same plans either way. ``robust``: a robust problem's realisations, with
+    the batch axis first."""
+    args = _core_args(scns.unlabelled(), opts, cfg, True, robust=robust)
     return _with_scenario(_program(opts, cfg, True, args, slots)(*args), scns)
 
 
@@ -607,4 +621,4 @@ def solution_to_numpy(sol: Solution) -> Solution:
 
 
 # the pytree node types of a solver program's arguments and result (exported programs)
-_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales)
+_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales, RobustSet)

@@ -51,6 +51,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxgrasp import arms, friction, hermite, path
+from jaxgrasp import robust as rset
 from jaxgrasp.scenario import GRAVITY, Scenario
 from jaxgrasp.solver import StagewiseNLP
 
@@ -87,6 +88,10 @@ class OCPOptions:
     the second s-derivative (which only shape the Newton model; tests/test_hermite.py); plans
     are re-checked with the exact IK on the fine grid. 0: the exact features at every point
     and iteration."""
+    robust: int = 0
+    """Realisations R of an uncertainty set (:mod:`jaxgrasp.robust`) whose contact rows are
+    imposed at every point, sharing one motion and f_p (``Params.robust``); 0: the nominal
+    problem. The point rows become 8 R contact rows, the f_p bounds and the joint speeds."""
 
     def __post_init__(self):
         if self.variant not in ("const", "vary"):
@@ -99,6 +104,8 @@ class OCPOptions:
             raise ValueError(f"constraint_points = {self.constraint_points!r}: expected an integer >= 1")
         if not isinstance(self.feature_pieces, int) or self.feature_pieces < 0:
             raise ValueError(f"feature_pieces = {self.feature_pieces!r}: expected an integer >= 0")
+        if not isinstance(self.robust, int) or self.robust < 0:
+            raise ValueError(f"robust = {self.robust!r}: expected an integer >= 0 (realisations)")
 
     @property
     def n_x(self) -> int:
@@ -107,6 +114,11 @@ class OCPOptions:
     @property
     def n(self) -> int:
         return self.n_x + 2
+
+    @property
+    def n_contact(self) -> int:
+        """No-slip rows per point: 8 per realisation (one for the nominal problem), then the f_p bounds."""
+        return friction.N_SLIP * max(self.robust, 1) + 2
 
 
 @jax.tree_util.register_dataclass
@@ -136,6 +148,8 @@ class Params:
     to R rows."""
     pieces: jax.Array | None = None
     """() number of pieces of ``features`` (its rows beyond are padding)."""
+    robust: rset.RobustSet | None = None
+    """The realisations whose contact rows are imposed (``OCPOptions.robust`` > 0), else None."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -215,11 +229,17 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
     taus = np.arange(M) / (M * N)
     dtau = 1.0 / N
 
-    def point_rows(scn, F, z, qd):
-        """No-slip (10, in units of F) then joint-speed (24, ratio) rows at one instant."""
+    R = opts.robust
+
+    def point_rows(prm: Params, z, qd):
+        """No-slip (``n_contact``, in units of F) then joint-speed (24, ratio) rows at one instant."""
+        scn = prm.scn
         s, fp, sd, sdd = z[0], z[1], z[2], z[3]
-        ns = friction.no_slip_constraints(scn, s, sd, sdd, fp, eps=eps)
-        return jnp.concatenate([ns / F, _joint_speed_ineq(scn, qd)])
+        if R:
+            ns = rset.contact_rows_direct(scn, prm.robust, s, sd, sdd, fp, eps)
+        else:
+            ns = friction.no_slip_constraints(scn, s, sd, sdd, fp, eps=eps)
+        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, qd)])
 
     def unpack(wt, pt, k, prm: Params):
         sc = prm.scales
@@ -245,7 +265,10 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         scn = prm.scn
         fp, sd, sdd = z[1], z[2], z[3]
         local = phi[12:].reshape(8, 4) @ jnp.stack([sd * sd, sdd, jnp.ones_like(sd), fp])
-        ns = friction.no_slip_from_local(scn, local, fp, eps=eps)
+        if R:
+            ns = rset.contact_rows(scn, prm.robust, local, fp, eps)
+        else:
+            ns = friction.no_slip_from_local(scn, local, fp, eps=eps)
         return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, phi[:12] * sd)])
 
     def node_fn(wt, pt, k, prm: Params):
@@ -262,7 +285,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
             qs = _rk4_q(scn, x[:6], v, x[6:18], M, N)
             qs = jnp.where(last, jnp.broadcast_to(x[6:18], qs.shape), qs)
             qd = jax.vmap(lambda zj, q: arms.joint_velocities(scn, q[:6], q[6:], zj[0], zj[2]))(z, qs[:-1])
-            rows = [jax.vmap(lambda zj, q: point_rows(scn, sc.F, zj, q))(z, qd).reshape(-1)]
+            rows = [jax.vmap(lambda zj, q: point_rows(prm, zj, q))(z, qd).reshape(-1)]
         jscale = scn.jerk_max * sc.T0**3
         jb = scn.jerk_max * T**3
         jerk = jnp.concatenate([(v - jb) / jscale, (-v - jb) / jscale])
@@ -280,10 +303,11 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
             eq = jnp.concatenate([eq, x1[6:18] - qs[-1]])
         return jnp.zeros(()), eq, jnp.zeros((0,))
 
-    m_in = M * (N_NOSLIP + N_JOINT) + 4 + 1
+    m_pt = opts.n_contact + N_JOINT
+    m_in = M * m_pt + 4 + 1
     l_eq = 6 + (12 if full else 0)
     composite = {} if full else dict(point_map=point_map, point_fn=point_fn, n_points=M,
-                                     m_pt=N_NOSLIP + N_JOINT, point_feature=point_feature)
+                                     m_pt=m_pt, point_feature=point_feature)
     return StagewiseNLP(N=N, n=opts.n, n_p=1, m_eq=0, m_in=m_in, l_eq=l_eq, l_in=0,
                         node_fn=node_fn, link_fn=link_fn, **composite)
 
@@ -479,7 +503,7 @@ def unscale_multipliers(mult, prm: Params, opts: OCPOptions):
     joint-speed ratio, tau-jerk, tau-state defects). Same layout as ``mult``."""
     sc = prm.scales
     M = opts.constraint_points
-    per_point = jnp.concatenate([jnp.full(N_NOSLIP, sc.F), jnp.ones(N_JOINT)])
+    per_point = jnp.concatenate([jnp.full(opts.n_contact, sc.F), jnp.ones(N_JOINT)])
     in_scale = jnp.concatenate([jnp.tile(per_point, M), prm.scn.jerk_max * sc.T0**3,
                                 prm.scn.jerk_max * sc.T0**3, sc.T0[None]])
     eq_scale = sc.w[:6]
