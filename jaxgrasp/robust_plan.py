@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms, friction, path
+from jaxgrasp import arms, friction, outcome, path
 from jaxgrasp import robust as rset
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.robust import RobustSet, RobustSpec
@@ -89,6 +89,10 @@ class RobustCheck:
     binding: list[dict[str, Any]]
     """Runs of the fine grid where one corner's contact row is the worst over the corners and
     within :data:`ACTIVE_TOL` of its bound: corner index and label, row, t_from, t_to (s)."""
+    t: np.ndarray | None = None
+    """(n,) s, the fine grid's instants."""
+    profile: np.ndarray | None = None
+    """(V, n) N, each corner's worst contact row on the fine grid (<= 0 when held; for plots)."""
 
     @property
     def worst_vertex(self) -> float:
@@ -147,7 +151,8 @@ def check(scn: Scenario, spec: RobustSpec, t_e, x, u, draws: int = DRAWS, seed: 
     pts = rset.draws(spec, scn, draws, seed)
     gd = fine_grid(scn, rset.as_set(pts, scn), t_e, x, u)[0] if draws else jnp.zeros((0, 4))
     return RobustCheck(vertices=corners, vertex_violations=np.asarray(gv), draws=draws, seed=seed,
-                       draw_violations=np.asarray(gd), binding=_binding(corners, t, wv, iv))
+                       draw_violations=np.asarray(gd), binding=_binding(corners, t, wv, iv),
+                       t=np.asarray(t), profile=np.asarray(wv))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,13 +247,15 @@ def solve_robust(scn: Scenario, spec: RobustSpec, opts: OCPOptions = OCPOptions(
         return RobustPlan(spec=spec, status=sol.status_enum.label, message=sol.message, imposed=imposed,
                           solution=sol, solve_time_s=took)
     chk = check(scn, spec, sol.t_e, sol.x, sol.u, draws, seed)
-    ok = chk.within() and sol.verification.within()
-    msg = (f"holds at all {len(corners)} corners and {draws} draws (worst fine-grid violation "
-           f"{chk.worst:.3g} N)" if ok else
-           f"the solver converged but the re-check fails: worst violation {chk.worst:.3g} N over the set, "
-           f"nominal check {sol.verification.worst()[0]} {sol.verification.worst()[1]:.3g}")
-    return RobustPlan(spec=spec, status="converged" if ok else "converged_unverified", message=msg,
-                      imposed=imposed, solution=sol, check=chk, solve_time_s=took)
+    status, msg = outcome.verified_status("converged", "", sol.verification)
+    if not chk.within():
+        status, msg = outcome.UNVERIFIED, (f"the solver converged but the fine-grid re-check over the set fails: "
+                                           f"a contact row violated by {chk.worst:.3g} N")
+    elif status == "converged":
+        msg = (f"holds at all {len(corners)} corners and {draws} draws (worst fine-grid violation "
+               f"{chk.worst:.3g} N)")
+    return RobustPlan(spec=spec, status=status, message=msg, imposed=imposed, solution=sol, check=chk,
+                      solve_time_s=took)
 
 
 def format_report(rp: RobustPlan) -> str:
@@ -268,5 +275,28 @@ def format_report(rp: RobustPlan) -> str:
     return "\n".join(lines)
 
 
+def plot_robust(rp: RobustPlan, title: str, out) -> None:
+    """Each corner's worst contact row on the fine grid against time (PNG): the plan holds the
+    box at a corner where its curve stays below zero."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    c = rp.check
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for v, row in zip(c.vertices, c.profile):
+        ax.plot(c.t, row, lw=1, label=rset.label(v))
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("worst contact row (N, <= 0 holds)")
+    ax.set_title(f"{title}: worst {c.worst_vertex:.3g} N at {len(c.vertices)} corners, "
+                 f"{c.worst_draw:.3g} N at {c.draws} draws", fontsize=9)
+    ax.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
 __all__ = ["DRAWS", "GROUPS", "N_SAMPLES", "RobustCheck", "RobustPlan", "check", "fine_grid", "format_report",
-           "solve_robust"]
+           "plot_robust", "solve_robust"]

@@ -3,6 +3,7 @@
     python -m jaxgrasp.solve SCENARIO.toml [--variant const|vary] [--formulation full|reduced]
         [--N 100] [--node-only] [--solver jax|casadi] [--json OUT.json] [--plot OUT.png]
         [--sensitivity mu,mass,com_offset.0,path.position.2.1]
+        [--robust mu=0.40:0.50 --robust mass=1.82:2.22 --robust com_offset.0=0.02:0.04 ...]
 
 SCENARIO is a TOML file or a bundled name (3D1, 3D2, 6D1, 6D2). The exit code is 0 for a
 converged plan that passes its fine-grid check, 1 for any other status (printed on stderr:
@@ -14,6 +15,13 @@ the status and reason only), 2 for bad input.
 with respect to the named scenario fields (the sweep's names) by the implicit function
 theorem at the optimum (:mod:`jaxgrasp.sensitivity`), the envelope theorem's dJ*/d(field)
 as a check, and the degeneracy report of the active set: the JSON key ``"sensitivity"``.
+
+``--robust KEY=LO:HI`` (repeatable, JAX solver; keys mu, mass, com_offset.0, com_offset.1,
+pad_radius, absolute values) plans one motion and one f_p(t) that hold the box at every
+realisation of the box of intervals (:mod:`jaxgrasp.robust_plan`), re-checked on the fine grid
+at every corner and at ``--robust-draws`` seeded random draws: the JSON key ``"robust"`` has the
+set, the worst violation over the corners and over the draws and which corner binds where.
+The exit code is 0 only when the plan converged and holds over the whole set.
 """
 
 from __future__ import annotations
@@ -80,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sensitivity", metavar="FIELDS",
                     help="comma-separated scenario fields (sweep names: mu, mass, com_offset.0, qdot_max, "
                          "path.position.I.J, ...): derivatives of t_e*, J*, f_p(0), f_p,max (JAX solver)")
+    ap.add_argument("--robust", action="append", metavar="KEY=LO:HI",
+                    help="an interval of the uncertainty set (repeatable; mu, mass, com_offset.0, com_offset.1, "
+                         "pad_radius): plan for all of it (JAX solver)")
+    ap.add_argument("--robust-draws", type=int, default=1000, help="random realisations re-checked (default 1000)")
+    ap.add_argument("--robust-seed", type=int, default=0, help="seed of the random realisations (default 0)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
     try:
@@ -93,9 +106,22 @@ def main(argv: list[str] | None = None) -> int:
             if args.solver != "jax":
                 raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
             names = sensitivity.parse_fields(args.sensitivity, scn, opts)
+        spec = None
+        if args.robust:
+            from jaxgrasp import robust
+
+            if args.solver != "jax" or names is not None or args.formulation != "reduced":
+                raise ValueError("--robust: needs --solver jax and the reduced formulation, without --sensitivity")
+            if args.robust_draws < 0:
+                raise ValueError(f"--robust-draws = {args.robust_draws}: must be >= 0")
+            spec = robust.parse_spec(args.robust, scn)
     except (ScenarioError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if spec is not None:
+        from jaxgrasp.robust_cli import run_robust
+
+        return run_robust(scn, opts, spec, args, _write_json)
     # the static certificate before any NLP is built or compiled (issue 21)
     cert = static_certificate(scn, opts.eps)
     if cert.infeasible:
