@@ -57,6 +57,7 @@ def test_worst_corners_bound_every_realisation(name):
     z = (jax.random.uniform(key[0], (n,)), jax.random.uniform(key[1], (n,), minval=0.0, maxval=0.4),
          jax.random.uniform(key[2], (n,), minval=-2.0, maxval=2.0), jax.random.uniform(key[3], (n,), minval=5.0, maxval=50.0))
 
+    @jax.jit
     def rows(rs):
         return jax.vmap(lambda a, b, c, d: robust.contact_rows_direct(scn, rs, a, b, c, d, 1e-3))(*z)
 
