@@ -122,12 +122,13 @@ def main(argv: list[str] | None = None) -> int:
           "increase over the nominal plan at mu0 (the scenario's mass and COM), f_p(0), the worst fine-grid "
           f"violation over the set's corners and {a.draws} seeded draws, and t_e* of the nominal plan at the "
           "set's worst corner (mu_lo, m_hi).", "",
-          "| scenario | set | width | R | t_e* [s] | price [%] | f_p(0) [N] | status | worst viol. [N] | t_e nominal at (mu_lo, m_hi) [s] |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          "| scenario | set | width | R | t_e* [s] | price [%] | f_p(0) [N] | J* | status | worst viol. [N] | t_e nominal at (mu_lo, m_hi) [s] |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         wv = "-" if r["worst_violation_N"] is None else f"{r['worst_violation_N']:.3g}"
         md.append(f"| {r['scenario']} | {r['kind']} | {r['width']:g} | {r['R']} | {r['t_e']:.4f} | "
-                  f"{r['price_pct']:+.2f} | {r['f_p0']:.2f} | {r['status']} | {wv} | {r['t_e_worst_corner']:.4f} |")
+                  f"{r['price_pct']:+.2f} | {r['f_p0']:.2f} | {r['objective']:.4g} | {r['status']} | {wv} | "
+                  f"{r['t_e_worst_corner']:.4f} |")
     (stem.with_suffix(".md")).write_text("\n".join(md) + "\n")
     _plot(rows, stem.with_suffix(".png"))
     print("\n".join(md))
