@@ -18,18 +18,20 @@ import numpy as np
 from jaxgrasp import arms, planner
 from jaxgrasp.planner import Solution
 from jaxgrasp.problem import OCPOptions
+from jaxgrasp.robust import RobustSet
 from jaxgrasp.scenario import Scenario
 from jaxgrasp.solver import SolverConfig
 
 
 def solve_ocp_batch(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                    slots: int | None = None) -> Solution:
+                    slots: int | None = None, robust: RobustSet | None = None) -> Solution:
     """Solve a batch: ``scns`` is a Scenario whose array leaves carry a leading batch axis.
 
     ``slots``: solve that many at a time, a finished problem making way for the next
     (:mod:`jaxgrasp.nlp.compact`), instead of the whole batch in lockstep until its slowest
-    problem stops; same plans either way."""
-    args = planner._core_args(scns.unlabelled(), opts, cfg, True)
+    problem stops; same plans either way. ``robust``: a robust problem's realisations, with
+    the batch axis first."""
+    args = planner._core_args(scns.unlabelled(), opts, cfg, True, robust=robust)
     return planner._with_scenario(planner._program(opts, cfg, True, args, slots)(*args), scns)
 
 
