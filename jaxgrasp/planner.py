@@ -438,12 +438,12 @@ def solution_to_numpy(sol: Solution) -> Solution:
 
 
 # the pytree node types of a solver program's arguments and result (exported programs)
-<<<<<<< HEAD
-_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales)
+_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales, RobustSet)
 
 
 # the batched entry points live in jaxgrasp.batch (which imports this module)
-_BATCH_NAMES = frozenset({'solve_ocp_batch', 'batch_size', 'solve_ocp_sharded', 'solve_ocp_many', 'solve_each', 'stack_scenarios', 'broadcast_scenario', '_sharded', '_solve_batched'})
+_BATCH_NAMES = frozenset({"solve_ocp_batch", "batch_size", "solve_ocp_sharded", "solve_ocp_many", "solve_each",
+                          "stack_scenarios", "broadcast_scenario", "_sharded", "_solve_batched"})
 
 
 def __getattr__(name: str):
@@ -452,6 +452,3 @@ def __getattr__(name: str):
 
         return getattr(batch, name)
     raise AttributeError(f"module 'jaxgrasp.planner' has no attribute {name!r}")
-=======
-_PYTREE_TYPES = (Scenario, SolverConfig, Solution, Multipliers, Residuals, Params, Scales, RobustSet)
->>>>>>> robust
