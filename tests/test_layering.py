@@ -9,7 +9,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent.parent / "jaxgrasp"
 
 COMMAND_LINES = {"jaxgrasp.solve", "jaxgrasp.sweep", "jaxgrasp.campaign", "jaxgrasp.rollout",
-                 "jaxgrasp.sim.cli"}
+                 "jaxgrasp.sim.cli", "jaxgrasp.robust_cli"}   # robust_cli: the --robust half of solve
 """Modules that are command lines (``python -m ...``); only they may import each other."""
 
 MODELS = {"jaxgrasp.scenario", "jaxgrasp.frames", "jaxgrasp.bspline", "jaxgrasp.orientation",
