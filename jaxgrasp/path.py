@@ -189,3 +189,11 @@ def motion_from_geometry(
         omega=geo.w1 * sd, omega_dot=geo.w2 * sd2 + geo.w1 * sdd,
         theta=bc(geo.theta), theta_dot=geo.dtheta * sd,
         theta_ddot=geo.ddtheta * sd2 + geo.dtheta * sdd)
+
+
+if __name__ == "__main__":  # python -m jaxgrasp.path fit WAYPOINTS.toml --out SCENARIO.toml
+    import sys
+
+    from jaxgrasp.path_fit import main
+
+    sys.exit(main())

@@ -58,9 +58,9 @@ class DiffPlan:
     """s, final time t_e*."""
     objective: jax.Array
     """J* = integral of 1 + k1 f_p + k2 u'u (SI)."""
-    x: Float[Array, "N+1 nx"]
+    x: Float[Array, "*b nodes nx"]
     """Node states [s, f_p, s_dot, fp_dot, s_ddot, fp_ddot (, q)] (SI)."""
-    u: Float[Array, "N 2"]
+    u: Float[Array, "*b nodes-1 2"]
     """Jerks on each interval (1/s^3, N/s^3)."""
     f_p0: jax.Array
     """N, f_p(0)."""
@@ -77,9 +77,9 @@ class DiffPlan:
 class PlanPoint:
     """A solved point in the solver's own (scaled) variables: what the derivative is taken at."""
 
-    w: Float[Array, "N+1 n"]
+    w: Float[Array, "*b nodes n"]
     """Scaled stage vectors."""
-    p: Float[Array, "1"]
+    p: Float[Array, "*b 1"]
     """log(t_e / T0)."""
     mult: Multipliers
     """Multipliers of the scaled NLP."""

@@ -112,8 +112,10 @@ def _central(base, name: str, rel: float, fig: str):
     for sgn in (1.0, -1.0):
         status, res, same, figs = jax.device_get(_warm_program(sol.options)(
             _perturbed(scn, name, x0 + sgn * h).unlabelled(), warm))
-        assert int(status) == Status.CONVERGED, (name, sgn, Status(int(status)).message)
-        assert float(res) <= 1e-11 and bool(same), (name, sgn, float(res), bool(same))
+        # a re-solve that stops at its iteration limit near the point (3D1 const at com_offset.0 - 1e-5 m
+        # does, at these tight tolerances) is accepted only if the Newton polish reaches the KKT point
+        assert int(status) in (Status.CONVERGED, Status.MAX_ITERATIONS), (name, sgn, Status(int(status)).message)
+        assert float(res) <= 1e-11 and bool(same), (name, sgn, Status(int(status)).label, float(res), bool(same))
         out.append(float(figs[sensitivity.FIGURES.index(fig)]))
     return (out[0] - out[1]) / (2 * h)
 

@@ -53,14 +53,14 @@ def _static(default):
 class ImplicitConfig:
     """Settings of the implicit derivative (traced leaves but ``refine``, which fixes the program)."""
 
-    rho: float = 1e6
+    rho: float | jax.Array = 1e6
     """Penalty of the preconditioner H + rho A'A (scaled rows): large enough that the
     refinement contracts by ~1/(rho sigma) per pass, small enough to keep the banded factor
     well conditioned in float64."""
-    reg: float = 0.0
+    reg: float | jax.Array = 0.0
     """Shift added to the free diagonal of the preconditioner (the refinement removes its
     effect on the answer); raise it only if the factorisation fails."""
-    degenerate_tol: float = 1e-6
+    degenerate_tol: float | jax.Array = 1e-6
     """A row whose |g| and multiplier are both below this (scaled units) is degenerate."""
     refine: int = _static(5)
     """Refinement passes (banded solves with one factorisation); static, a fixed count so that
@@ -72,13 +72,13 @@ class ImplicitConfig:
 class ActiveSet:
     """The inequality rows held active by the derivative, and the degenerate ones."""
 
-    node_in: Float[Array, "N+1 m_in"]
+    node_in: Float[Array, "*b nodes m_in"]
     """1.0 where a node inequality row is active (multiplier above its slack), else 0.0."""
-    link_in: Float[Array, "N l_in"]
+    link_in: Float[Array, "*b nodes-1 l_in"]
     """Same for the link inequality rows."""
-    node_margin: Float[Array, "N+1 m_in"]
+    node_margin: Float[Array, "*b nodes m_in"]
     """max(|g|, z) of each node row: its distance from degeneracy (both zero)."""
-    link_margin: Float[Array, "N l_in"]
+    link_margin: Float[Array, "*b nodes-1 l_in"]
     """Same for the link rows."""
     tol: jax.Array
     """The degeneracy tolerance the margins are compared with."""
@@ -126,29 +126,29 @@ def active_set(nlp: StagewiseNLP, w, p, mult: Multipliers, data, params, tol=1e-
 class KKTSystem:
     """The active-set KKT matrix of one point, by stages, and the factors of its preconditioner."""
 
-    Hn: Float[Array, "N+1 nvn nvn"]
+    Hn: Float[Array, "*b nodes nvn nvn"]
     """Hessian of the Lagrangian of each node stage over [w_k, p]."""
-    Hl: Float[Array, "N nvl nvl"]
+    Hl: Float[Array, "*b nodes-1 nvl nvl"]
     """Hessian of the Lagrangian of each link stage over [w_k, w_k+1, p]."""
-    Jn: Float[Array, "N+1 rn nvn"]
+    Jn: Float[Array, "*b nodes rn nvn"]
     """Active rows of each node stage (equalities, then inequalities; inactive ones zero)."""
-    Jl: Float[Array, "N rl nvl"]
+    Jl: Float[Array, "*b nodes-1 rl nvl"]
     """Active rows of each link stage."""
-    free_w: Float[Array, "N+1 n"]
+    free_w: Float[Array, "*b nodes n"]
     """1 where w is free."""
-    free_p: Float[Array, "n_p"]
+    free_p: Float[Array, "*b n_p"]
     """1 where p is free."""
     rho: jax.Array
     """Penalty of the preconditioner."""
-    L: Float[Array, "N+1 n n"]
+    L: Float[Array, "*b nodes n n"]
     """Block Cholesky factors of the preconditioner's stage part."""
-    C: Float[Array, "N n n"]
+    C: Float[Array, "*b nodes-1 n n"]
     """Their sub-diagonal blocks."""
-    X: Float[Array, "N+1 n n_p"]
+    X: Float[Array, "*b nodes n n_p"]
     """(stage part)^-1 times the border."""
-    Ls: Float[Array, "n_p n_p"]
+    Ls: Float[Array, "*b n_p n_p"]
     """Cholesky factor of the Schur complement on p."""
-    B: Float[Array, "N+1 n n_p"]
+    B: Float[Array, "*b nodes n n_p"]
     """Border blocks of the preconditioner."""
 
     @property
