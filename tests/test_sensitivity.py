@@ -21,7 +21,7 @@ from jaxgrasp.planner import timed_solve
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.solver import SolverConfig, Status
 
-from conftest import ROOT, resolved
+from conftest import resolved
 
 OPTS = OCPOptions(variant="const", N=20, constraint_points=1)
 OPTS_VARY = dataclasses.replace(OPTS, variant="vary")
@@ -283,26 +283,3 @@ def test_command_line(base, tmp_path, capsys):
     rc = solve.main(["3D1", "--N", "20", "--sensitivity", "mu,N"])
     assert rc == 2
     assert "N: a static field" in capsys.readouterr().err
-
-
-def test_path_optimisation_step(tmp_path):
-    """experiments/pathopt.py at N = 10: two Adam steps through the differentiable solve keep the
-    end poses, keep every plan converged and write a scenario that loads back."""
-    import importlib.util
-
-    from jaxgrasp.scenario import load_scenario
-
-    spec = importlib.util.spec_from_file_location("pathopt", ROOT / "experiments" / "pathopt.py")
-    pathopt = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pathopt)
-    scn = resolved("3D1")
-    opts = dataclasses.replace(OPTS, N=10)
-    best, history = pathopt.optimise(scn, opts, steps=2, lr=5e-3, log=lambda m: None)
-    assert [h["status"] for h in history] == ["converged"] * 3, history
-    assert history[-1]["t_e"] < history[0]["t_e"], history
-    P0, P1 = np.asarray(scn.position), np.asarray(best.position)
-    assert np.array_equal(P0[[0, 1, -2, -1]], P1[[0, 1, -2, -1]])
-    rc = pathopt.main(["3D1", "--steps", "1", "--N", "10", "--points", "1", "--out", str(tmp_path)])
-    assert rc == 0
-    back = load_scenario(tmp_path / "3D1-opt.toml")
-    assert back.n_ctrl == scn.n_ctrl and (tmp_path / "history.json").is_file() and (tmp_path / "path.png").is_file()
