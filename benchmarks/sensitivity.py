@@ -11,6 +11,15 @@ degeneracy report), and of one forward-mode derivative (one direction); finite d
 would cost 2 re-solves per parameter (the number of parameters times twice the solve time).
 Compile times are reported apart (lower + compile, then a blocked call). Writes
 ``OUT.json`` and ``OUT.md``. The issue's target: one reverse gradient <= 0.3 x a solve.
+
+    python benchmarks/sensitivity.py --gpu-batch 1024 [--mu 0.3:0.7] [--N 100] [--points 4]
+        [--out benchmarks/results/sensitivity_batch]
+
+times instead one vmapped program of B = 1,024 dt_e*/dmu (the whole differentiable solve:
+set-up, solver and implicit derivative, ``jax.vmap(jax.grad(...))`` over B values of mu) on
+whatever device JAX finds (an NVIDIA H100 is the issue's target; small B and N run on a CPU
+too), with its compile time apart, and checks a few entries against single gradients.
+Writes ``OUT_<platform>_b<B>.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -54,8 +63,14 @@ def main(argv=None):
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--points", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/sensitivity"))
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--gpu-batch", type=int, default=0, metavar="B",
+                    help="time a vmapped batch of B dt_e*/dmu instead (see the docstring)")
+    ap.add_argument("--mu", default="0.3:0.7", help="lo:hi of the batch's mu values (--gpu-batch)")
     args = ap.parse_args(argv)
+    if args.gpu_batch:
+        return batch_main(args, argv)
+    args.out = args.out or Path("benchmarks/results/sensitivity")
     scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))
     opts = OCPOptions(variant=args.variant, N=args.N, constraint_points=args.points)
     sol, t_solve_compile, t_solve = timed_solve(scn, opts, repeats=args.repeats)
@@ -119,6 +134,73 @@ def main(argv=None):
           f"| finite differences (2 re-solves x {n_params}) | {2 * n_params * t_solve:.1f} | | {2 * n_params} |",
           "", f"KKT solve relative residual {rec['kkt_residual']:.1e}; degenerate rows {deg['count']}."]
     args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+def batch_main(args, argv) -> None:
+    """``--gpu-batch B``: one vmapped program of B dt_e*/dmu, compile and run timed apart."""
+    from jaxgrasp.solver import SolverConfig, Status
+
+    B = args.gpu_batch
+    lo, hi = (float(x) for x in args.mu.split(":"))
+    scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario))).unlabelled()
+    opts = OCPOptions(variant=args.variant, N=args.N, constraint_points=args.points)
+    cfg = SolverConfig()
+    mus = jnp.linspace(lo, hi, B)
+
+    def t_e_of(mu):
+        out = sensitivity.plan_outputs(scn.replace(mu=mu), opts, cfg)
+        return out.t_e, out.status
+
+    def batch(m):
+        (t_e, status), dmu = jax.vmap(jax.value_and_grad(t_e_of, has_aux=True))(m)
+        return t_e, status, dmu
+
+    dev = jax.devices()[0]
+    print(f"{B} dt_e*/dmu, mu in [{lo}, {hi}], {args.scenario} {args.variant}, N = {args.N}, "
+          f"{args.points} points, on {dev.device_kind} ({dev.platform})", flush=True)
+    t0 = time.perf_counter()
+    exe = jax.jit(batch).lower(mus).compile()
+    t_compile = time.perf_counter() - t0
+    print(f"compiled in {t_compile:.1f} s", flush=True)
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        t_e, status, dmu = jax.block_until_ready(exe(mus))
+        times.append(time.perf_counter() - t0)
+    t_run = float(np.median(times))
+    t_e, status, dmu = (np.asarray(x) for x in jax.device_get((t_e, status, dmu)))
+    ok = status == int(Status.CONVERGED)
+    # a few entries against the single (unbatched) program
+    single = jax.jit(jax.grad(lambda x: t_e_of(x)[0]))
+    idx = sorted({0, B // 2, B - 1})
+    worst = 0.0
+    for i in idx:
+        ref = float(single(mus[i]))
+        if ok[i]:
+            worst = max(worst, abs(float(dmu[i]) - ref) / max(abs(ref), 1e-12))
+    rec = {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "command": "python benchmarks/sensitivity.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "machine": f"{platform.processor() or platform.machine()}, {dev.platform}, {dev.device_kind}",
+        "devices": len(jax.devices()), "scenario": args.scenario, "variant": args.variant, "N": args.N,
+        "constraint_points": args.points, "batch": B, "mu": [lo, hi], "compile_s": t_compile, "run_s": t_run,
+        "per_derivative_ms": 1e3 * t_run / B, "converged": int(ok.sum()),
+        "dte_dmu_range": [float(np.nanmin(dmu[ok])), float(np.nanmax(dmu[ok]))] if ok.any() else None,
+        "batched_vs_single_max_rel": worst,
+    }
+    out = args.out or Path("benchmarks/results/sensitivity_batch")
+    out = out.with_name(f"{out.name}_{dev.platform}_b{B}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(rec, indent=1))
+    md = [f"# A vmapped batch of {B} dt_e*/dmu ({rec['date']})", "",
+          f"`{rec['command']}` on {rec['machine']}; {args.scenario} {args.variant}, N = {args.N}, "
+          f"{args.points} constraint points, mu in [{lo}, {hi}]; median of {args.repeats} runs.", "",
+          "| batch | compile (s) | run (s) | per derivative (ms) | converged | batched vs single (max rel.) |",
+          "|---|---|---|---|---|---|",
+          f"| {B} | {t_compile:.1f} | {t_run:.3f} | {rec['per_derivative_ms']:.2f} | {rec['converged']}/{B} | "
+          f"{worst:.1e} |"]
+    out.with_suffix(".md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
 
