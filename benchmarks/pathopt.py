@@ -6,7 +6,7 @@ by the CasADi reference from scratch, and the optimised plan rolled out in the M
 
 For each scenario:
 
-1. "optimiser": L-BFGS (Armijo backtracking) against Adam (the driver's ``lr``) for
+1. "optimiser": L-BFGS (capped steps, Armijo backtracking) against Adam at lr = 5 mm and 1 mm for
    ``--compare-steps`` accepted steps at N = ``--compare-N``: t_e* reached and solves spent;
 2. the path optimisation itself (:func:`jaxgrasp.pathopt.optimise`, L-BFGS) at N, points;
 3. the start and the optimised scenario planned from scratch by the JAX solver and by IPOPT
@@ -84,11 +84,11 @@ def main(argv=None):
         # 1. the optimiser's choice, at a smaller N
         cmp_opts = OCPOptions(variant=a.variant, N=a.compare_N, constraint_points=2)
         row["optimiser"] = {}
-        for which in ("lbfgs", "adam"):
+        for which, lr in (("lbfgs", 5e-3), ("adam", 5e-3), ("adam", 1e-3)):
             t0 = time.perf_counter()
-            res = pathopt.optimise(scn, cmp_opts, pathopt.PathOptConfig(steps=a.compare_steps, optimiser=which),
-                                   log=log)
-            row["optimiser"][which] = {"t_e_start": res.t_e_start, "t_e_best": res.t_e_best,
+            res = pathopt.optimise(scn, cmp_opts, pathopt.PathOptConfig(steps=a.compare_steps, optimiser=which,
+                                                                        lr=lr), log=log)
+            row["optimiser"][f"{which} lr={lr:g}"] = {"t_e_start": res.t_e_start, "t_e_best": res.t_e_best,
                                        "solves": len(res.history), "stop": res.stop,
                                        "wall_s": time.perf_counter() - t0}
         # 2. the optimisation at N

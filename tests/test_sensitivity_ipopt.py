@@ -21,6 +21,9 @@ pytest.importorskip("casadi")
 cr = pytest.importorskip("jaxgrasp.reference")
 
 N = 20
+SCENARIO = "6D1"
+"""At N = 20, nodes only, both back ends reach the same local optimum of 6D1 in both variants (3D1,
+3D2 and 6D2 const reach different ones there: t_e* 1-3 % apart, so their derivatives differ)."""
 OPTS = OCPOptions(variant="const", N=N, constraint_points=1)
 TIGHT = SolverConfig(tol_primal=1e-10, tol_dual=1e-8, tol_compl=1e-10, max_outer=200)
 IPOPT_TIGHT = 1e-11
@@ -29,7 +32,7 @@ IPOPT_TIGHT = 1e-11
 
 @pytest.fixture(scope="module", params=["const", "vary"])
 def case(request):
-    scn = resolved("3D1")
+    scn = resolved(SCENARIO)
     opts = dataclasses.replace(OPTS, variant=request.param)
     sol, _, _ = timed_solve(scn, opts, TIGHT)
     assert sol.converged, sol.message
@@ -63,7 +66,7 @@ def test_same_optimum(case):
 @pytest.mark.parametrize("field,fig", [("mu", "t_e"), ("mu", "objective"), ("mass", "objective")])
 def test_implicit_against_ipopt_differences(case, field, fig):
     """Relative agreement <= 1e-3 (the issue's bound) with IPOPT's central differences; a zero
-    derivative (t_e* of const, set by the joint speeds and jerk alone on 3D1) must be zero on both."""
+    derivative (t_e* of const where the joint speeds and jerk alone set it) must be zero on both."""
     scn, opts, _, grads, _, _ = case
     i = sensitivity.FIGURES.index(fig)
     ift = float(np.asarray(grads[field])[i])
