@@ -75,7 +75,10 @@ def main(argv=None):
     ap.add_argument("--compare-N", type=int, default=40)
     ap.add_argument("--no-rollout", action="store_true")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/pathopt"))
+    ap.add_argument("--report-only", action="store_true", help="re-make OUT.md and the plots from OUT.json")
     a = ap.parse_args(argv)
+    if a.report_only:
+        return report(json.loads(a.out.with_suffix(".json").read_text()), a.out)
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     rows = {}
     for name in a.scenarios.split(","):
@@ -116,35 +119,59 @@ def main(argv=None):
         log(json.dumps({k: row[k] for k in ("optimiser",)}, default=str))
     rec = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "command": "python benchmarks/pathopt.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "machine": platform.processor() or platform.machine(), "provenance": provenance(), "rows": rows}
+           "machine": platform.processor() or platform.machine(), "provenance": provenance(),
+           "settings": {k: getattr(a, k) for k in ("variant", "N", "points", "steps", "compare_steps", "compare_N",
+                                                   "no_rollout")}, "rows": rows}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.with_suffix(".json").write_text(json.dumps(rec, indent=1, default=str))
+    report(rec, a.out)
+
+
+def report(rec: dict, out: Path) -> None:
+    """``OUT.md`` and the plots ``OUT-NAME.png`` from the record (``--report-only`` re-makes them)."""
+    a = argparse.Namespace(**rec["settings"])
+    rows = rec["rows"]
+    for name, r in rows.items():
+        before = load_scenario(bundled_path(name))
+        after = load_scenario(out.with_name(f"{out.name}-{name}-opt.toml"))
+        pathopt.plot(before, after, r["pathopt"]["history"], out.with_name(f"{out.name}-{name}.png"))
     md = [f"# Path optimisation through the differentiable solve ({rec['date']})", "",
-          f"`{rec['command']}` on a 2-core {rec['machine']} CPU; {a.variant}, reduced form, N = {a.N}, "
-          f"{a.points} constraint points per interval; L-BFGS (Armijo backtracking) for {a.steps} steps at most, "
-          "interior control points of r(s) and theta(s) moved, end poses and end tangents fixed.", "",
-          "| scenario | t_e* start [s] | t_e* optimised [s] | change | steps / solves | stop | JAX / IPOPT from scratch, "
+          f"`{rec['command']}` on a 2-core {rec['machine']} CPU (commit {rec['provenance'].get('git_commit', '?')}); "
+          f"{a.variant}, reduced form, N = {a.N}, {a.points} constraint points per interval; L-BFGS (steps capped at "
+          f"{pathopt.PathOptConfig.max_step} m/rad, Armijo backtracking) for {a.steps} steps at most; the interior "
+          "control points of r(s) and theta(s) move, the end poses and end tangents stay. Each path is solved from the "
+          "previous plan and from the set-up's guess (the lower objective kept). \"From scratch\": the start and the "
+          "optimised scenario files planned anew by `plan_record.plan_jax` and `plan_casadi` (IPOPT, its own initial "
+          "guess), fine-grid checked. Rollouts: C MuJoCo cell at the scenario's mu, 3 s squeeze-up, 0.5 s hold after; "
+          "held = not dropped and no slip start (the campaign's rule). Plots: `pathopt-NAME.png`; optimised scenarios: "
+          "`pathopt-NAME-opt.toml`.", "",
+          "| scenario | t_e* start [s] | t_e* optimised [s] | change | steps / paths solved | stop | JAX / IPOPT from scratch, "
           "optimised [s] | rel. diff | held (before / after) | slip max [mm] (before / after) |",
           "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         po, af, bf = r["pathopt"], r["after"], r["before"]
         acc = sum(1 for h in po["history"] if h["accepted"]) - 1
-        ro = ("" if a.no_rollout else f"{'yes' if bf['rollout']['held'] else 'NO'} / "
+        ro = ("| |" if a.no_rollout else f"{'yes' if bf['rollout']['held'] else 'NO'} / "
               f"{'yes' if af['rollout']['held'] else 'NO'} | {bf['rollout']['slip_max_mm']:.3f} / "
               f"{af['rollout']['slip_max_mm']:.3f}")
         md.append(f"| {name} | {bf['jax']['t_e']:.5f} | {af['jax']['t_e']:.5f} | "
                   f"{100 * (af['jax']['t_e'] - bf['jax']['t_e']) / bf['jax']['t_e']:+.2f} % | {acc} / "
                   f"{len(po['history'])} | {po['stop']} | {af['jax']['t_e']:.6f} / {af['ipopt']['t_e']:.6f} | "
                   f"{af['rel_diff']:+.1e} | {ro} |")
-    md += ["", "## optimiser", "",
-           f"The same runs at N = {a.compare_N}, 2 constraint points, {a.compare_steps} steps at most: "
-           "t_e* reached and solves spent (a line-search trial is a solve).", "",
-           "| scenario | optimiser | t_e* start [s] | t_e* best [s] | solves | wall [s] | stop |", "|---|---|---|---|---|---|---|"]
+    md += ["", "Before the optimisation the start paths give JAX / IPOPT t_e* " + "; ".join(
+        f"{n} {r['before']['jax']['t_e']:.6f} / {r['before']['ipopt']['t_e']:.6f}" for n, r in rows.items()) + ".",
+           "", "## optimiser", "",
+           f"The same runs at N = {a.compare_N}, 2 constraint points, {a.compare_steps} steps at most: t_e* reached and "
+           "paths solved (a line-search trial is one). The wall time of each scenario's first row includes the "
+           "compilation of the gradient program.", "",
+           "| scenario | optimiser | t_e* start [s] | t_e* best [s] | change | paths solved | wall [s] | stop |",
+           "|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         for which, o in r["optimiser"].items():
-            md.append(f"| {name} | {which} | {o['t_e_start']:.5f} | {o['t_e_best']:.5f} | {o['solves']} | "
+            md.append(f"| {name} | {which} | {o['t_e_start']:.5f} | {o['t_e_best']:.5f} | "
+                      f"{100 * (o['t_e_best'] - o['t_e_start']) / o['t_e_start']:+.2f} % | {o['solves']} | "
                       f"{o['wall_s']:.1f} | {o['stop']} |")
-    a.out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    out.with_suffix(".md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
 

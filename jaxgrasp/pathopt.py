@@ -16,9 +16,12 @@ the joints' travel from their start (the branch check's guard); every accepted p
 re-checked by :func:`jaxgrasp.arms.resolve_ik`, and the run stops with the check's message if
 the IK branch would switch or the path leaves the reachable set.
 
-The optimiser is L-BFGS (optax's ``scale_by_lbfgs`` direction, Armijo backtracking on the
-re-solves), the default because it reached a lower t_e* than Adam in the same number of solves
-on 3D1 and 6D1 (``benchmarks/results/pathopt.md``, "optimiser"); ``--optimiser adam`` keeps Adam.
+The optimiser is L-BFGS (optax's ``scale_by_lbfgs`` direction, its step capped at ``max_step``,
+Armijo backtracking on the re-solves): the default because its decrease is monotone and it did
+best overall in 8 steps at N = 40 (3D1: -9.4 % against Adam's -5.8 % at 5 mm and -1.0 % at 1 mm;
+6D1: -3.0 % against -3.5 % and -0.8 %), while Adam's sign-like steps can land on a slower local
+optimum (3D1, N = 10, 2 mm: +22 % in one step); ``benchmarks/results/pathopt.md``, "optimiser".
+``--optimiser adam`` runs Adam.
 
 Writes into ``--out`` (default ``runs/pathopt-NAME``): ``NAME-opt.toml`` (the optimised
 scenario, in the scenario format), ``history.json`` (t_e, J, penalty, gradient norm and status
@@ -306,6 +309,10 @@ def plot(before: Scenario, after: Scenario, history: list[dict[str, Any]], path:
         line, = ax.plot(r[:, 0], r[:, 1], r[:, 2], label=label)
         P = np.asarray(scn.position)
         ax.scatter(P[:, 0], P[:, 1], P[:, 2], s=8, color=line.get_color())
+    pts = np.concatenate([np.asarray(x.position) for x in (before, after)])
+    mid, half = (pts.max(0) + pts.min(0)) / 2, (pts.max(0) - pts.min(0)).max() / 2
+    for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), mid):  # equal scales: true shape
+        setlim(c - half, c + half)
     ax.set(xlabel="x [m]", ylabel="y [m]", zlabel="z [m]", title="COM path r(s)")
     ax.legend()
     ax2 = fig.add_subplot(1, 2, 2)
