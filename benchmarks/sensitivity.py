@@ -13,12 +13,14 @@ Compile times are reported apart (lower + compile, then a blocked call). Writes
 ``OUT.json`` and ``OUT.md``. The issue's target: one reverse gradient <= 0.3 x a solve.
 
     python benchmarks/sensitivity.py --gpu-batch 1024 [--mu 0.3:0.7] [--N 100] [--points 4]
-        [--out benchmarks/results/sensitivity_batch]
+        [--variant vary] [--out benchmarks/results/sensitivity_batch]
 
 times instead one vmapped program of B = 1,024 dt_e*/dmu (the whole differentiable solve:
 set-up, solver and implicit derivative, ``jax.vmap(jax.grad(...))`` over B values of mu) on
 whatever device JAX finds (an NVIDIA H100 is the issue's target; small B and N run on a CPU
-too), with its compile time apart, and checks a few entries against single gradients.
+too), with its compile time apart, and checks three entries against the unbatched program
+(relative difference, against at least 1e-6 s). The variant defaults to vary there: in const
+t_e* of 3D1 does not depend on mu (the joint speeds and jerk set it), so dt_e*/dmu is zero.
 Writes ``OUT_<platform>_b<B>.json`` and ``.md``.
 """
 
@@ -59,7 +61,8 @@ def _time(fn, args, repeats):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="3D1")
-    ap.add_argument("--variant", default="const", choices=("const", "vary"))
+    ap.add_argument("--variant", default=None, choices=("const", "vary"),
+                    help="default const; vary with --gpu-batch (const's t_e* does not move with mu on 3D1)")
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--points", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
@@ -69,7 +72,9 @@ def main(argv=None):
     ap.add_argument("--mu", default="0.3:0.7", help="lo:hi of the batch's mu values (--gpu-batch)")
     args = ap.parse_args(argv)
     if args.gpu_batch:
+        args.variant = args.variant or "vary"
         return batch_main(args, argv)
+    args.variant = args.variant or "const"
     args.out = args.out or Path("benchmarks/results/sensitivity")
     scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))
     opts = OCPOptions(variant=args.variant, N=args.N, constraint_points=args.points)
@@ -178,7 +183,7 @@ def batch_main(args, argv) -> None:
     for i in idx:
         ref = float(single(mus[i]))
         if ok[i]:
-            worst = max(worst, abs(float(dmu[i]) - ref) / max(abs(ref), 1e-12))
+            worst = max(worst, abs(float(dmu[i]) - ref) / max(abs(ref), 1e-6))
     rec = {
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "command": "python benchmarks/sensitivity.py " + " ".join(sys.argv[1:] if argv is None else argv),
