@@ -115,3 +115,22 @@ def test_two_poses_give_the_least_bending_spline():
     rep = path_fit.fit(path_fit.waypoints([[0.0, -0.4, 0.5], [0.0, 0.4, 0.7]]))
     np.testing.assert_allclose(rep.position, np.linspace([0.0, -0.4, 0.5], [0.0, 0.4, 0.7], 5), atol=1e-12)
     assert np.max(rep.position_error) <= 1e-12
+
+
+def test_python_m_jaxgrasp_path_fit(tmp_path):
+    """The documented command line: ``python -m jaxgrasp.path fit WAYPOINTS.toml --out SCENARIO.toml``."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    wp = tmp_path / "wp.toml"
+    wp.write_text('name = "cli"\ntemplate = "6D1"\n[waypoints]\n'
+                  "position = [[0.0, -0.4, 0.5], [0.05, 0.0, 0.7], [0.0, 0.4, 0.6]]\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = tmp_path / "cli.toml"
+    r = subprocess.run([sys.executable, "-m", "jaxgrasp.path", "fit", str(wp), "--out", str(out), "--no-check"],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "fit error at 3 waypoints" in r.stdout and load_scenario(out).n_ctrl == 5
