@@ -119,8 +119,13 @@ class PathOptResult:
         return self.history[0]["t_e"]
 
     @property
+    def best(self) -> dict[str, Any]:
+        """The history entry of the returned path (the accepted one of least objective + penalty)."""
+        return min((h for h in self.history if h["accepted"]), key=lambda h: h["value"])
+
+    @property
     def t_e_best(self) -> float:
-        return min(h["t_e"] for h in self.history if h["accepted"])
+        return self.best["t_e"]
 
 
 def interior(scn: Scenario) -> jax.Array:
@@ -236,7 +241,8 @@ def optimise(scn: Scenario, opts: OCPOptions, config: PathOptConfig = PathOptCon
         return h, jnp.asarray(g), sol, status
 
     cur, g, point, status = evaluate(theta, None, 0)
-    log(_bar(0, config.steps, f"t_e {cur['t_e']:.5f} s  penalty {cur['penalty']:.1e}  {status.label}"))
+    log(_bar(0, config.steps, f"t_e {cur['t_e']:.5f} s  J {cur['objective']:.6g}  penalty {cur['penalty']:.1e}  "
+                              f"{status.label}"))
     if status != Status.CONVERGED:
         return PathOptResult(scn, history, f"the start path did not solve ({status.message})")
     cur["accepted"] = True
@@ -285,8 +291,8 @@ def optimise(scn: Scenario, opts: OCPOptions, config: PathOptConfig = PathOptCon
         theta, g, point, cur = cand, g_new, p_new, h
         if h["value"] < best_val:
             best_val, best_theta = h["value"], theta
-        log(_bar(k, config.steps, f"t_e {h['t_e']:.5f} s  penalty {h['penalty']:.1e}  |grad| "
-                                  f"{h['grad_norm']:.1e}  {st.label}"))
+        log(_bar(k, config.steps, f"t_e {h['t_e']:.5f} s  J {h['objective']:.6g}  penalty {h['penalty']:.1e}  "
+                                  f"|grad| {h['grad_norm']:.1e}  {st.label}"))
     best = dataclasses.replace(scn, position=jnp.asarray(with_interior(base, best_theta).position),
                                euler_xyz=jnp.asarray(with_interior(base, best_theta).euler_xyz))
     return PathOptResult(best, history, stop)
