@@ -63,7 +63,10 @@ def _compare_campaigns(a: Path, b: Path) -> dict:
     ja, jb = (json.loads((f / "campaign.json").read_text()) for f in (a, b))
     pa = {(p["scenario"], p["variant"]): p for p in ja["plans"]}
     pb = {(p["scenario"], p["variant"]): p for p in jb["plans"]}
-    diffs = [abs(pa[k]["objective"] - pb[k]["objective"]) / abs(pb[k]["objective"]) for k in pa if k in pb]
+    def objective(p):       # a plan row's objective: its fine-grid metrics (a row without: NaN)
+        return float((p.get("metrics") or {}).get("objective", p.get("objective", float("nan"))))
+
+    diffs = [abs(objective(pa[k]) - objective(pb[k])) / abs(objective(pb[k])) for k in pa if k in pb]
     return {"plans": len(pa), "same_status": sum(pa[k]["status"] == pb[k]["status"] for k in pa if k in pb),
             "max_objective_rel_diff": max(diffs) if diffs else None}
 
