@@ -98,6 +98,16 @@ def markdown(out: dict) -> str:
     lines += ["", ("t_e bound: minimum time with the jerk limits dropped (no weights); J bound: k2 u'u dropped, "
               "const by branch and bound over f_p, vary by the McCormick envelope of f_p dt (looser). "
               "The gap is the price of the jerk limits plus, for J, the looseness of the relaxation."), ""]
+    jax_rows = [r for r in out["cases"] if "jax_solve_s" in r]
+    if jax_rows:
+        lines += ["## The bound against one solve of each solver (same run)", "",
+                  "| scenario | variant | bound (SOCPs, clarabel) [s] | IPOPT solve [s] | JAX solve [s] (compile [s]) "
+                  "| JAX t_e* [s] |", "|---|---|---|---|---|---|"]
+        for r in jax_rows:
+            lines.append(f"| {r['scenario']} | {r['variant']} | {r['bound_wall_clarabel_s']:.3f} | "
+                         f"{r['ipopt_solve_s']:.3f} | {r['jax_solve_s']:.3f} ({r['jax_compile_s']:.1f}) | "
+                         f"{r['jax_t_e']:.4f} |")
+        lines.append("")
     return "\n".join(lines)
 
 
