@@ -63,10 +63,7 @@ class _JaxSingleBackend:
         self.cfg = cfg
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:
-        import jax
-
         from jaxgrasp import planner
-
         from jaxgrasp.certificate import static_certificate
 
         opts = sweep_options(self.cfg, variant)
@@ -83,7 +80,7 @@ class _JaxSingleBackend:
                 todo.append(i)
 
         def row(j, sol, dt):
-            out[todo[j]] = plan = jax.device_get(sol).to_plan(solve_time_s=dt)
+            out[todo[j]] = plan = sol.to_plan(solve_time_s=dt)     # solve_each's Solutions are on the host
             if on_result is not None:
                 on_result(plan.converged)
 
