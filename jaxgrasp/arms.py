@@ -23,9 +23,11 @@ scenarios (``jax.vmap`` over the pytree).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import math
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -321,15 +323,50 @@ class IKBranches:
     def apply(self, scn: Scenario) -> Scenario:
         """``scn`` with these branches (``ik_resolved`` set)."""
         return scn.replace(ik_branch=jnp.asarray(self.branch, dtype=jnp.int32),
-                           ik_wrap=np.asarray(self.wrap), ik_resolved=True)
+                           ik_wrap=np.array(self.wrap), ik_resolved=True)
+
+
+_IK_MEMO: collections.OrderedDict = collections.OrderedDict()
+_IK_MEMO_SIZE = 64
+"""Branch choices kept per scenario content, so that a planner call on a freshly loaded
+scenario does not repeat the path check each time (0.37 s a call on 3D1, as much as a solve:
+benchmarks/results/same_iterates.md)."""
+_IK_MEMO_LOCK = threading.Lock()
+
+
+def _ik_memo_key(scn: Scenario, n_grid: int) -> tuple | None:
+    """The numbers the branch choice can depend on (every numeric field but the choice itself),
+    or None for traced fields (no memo)."""
+    parts = []
+    for f in dataclasses.fields(scn):
+        if f.metadata.get("static", False) or f.name in ("ik_branch", "ik_wrap"):
+            continue
+        v = getattr(scn, f.name)
+        if isinstance(v, jax.core.Tracer):
+            return None
+        a = np.asarray(v)
+        parts.append((f.name, a.dtype.str, a.shape, a.tobytes()))
+    return (n_grid, scn.degree, scn.has_seeds, tuple(parts))
 
 
 def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
     """``scn`` with its IK branches chosen and its path checked (:func:`choose_ik_branches`);
     the step between :func:`jaxgrasp.scenario.load_scenario` and anything that needs the
-    joint path. Raises :class:`ScenarioError` naming the s of the first path problem."""
-    res = choose_ik_branches(scn, n_grid=n_grid)
-    log.info("%s: IK %s", scn.name, "; ".join(res.notes))
+    joint path. Raises :class:`ScenarioError` naming the s of the first path problem.
+    A scenario of the same numbers as one resolved before reuses that choice."""
+    key = _ik_memo_key(scn, n_grid)
+    with _IK_MEMO_LOCK:
+        res = _IK_MEMO.get(key) if key is not None else None
+        if res is not None:
+            _IK_MEMO.move_to_end(key)
+    if res is None:
+        res = choose_ik_branches(scn, n_grid=n_grid)
+        log.info("%s: IK %s", scn.name, "; ".join(res.notes))
+        if key is not None:
+            with _IK_MEMO_LOCK:
+                _IK_MEMO[key] = res
+                while len(_IK_MEMO) > _IK_MEMO_SIZE:
+                    _IK_MEMO.popitem(last=False)
     return res.apply(scn)
 
 

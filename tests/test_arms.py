@@ -247,6 +247,21 @@ def test_seed_two_pi_offset():
     assert err.value.key == "path.position" and "joint 1" in err.value.reason
 
 
+def test_resolve_memo_keys_on_the_numbers():
+    """A second resolve of the same numbers reuses the choice (an array of its own); a seed
+    moved by -2 pi, the same path otherwise, is resolved anew (its own wrap)."""
+    d = _data("3D1")
+    a = arms.resolve_ik(scenario_from_dict(d, source="a.toml"))
+    b = arms.resolve_ik(scenario_from_dict(copy.deepcopy(d), source="b.toml"))
+    assert list(np.asarray(a.ik_branch)) == list(np.asarray(b.ik_branch)) and b.source == "b.toml"
+    np.testing.assert_array_equal(np.asarray(a.ik_wrap), np.asarray(b.ik_wrap))
+    assert b.ik_wrap is not a.ik_wrap
+    d["ik"]["q0_left"][0] -= 2 * np.pi
+    c = arms.resolve_ik(scenario_from_dict(d, source="c.toml"))
+    np.testing.assert_allclose(np.asarray(c.ik_wrap[0]) - np.asarray(a.ik_wrap[0]),
+                               [-2 * np.pi, 0, 0, 0, 0, 0], atol=1e-12)
+
+
 def _moved(dy: float) -> dict:
     d = _data("3D1")
     for k in (4, 5):
