@@ -194,8 +194,18 @@ def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: Solve
 
 
 def stack_scenarios(scns: list[Scenario]) -> Scenario:
-    """Stack scenarios of one shape into a batched Scenario (leading axis)."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scns)
+    """Stack scenarios of one shape into a batched Scenario (leading axis).
+
+    Concrete leaves are stacked on the host, one transfer per field: ``jnp.stack`` of B arrays
+    compiles a B-operand concatenate, superlinear in B (41 s for 2,048 scenarios on a 2-core
+    CPU, where the host stack takes 0.15 s). Traced leaves (inside a transformation) stack with
+    ``jnp.stack``."""
+    def stack(*xs):
+        if any(isinstance(x, jax.core.Tracer) for x in xs):
+            return jnp.stack(xs)
+        return jnp.asarray(np.stack([np.asarray(x) for x in xs]))
+
+    return jax.tree_util.tree_map(stack, *scns)
 
 
 def broadcast_scenario(scn: Scenario, size: int, **fields: Any) -> Scenario:

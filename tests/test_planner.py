@@ -148,3 +148,20 @@ def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
     # f_p really varies, starts and ends at rest (fp_dot = fp_ddot = 0)
     assert np.ptp(x[:, 1]) > 0.1
     np.testing.assert_allclose(x[[0, -1]][:, [3, 5]], 0.0, atol=1e-9)
+
+
+def test_stack_scenarios_on_the_host_and_under_jit():
+    """The host stack gives the fields jnp.stack gives (values, dtypes, shapes), and traced
+    scenarios still stack inside a transformation."""
+    import jax.numpy as jnp
+
+    from jaxgrasp import batch
+
+    scn = arms.resolve_ik(load_scenario(bundled_path("3D1"))).unlabelled()
+    scns = [scn.replace(mu=0.3 + 0.01 * i, mass=2.0 + 0.1 * i) for i in range(5)]
+    got, ref = batch.stack_scenarios(scns), jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scns)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        assert isinstance(a, jax.Array) and a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    mu = jax.jit(lambda x, y: batch.stack_scenarios([x, y]).mu)(scns[0], scns[4])
+    np.testing.assert_allclose(np.asarray(mu), [0.3, 0.34])
