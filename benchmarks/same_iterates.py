@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import time
@@ -66,7 +67,7 @@ def record(out: Path, scenarios: Path | None = None, repeat: int = 0, commit: st
         row = {"case": f"{Path(name).stem} {variant}", "objective": float(sol.objective), "t_e": float(sol.t_e),
                "inner_iterations": int(sol.inner_iterations), "outer_iterations": int(sol.outer_iterations),
                "status": int(sol.status), "pbm": bool(sol.pbm), "seconds": first,
-               "warm_seconds": sorted(times)[len(times) // 2] if times else None}
+               "warm_seconds": statistics.median(times) if times else None}
         print(json.dumps(row), flush=True)
         rows.append(row)
     out.write_text(json.dumps({"commit": commit, "source": str(src), "rows": rows}, indent=1))

@@ -35,7 +35,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from jaxgrasp import frames, kinematics, path
-from jaxgrasp.scenario import Scenario, ScenarioError
+from jaxgrasp.scenario import NUMERIC_FIELDS, Scenario, ScenarioError
 
 log = logging.getLogger(__name__)
 
@@ -142,6 +142,19 @@ def joint_path(
     q0 = q[:, :1]
     q = (q0 + scn.ik_wrap[:, None, :] + kinematics.wrap_angle(q[:, 1:] - q0))
     return q[0].reshape(batch + (6,)), q[1].reshape(batch + (6,))
+
+
+@jax.jit
+def _joint_path_program(scn, s):
+    return joint_path(scn, s)
+
+
+def joint_angles_at(scn, s: Float[ArrayLike, "*b"]) -> np.ndarray:
+    """(*b, 12) rad, [q_left, q_right] of :func:`joint_path` at concrete ``s``, on the host,
+    from one jitted program per path shape (labels stripped): vmapped op by op it took 8.4 s
+    of a cold ``python -m jaxgrasp.solve 3D1`` (benchmarks/results/compile_time.md)."""
+    ql, qr = _joint_path_program(scn.unlabelled(), jnp.asarray(s, dtype=jnp.float64))
+    return np.concatenate([np.asarray(ql), np.asarray(qr)], -1)
 
 
 def joint_path_derivative(
@@ -338,14 +351,12 @@ def _ik_memo_key(scn: Scenario, n_grid: int) -> tuple | None:
     """The numbers the branch choice can depend on (every numeric field but the choice itself),
     or None for traced fields (no memo)."""
     parts = []
-    for f in dataclasses.fields(scn):
-        if f.metadata.get("static", False) or f.name in ("ik_branch", "ik_wrap"):
-            continue
-        v = getattr(scn, f.name)
+    for name in NUMERIC_FIELDS:
+        v = getattr(scn, name)
         if isinstance(v, jax.core.Tracer):
             return None
         a = np.asarray(v)
-        parts.append((f.name, a.dtype.str, a.shape, a.tobytes()))
+        parts.append((name, a.dtype.str, a.shape, a.tobytes()))
     return (n_grid, scn.degree, scn.has_seeds, tuple(parts))
 
 

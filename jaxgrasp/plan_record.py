@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import math
 from typing import Any
 
@@ -313,19 +312,9 @@ def joint_angles(scn, opts: OCPOptions, x) -> np.ndarray:
     x = np.asarray(x)
     if opts.formulation == "full":
         return x[:, 6:18]
-    import jax.numpy as jnp
-
     from jaxgrasp import arms
 
-    ql, qr = _joint_path_program(arms.joint_path)(scn.unlabelled(), jnp.clip(jnp.asarray(x[:, 0]), 0.0, 1.0))
-    return np.concatenate([np.asarray(ql), np.asarray(qr)], -1)
-
-
-@functools.cache
-def _joint_path_program(fn):
-    """``arms.joint_path`` jitted (it acts elementwise on s): op by op it took 8.4 s in a cold
-    ``python -m jaxgrasp.solve 3D1`` (benchmarks/results/compile_time.md)."""
-    return jax.jit(fn)
+    return arms.joint_angles_at(scn, np.clip(x[:, 0], 0.0, 1.0))
 
 
 def plan_jax(scn, opts: OCPOptions, cfg=None):

@@ -249,9 +249,7 @@ def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
         "continuity": float(continuity),
     }
     if opts.formulation == "full":
-        s_nodes = jnp.clip(x[:, 0], 0.0, 1.0)
-        ql, qr = jax.vmap(lambda a: arms.joint_path(scn, a))(s_nodes)
-        q_ik = np.concatenate([np.asarray(ql), np.asarray(qr)], -1)
+        q_ik = arms.joint_angles_at(scn, np.clip(np.asarray(x[:, 0]), 0.0, 1.0))
         d = np.asarray(x[:, 6:18]) - q_ik
         d = (d + np.pi) % (2 * np.pi) - np.pi
         viol["joint_path"] = float(np.max(np.abs(d)))
