@@ -80,19 +80,10 @@ def _field_value(scn: Scenario, key: str) -> float:
     return float(a[int(idx)] if idx else a)
 
 
-def _number(key: str, text: str, whole: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise RobustError(f"--robust {key}={whole}: {text!r} is not a number") from None
-    if not math.isfinite(x):
-        raise RobustError(f"--robust {key}={whole}: non-finite value {text!r}")
-    return x
-
-
 def parse_spec(items: list[str] | tuple[str, ...], scn: Scenario) -> RobustSpec:
     """``KEY=LO:HI`` (or ``KEY=V``, a degenerate interval) items into a validated spec."""
     from jaxgrasp.scenario import NUMERIC_FIELDS
+    from jaxgrasp.sweep_spec import finite_number
 
     out: list[tuple[str, float, float]] = []
     for item in items:
@@ -108,8 +99,8 @@ def parse_spec(items: list[str] | tuple[str, ...], scn: Scenario) -> RobustSpec:
         parts = text.split(":")
         if len(parts) > 2 or not all(parts):
             raise RobustError(f"--robust {key}={text}: expected LO:HI or one value")
-        lo = _number(key, parts[0], text)
-        hi = _number(key, parts[-1], text)
+        lo = finite_number(parts[0], f"--robust {key}={text}", RobustError)
+        hi = finite_number(parts[-1], f"--robust {key}={text}", RobustError)
         if lo > hi:
             raise RobustError(f"--robust {key}={text}: lo = {lo:g} > hi = {hi:g}")
         out.append((key, lo, hi))

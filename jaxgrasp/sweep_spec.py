@@ -94,14 +94,20 @@ class SweepConfig:
         return [dict(zip(keys, combo)) for combo in itertools.product(*(self.values[k] for k in keys))]
 
 
-def _parse_number(key: str, text: str) -> float:
+def finite_number(text: str, where: str, error: type[Exception] = SweepError) -> float:
+    """``float(text)``, or ``error`` naming ``where`` when the text is not a finite number
+    (the sweep's and ``--robust``'s command-line values)."""
     try:
         x = float(text)
     except ValueError:
-        raise SweepError(f"{key}={text}: {text!r} is not a number") from None
+        raise error(f"{where}: {text!r} is not a number") from None
     if not math.isfinite(x):
-        raise SweepError(f"{key}={text}: non-finite value")
+        raise error(f"{where}: non-finite value {text!r}")
     return x
+
+
+def _parse_number(key: str, text: str) -> float:
+    return finite_number(text, f"{key}={text}")
 
 
 def parse_values(key: str, text: str) -> tuple[float, ...]:
