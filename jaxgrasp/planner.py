@@ -227,10 +227,12 @@ def _announce_setup(opts: OCPOptions, scn: Scenario, batched: bool):
     return say
 
 
-def _through_store(name: str, fn, static, args: tuple, announce):
+def _through_store(name: str, fn, static, args: tuple, announce, storable: bool = True):
     """``fn`` from the store of exported programs when the compile cache is on
-    (:mod:`jaxgrasp.programs`), else ``fn`` itself (a plain jit)."""
-    if programs.enable_persistent_cache() is None:
+    (:mod:`jaxgrasp.programs`), else ``fn`` itself (a plain jit). ``storable`` False: ``fn``
+    itself always (a program with host callbacks, e.g. the solver's verbose printing, cannot
+    be exported)."""
+    if not storable or programs.enable_persistent_cache() is None:
         return fn
     programs.register_pytree_types(*_PYTREE_TYPES)
     call, _ = programs.exported(name, fn, static, args, announce=announce)
@@ -248,9 +250,9 @@ def _program(opts: OCPOptions, cfg: SolverConfig, batched: bool, args: tuple, sl
     output with :func:`problem.solver_params`, then ``cfg``); ``slots``: a queue program."""
     if batched and slots:
         return _through_store("solve_ocp_queue", _core_fn(opts, _cfg_key(cfg), True, slots),
-                              (opts, _cfg_key(cfg), slots), args, _announce_core(opts, True))
+                              (opts, _cfg_key(cfg), slots), args, _announce_core(opts, True), not cfg.verbose)
     return _through_store("solve_ocp_batch" if batched else "solve_ocp", _core_fn(opts, _cfg_key(cfg), batched),
-                          (opts, _cfg_key(cfg)), args, _announce_core(opts, batched))
+                          (opts, _cfg_key(cfg)), args, _announce_core(opts, batched), not cfg.verbose)
 
 
 def _guess(scn: Scenario, opts: OCPOptions, guess) -> Any:

@@ -151,6 +151,37 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
     np.testing.assert_allclose(np.asarray(r.p[:, 0]), exact, rtol=1e-6)
 
 
+def test_a_stopped_lane_takes_no_newton_step():
+    # Under vmap the outer step of a lane that has stopped is still computed (then discarded);
+    # its inner loop must take no step, or every later outer iteration of the batch would pay
+    # that lane's inner solve from its final state (up to max_inner).
+    from jaxgrasp.nlp import outer
+
+    L, N = 1.0, 20
+    nlp, w0, p0, fixed = _min_time_chain(3, L, 5.0, N)
+    cfg = SolverConfig(max_outer=200)
+
+    def final_and_one_more(J):
+        pr, st0 = outer.init(nlp, w0, p0, fixed, jnp.zeros(N + 1), J, cfg, None, None, False)
+        st = jax.lax.while_loop(lambda s: ~outer.terminate(s), lambda s: outer.step(pr, s), st0)
+        return st, outer.step(pr, st)
+
+    st, again = jax.jit(final_and_one_more)(jnp.array(5.0))
+    assert int(st.status) == Status.CONVERGED and int(st.inner_total) > 0
+    assert int(again.inner_total) == int(st.inner_total)
+    np.testing.assert_array_equal(np.asarray(again.w), np.asarray(st.w))
+    # in a vmapped batch the lane that stops first waits without changing: each lane's
+    # result and step counts are those of its solve alone
+    solve = functools.partial(solve_nlp, nlp, cfg=cfg)
+    batch = jax.jit(jax.vmap(solve, in_axes=(None, None, None, None, 0)))(w0, p0, fixed, jnp.zeros(N + 1),
+                                                                         jnp.array([5.0, 0.5]))
+    for i, J in enumerate((5.0, 0.5)):
+        alone = jax.jit(solve)(w0, p0, fixed, jnp.zeros(N + 1), jnp.array(J))
+        assert int(batch.inner_iterations[i]) == int(alone.inner_iterations)
+        assert int(batch.outer_iterations[i]) == int(alone.outer_iterations)
+        np.testing.assert_allclose(np.asarray(batch.p[i]), np.asarray(alone.p), rtol=1e-10)
+
+
 @pytest.mark.parametrize("pbm", [False, True])
 def test_model_along_a_segment_equals_pointwise_model(pbm):
     """model_line (the segment search's parabola + affine rows) against

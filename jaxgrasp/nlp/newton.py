@@ -273,12 +273,13 @@ def trust_region_update(sp: Subproblem, st: InnerState, trial: Trial, gnorm, con
         derivs=jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial.derivs, st.derivs))
 
 
-def inner_init(sp: Subproblem, reg0) -> InnerState:
-    """The state at the anchor (w_ref, p_ref), where the proximal term is 0."""
+def inner_init(sp: Subproblem, reg0, stopped=False) -> InnerState:
+    """The state at the anchor (w_ref, p_ref), where the proximal term is 0; ``stopped``
+    (traced bool) marks it done at once (a lane of a vmapped batch whose outer loop has stopped)."""
     w, p = sp.w_ref, sp.p_ref
     derivs, v0 = model_at(sp, w, p)
     return InnerState(w, p, v0, jnp.array(jnp.inf), jnp.asarray(reg0, w.dtype), jnp.array(0),
-                      jnp.array(False), jnp.array(False), derivs)
+                      jnp.asarray(stopped, bool), jnp.array(False), derivs)
 
 
 def inner_step(sp: Subproblem, st: InnerState) -> InnerState:
@@ -302,7 +303,13 @@ def inner_terminate(sp: Subproblem, st: InnerState):
     return st.done | (st.it >= sp.cfg.max_inner)
 
 
-def inner_solve(sp: Subproblem, reg0) -> InnerState:
-    """Run the inner loop from the anchor with the initial shift reg0."""
+def inner_solve(sp: Subproblem, reg0, stopped=False) -> InnerState:
+    """Run the inner loop from the anchor with the initial shift reg0.
+
+    ``stopped``: the caller's problem has already stopped, so the loop takes no step. Under
+    ``vmap`` a stopped lane's outer step is still computed (and discarded); without this its
+    inner loop from the final state could run to max_inner in every later outer iteration of
+    the batch, and a batch of mixed problems then costs max_outer x max_inner steps
+    (``benchmarks/results/gpu_runs.md``, the held-out batch)."""
     return jax.lax.while_loop(lambda st: ~inner_terminate(sp, st), lambda st: inner_step(sp, st),
-                              inner_init(sp, reg0))
+                              inner_init(sp, reg0, stopped))

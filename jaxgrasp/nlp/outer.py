@@ -173,7 +173,7 @@ def step(pr: OuterProblem, st: OuterState) -> OuterState:
     cfg = pr.cfg
     sub = Subproblem(pr.nlp, pr.data, pr.params, cfg, st.mult, st.rho, st.pbm, st.w, st.p, st.prox,
                      pr.free_w, pr.free_p, st.inner_tol)
-    inner = inner_solve(sub, jnp.minimum(st.reg, REG_RESET))
+    inner = inner_solve(sub, jnp.minimum(st.reg, REG_RESET), stopped=st.done)
     w, p = inner.w, inner.p
     f, cons, pull = kkt.evaluate_vjp(pr.nlp, w, p, pr.data, pr.params)
     primal = kkt.primal_residual(cons)
