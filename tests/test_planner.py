@@ -96,6 +96,16 @@ def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
     assert float(cyc.objective) == pytest.approx(float(sol.objective), rel=1e-9)
 
 
+def test_verbose_solve_prints_each_outer_iteration(scn, sol, capfd):
+    """SolverConfig(verbose=1) through the planner (its program holds host callbacks, which
+    the store of exported programs cannot hold): the same plan, one line per outer iteration."""
+    loud = jax.block_until_ready(planner.solve_ocp(scn, OPTS, planner.SolverConfig(verbose=1)))
+    lines = [ln for ln in capfd.readouterr().out.splitlines() if ln.startswith("outer")]
+    assert len(lines) == int(sol.outer_iterations)
+    assert int(loud.inner_iterations) == int(sol.inner_iterations)
+    assert float(loud.objective) == pytest.approx(float(sol.objective), rel=1e-12)
+
+
 def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     """solve_ocp_many: 3D1 (10 control points) and 6D2 (8) in one batch of the solver
     program give the single solves' statuses, iterations and optima."""
