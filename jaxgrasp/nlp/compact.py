@@ -1,12 +1,17 @@
-"""A batch without lockstep: a fixed number of slots, each solving one problem of a queue.
+"""A batch without lockstep: a fixed number of slots, each solving one problem of a queue,
+one Newton step per round.
 
 A vmapped :func:`~jaxgrasp.nlp.solve_nlp` runs every problem of the batch until the slowest
-one stops (a ``while_loop`` under ``vmap`` iterates while any lane is still running), so a
-batch costs its slowest problem times its size. Here ``slots`` problems run at a time; after
-each outer iteration the problems that stopped write their result and leave, and the next
-problems of the queue take their slots. The batch then runs about as long as its average
-problem (times ``len / slots``) plus the slowest one's tail. Each problem takes exactly the
-iterations it takes alone: only the schedule differs (``tests/test_compact.py``).
+one stops (a ``while_loop`` under ``vmap`` iterates while any lane is still running), and
+inside each outer iteration its inner loop runs until the lane with the most Newton steps
+in that iteration stops: a batch of problems unlike each other (new paths) pays about
+max_inner steps per outer iteration. Here both loops are one: every round takes one Newton
+step in each slot whose inner solve is running; a slot whose inner solve ended makes its
+outer update (multipliers, penalty, phase) in the same round and starts its next inner
+solve; a slot whose problem stopped writes its result, and the next problem of the queue
+takes it. The batch then runs about as long as its average problem's Newton steps (times
+``len / slots``) plus the slowest one's tail. Each problem takes exactly the iterations it
+takes alone: only the schedule differs (``tests/test_planner.py``, the queue batch).
 
 Memory: the starting states of every problem of the queue and their results are held at
 once (a few multiples of the stage vectors and multipliers per problem); the working set
@@ -23,6 +28,7 @@ import jax.numpy as jnp
 
 from jaxgrasp.nlp import outer
 from jaxgrasp.nlp.config import SolverConfig
+from jaxgrasp.nlp.newton import InnerState, inner_step, inner_terminate
 from jaxgrasp.nlp.outer import OuterProblem, OuterState
 from jaxgrasp.nlp.types import NLPResult, StagewiseNLP
 
@@ -52,12 +58,14 @@ class Schedule:
     """(slots, ...) the problems in the slots."""
     state: OuterState
     """(slots, ...) their outer states."""
+    inner: InnerState
+    """(slots, ...) the inner solves of their current outer iterations."""
     next: jax.Array
     """Queue position of the next problem to start."""
     results: OuterState
     """(len, ...) the final state of every problem (its start until it has run)."""
     rounds: jax.Array
-    """Outer iterations of the slot batch so far (each is one vmapped outer step)."""
+    """Rounds of the slot batch so far (each is one vmapped Newton step)."""
 
 
 def _take(tree, idx):
@@ -78,7 +86,7 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
 
     Returns the batched :class:`NLPResult` in queue order, the same as a vmapped
     :func:`~jaxgrasp.nlp.solve_nlp` (each problem's iterates are its own), and the number of
-    vmapped outer iterations the schedule ran.
+    rounds (vmapped Newton steps) the schedule ran.
     """
     Q = int(jnp.shape(w0)[0])
     B = max(1, min(int(slots), Q))
@@ -92,19 +100,36 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
     lanes, starts = jax.vmap(start)(w0, p0, params, skip)
     free_w, free_p = (~fixed_w).astype(w0.dtype), jnp.ones((nlp.n_p,), w0.dtype)
 
-    def advance(lane: Lane, st: OuterState) -> OuterState:
-        pr = OuterProblem(nlp, data, lane.params, cfg, free_w, free_p, lane.phr_start, lane.pbm_retry)
-        # under vmap a select: a stopped slot's step is computed and discarded
-        return jax.lax.cond(outer.terminate(st), lambda: st, lambda: outer.step(pr, st))
+    def problem(lane: Lane) -> OuterProblem:
+        return OuterProblem(nlp, data, lane.params, cfg, free_w, free_p, lane.phr_start, lane.pbm_retry)
+
+    def newton(lane: Lane, st: OuterState, ist: InnerState):
+        """(inner state after this round's step, whether its inner solve has ended)."""
+        sp = outer.subproblem(problem(lane), st)
+        # under vmap a select: an ended slot's step is computed and discarded
+        ist = jax.lax.cond(inner_terminate(sp, ist), lambda: ist, lambda: inner_step(sp, ist))
+        return ist, inner_terminate(sp, ist)
+
+    def finish(lane: Lane, st: OuterState, ist: InnerState) -> OuterState:
+        return outer.finish(problem(lane), st, ist)
+
+    def begin(lane: Lane, st: OuterState) -> InnerState:
+        return outer.inner_start(problem(lane), st)
 
     first = jnp.arange(B, dtype=jnp.int32)
-    sched0 = Schedule(first, _take(lanes, first), _take(starts, first), jnp.int32(B), starts, jnp.int32(0))
+    lane0, state0 = _take(lanes, first), _take(starts, first)
+    sched0 = Schedule(first, lane0, state0, jax.vmap(begin)(lane0, state0), jnp.int32(B), starts, jnp.int32(0))
 
     def running(s: Schedule):
         return jnp.any(s.index < Q)
 
     def body(s: Schedule) -> Schedule:
-        st = jax.vmap(advance)(s.lane, s.state)
+        ist, ended = jax.vmap(newton)(s.lane, s.state, s.inner)
+        ended = ended & ~s.state.done & (s.index < Q)
+        # the outer updates only in rounds where some inner solve ended (a branch: outside vmap)
+        st = jax.lax.cond(jnp.any(ended), lambda: _where(ended, jax.vmap(finish)(s.lane, s.state, ist), s.state),
+                          lambda: s.state)
+        # (a problem skipped by its certificate starts stopped, and leaves in its first round)
         finished = st.done & (s.index < Q)
         results = jax.tree_util.tree_map(
             lambda r, v: r.at[jnp.where(finished, s.index, Q)].set(v, mode="drop"), s.results, st)
@@ -115,7 +140,11 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
         take = jnp.clip(index, 0, Q - 1)
         lane = _where(refill, _take(lanes, take), s.lane)
         state = _where(refill, _take(starts, take), st)
-        return Schedule(index, lane, state, s.next + jnp.sum(finished, dtype=jnp.int32), results, s.rounds + 1)
+        # the next inner solve of every slot whose outer iteration ended and goes on, or that was refilled
+        again = (ended & ~st.done) | refill
+        ist = jax.lax.cond(jnp.any(again), lambda: _where(again, jax.vmap(begin)(lane, state), ist), lambda: ist)
+        return Schedule(index, lane, state, ist, s.next + jnp.sum(finished, dtype=jnp.int32), results,
+                        s.rounds + 1)
 
     s = jax.lax.while_loop(running, body, sched0)
     r = s.results

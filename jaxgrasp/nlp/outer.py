@@ -17,7 +17,7 @@ from jaxtyping import Array, Float
 from jaxgrasp.nlp import kkt
 from jaxgrasp.nlp.config import (FEAS_DECREASE, INNER_TOL0, INNER_TOL_FACTOR, PBM_INNER_TOL0, PROX0, PROX_DECAY,
                                  PROX_MIN, REG_MIN, REG_RESET, RHO_GROWTH, RHO_MAX, SolverConfig, Status)
-from jaxgrasp.nlp.newton import InnerState, Subproblem, inner_solve
+from jaxgrasp.nlp.newton import InnerState, Subproblem, inner_init, inner_solve
 from jaxgrasp.nlp.types import Multipliers, NLPResult, Residuals, StagewiseNLP
 
 
@@ -167,13 +167,29 @@ def _print(st: OuterState, inner: InnerState, res, infeas, p):
         d=res.dual, c=res.compl, rho=st.rho, inf=infeas, pp=p, pbm=st.pbm)
 
 
+def subproblem(pr: OuterProblem, st: OuterState) -> Subproblem:
+    """The inner problem of the outer iteration at ``st``."""
+    return Subproblem(pr.nlp, pr.data, pr.params, pr.cfg, st.mult, st.rho, st.pbm, st.w, st.p, st.prox,
+                      pr.free_w, pr.free_p, st.inner_tol)
+
+
+def inner_start(pr: OuterProblem, st: OuterState) -> InnerState:
+    """The first state of the inner solve of the outer iteration at ``st`` (its shift at most
+    REG_RESET; no step to take when ``st`` has stopped)."""
+    return inner_init(subproblem(pr, st), jnp.minimum(st.reg, REG_RESET), stopped=st.done)
+
+
 def step(pr: OuterProblem, st: OuterState) -> OuterState:
-    """One outer iteration: an inner solve, the multiplier update and KKT test, the penalty and
-    inner-tolerance updates, the status, and a change of phase when PBM failed."""
+    """One outer iteration: an inner solve, then :func:`finish`."""
+    sub = subproblem(pr, st)
+    return finish(pr, st, inner_solve(sub, jnp.minimum(st.reg, REG_RESET), stopped=st.done))
+
+
+def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
+    """The rest of an outer iteration after its inner solve ended at ``inner``: the multiplier
+    update and KKT test, the penalty and inner-tolerance updates, the status, and a change of
+    phase when PBM failed."""
     cfg = pr.cfg
-    sub = Subproblem(pr.nlp, pr.data, pr.params, cfg, st.mult, st.rho, st.pbm, st.w, st.p, st.prox,
-                     pr.free_w, pr.free_p, st.inner_tol)
-    inner = inner_solve(sub, jnp.minimum(st.reg, REG_RESET), stopped=st.done)
     w, p = inner.w, inner.p
     f, cons, pull = kkt.evaluate_vjp(pr.nlp, w, p, pr.data, pr.params)
     primal = kkt.primal_residual(cons)
