@@ -62,6 +62,12 @@ class SolverConfig:
     """Outer (multiplier) iterations of one phase before MAX_ITERATIONS."""
     max_inner: int | jax.Array = 100
     """Newton steps per outer iteration."""
+    acceptable_iter: int | jax.Array = 15
+    """Consecutive outer iterations at an acceptable point (feasible and complementary to
+    tolerance, stationary within ``ACCEPT_DUAL_FACTOR`` tol_dual) that end the solve as
+    converged, as IPOPT's option of that name; 0: never. At a large penalty the rounding of
+    rho g can hold the Lagrangian's gradient above tol_dual while the multiplier updates only
+    wander, until max_outer fails the phase (benchmarks/results/solver_suite.md)."""
     rho0: float | jax.Array = 10.0
     """Initial penalty of the PHR phase (overridden by ``solve_nlp``'s ``rho0`` argument)."""
     pbm_first: bool | jax.Array = True
@@ -98,6 +104,10 @@ class SolverConfig:
 
 S_MAX = 100.0
 """Stationarity is tested as dual <= tol_dual max(S_MAX, mean |multiplier|) / S_MAX (IPOPT's s_d)."""
+ACCEPT_DUAL_FACTOR = 100.0
+"""An acceptable point's stationarity may be this factor above tol_dual (IPOPT's
+acceptable_tol 1e-6 over its tol 1e-8); primal feasibility and complementarity are held to
+their tolerances."""
 RHO_MAX = 1e9
 """Largest penalty; reaching it with stalled infeasibility is INFEASIBLE (a stationary point
 of the infeasibility)."""

@@ -8,7 +8,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from jaxgrasp.nlp.config import LAM_MAX, PBM_Z_RATIO, S_MAX, SolverConfig
+from jaxgrasp.nlp.config import ACCEPT_DUAL_FACTOR, LAM_MAX, PBM_Z_RATIO, S_MAX, SolverConfig
 from jaxgrasp.nlp.penalty import pen_d1
 from jaxgrasp.nlp.stages import evaluate
 from jaxgrasp.nlp.types import Multipliers
@@ -89,3 +89,10 @@ def kkt_ok(cfg: SolverConfig, mult: Multipliers, primal, dual, compl):
     m_mean = sum(jnp.sum(jnp.abs(x)) for x in leaves) / max(sum(x.size for x in leaves), 1)
     s_d = jnp.maximum(S_MAX, m_mean) / S_MAX
     return (primal <= cfg.tol_primal) & (dual <= cfg.tol_dual * s_d) & (compl <= cfg.tol_compl)
+
+
+def kkt_acceptable(cfg: SolverConfig, mult: Multipliers, res) -> jax.Array:
+    """The acceptable-point test: primal feasibility and complementarity to tolerance,
+    stationarity within ACCEPT_DUAL_FACTOR of it (IPOPT's acceptable_tol / tol)."""
+    loose = dataclasses.replace(cfg, tol_dual=cfg.tol_dual * ACCEPT_DUAL_FACTOR)
+    return kkt_ok(loose, mult, res.primal, res.dual, res.compl)

@@ -54,6 +54,8 @@ class OuterState:
     """Stop (converged, infeasible, non-finite, limit, or skipped)."""
     stall: jax.Array
     """Consecutive settled outer iterations at RHO_MAX without progress."""
+    acceptable: jax.Array
+    """Consecutive outer iterations at an acceptable point (:func:`kkt.kkt_acceptable`)."""
     pbm: jax.Array
     """The current phase is PBM (else PHR)."""
     it0: jax.Array
@@ -100,7 +102,7 @@ def _phase_start(nlp, w0, p0, data, params, cfg, mult: Multipliers, rho, pbm: bo
         infeas=jnp.maximum(kkt.infeasibility(cons_start, mult, rho), 1e-300), residuals=res,
         reg=jnp.asarray(REG_MIN, dt), inner_tol=jnp.asarray(PBM_INNER_TOL0 if pbm else INNER_TOL0, dt),
         prox=jnp.asarray(PROX0, dt), it=zero, inner_total=zero, status=jnp.int32(Status.MAX_ITERATIONS),
-        done=jnp.array(False), stall=jnp.array(0), pbm=jnp.array(pbm), it0=zero, inner0=zero,
+        done=jnp.array(False), stall=jnp.array(0), acceptable=jnp.array(0), pbm=jnp.array(pbm), it0=zero, inner0=zero,
         retried=jnp.array(False), f=f_start)
 
 
@@ -195,6 +197,9 @@ def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
     primal = kkt.primal_residual(cons)
     infeas = kkt.infeasibility(cons, st.mult, st.rho)
     mult, res, converged = _kkt(pr, st, cons, pull, f, primal)
+    # IPOPT's acceptable termination (SolverConfig.acceptable_iter)
+    acceptable = jnp.where(kkt.kkt_acceptable(cfg, mult, res), st.acceptable + 1, 0)
+    converged = converged | ((cfg.acceptable_iter > 0) & (acceptable >= cfg.acceptable_iter))
     # settled: the inner solve stopped by itself (solved, or no further decrease possible),
     # not at max_inner; an unsolved one says nothing about whether the multipliers or the
     # penalty are to blame, so only a settled one grows the penalty
@@ -221,7 +226,7 @@ def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
         infeas=jnp.where(progress, infeas, st.infeas), residuals=res, reg=inner.reg, inner_tol=inner_tol,
         prox=jnp.where(settled, jnp.maximum(st.prox * PROX_DECAY, PROX_MIN), st.prox), it=it,
         inner_total=st.inner_total + inner.it, status=jnp.asarray(status, jnp.int32),
-        done=nonfinite | converged | infeasible | limit, stall=stall, pbm=st.pbm, it0=st.it0, inner0=st.inner0,
+        done=nonfinite | converged | infeasible | limit, stall=stall, acceptable=acceptable, pbm=st.pbm, it0=st.it0, inner0=st.inner0,
         retried=st.retried, f=jnp.where(keep, f, st.f))
     return _next_phase(pr, st, new, converged)
 
