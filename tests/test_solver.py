@@ -151,6 +151,29 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
     np.testing.assert_allclose(np.asarray(r.p[:, 0]), exact, rtol=1e-6)
 
 
+def test_acceptable_termination():
+    # tol_dual = 1e-13 is out of reach of the double integrator's iterates (their stationarity
+    # wanders at 1e-13..1e-9): without the acceptable test the solve runs to max_outer; with
+    # acceptable_iter = 1 it ends at the first point that is feasible and complementary to
+    # tolerance and stationary within ACCEPT_DUAL_FACTOR tol_dual, at the analytic optimum.
+    from jaxgrasp.nlp.config import ACCEPT_DUAL_FACTOR
+
+    L, a_max, N = 2.0, 1.5, 40
+    nlp, w0, p0, fixed = _min_time_chain(2, L, a_max, N)
+
+    def run(acceptable_iter):
+        cfg = SolverConfig(tol_dual=1e-13, acceptable_iter=acceptable_iter, max_outer=60)
+        return jax.jit(functools.partial(solve_nlp, nlp, cfg=cfg))(w0, p0, fixed, jnp.zeros(N + 1), jnp.array(a_max))
+
+    strict, loose = run(0), run(1)
+    assert int(strict.status) == Status.MAX_ITERATIONS and int(strict.outer_iterations) > 60
+    assert int(loose.status) == Status.CONVERGED and int(loose.outer_iterations) < int(strict.outer_iterations)
+    cfg = SolverConfig()
+    assert float(loose.residuals.primal) <= cfg.tol_primal and float(loose.residuals.compl) <= cfg.tol_compl
+    assert 1e-13 < float(loose.residuals.dual) <= ACCEPT_DUAL_FACTOR * 1e-13
+    assert float(loose.p[0]) == pytest.approx(2 * np.sqrt(L / a_max), rel=1e-7)
+
+
 def test_a_stopped_lane_takes_no_newton_step():
     # Under vmap the outer step of a lane that has stopped is still computed (then discarded);
     # its inner loop must take no step, or every later outer iteration of the batch would pay
