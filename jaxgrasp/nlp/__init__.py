@@ -28,7 +28,9 @@ The method
   into an arrowhead block-tridiagonal system factorised by a block Cholesky sweep
   (:mod:`.blocktri`).
 * Termination on the KKT residuals of the original problem (:mod:`.kkt`): primal
-  feasibility, stationarity of the Lagrangian over the free variables, complementarity.
+  feasibility, stationarity of the Lagrangian over the free variables, complementarity; or,
+  as IPOPT's acceptable termination, ``acceptable_iter`` outer iterations in a row feasible
+  and complementary to tolerance and stationary within 100 tol_dual.
 * ``init`` / ``step`` / ``terminate`` over a named state in one ``lax.while_loop`` per
   level: everything jit-compiles once and vmaps over any batch of parameters.
 

@@ -32,7 +32,7 @@ class Status(enum.IntEnum):
 
 
 _MESSAGES = {
-    Status.CONVERGED: "converged: KKT residuals below tolerance",
+    Status.CONVERGED: "converged: KKT residuals below tolerance (or, stationarity within 100x of it, for acceptable_iter outer iterations in a row)",
     Status.MAX_ITERATIONS: "stopped: maximum number of outer iterations reached",
     Status.INFEASIBLE: "infeasible: penalty at its maximum and constraint violation stalled",
     Status.NONFINITE: "failed: non-finite values in the iterates or derivatives",
