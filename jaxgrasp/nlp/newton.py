@@ -303,13 +303,11 @@ def inner_terminate(sp: Subproblem, st: InnerState):
     return st.done | (st.it >= sp.cfg.max_inner)
 
 
-def inner_solve(sp: Subproblem, reg0, stopped=False) -> InnerState:
-    """Run the inner loop from the anchor with the initial shift reg0.
+def inner_solve(sp: Subproblem, start: InnerState) -> InnerState:
+    """Run the inner loop from ``start`` (:func:`inner_init`).
 
-    ``stopped``: the caller's problem has already stopped, so the loop takes no step. Under
-    ``vmap`` a stopped lane's outer step is still computed (and discarded); without this its
-    inner loop from the final state could run to max_inner in every later outer iteration of
-    the batch, and a batch of mixed problems then costs max_outer x max_inner steps
-    (``benchmarks/results/gpu_runs.md``, the held-out batch)."""
-    return jax.lax.while_loop(lambda st: ~inner_terminate(sp, st), lambda st: inner_step(sp, st),
-                              inner_init(sp, reg0, stopped))
+    A start marked ``stopped`` takes no step: under ``vmap`` a stopped lane's outer step is
+    still computed (and discarded), and its inner loop from the final state could otherwise
+    run to max_inner in every later outer iteration of the batch (``benchmarks/results/gpu_runs.md``,
+    the held-out batch)."""
+    return jax.lax.while_loop(lambda st: ~inner_terminate(sp, st), lambda st: inner_step(sp, st), start)

@@ -183,8 +183,7 @@ def inner_start(pr: OuterProblem, st: OuterState) -> InnerState:
 
 def step(pr: OuterProblem, st: OuterState) -> OuterState:
     """One outer iteration: an inner solve, then :func:`finish`."""
-    sub = subproblem(pr, st)
-    return finish(pr, st, inner_solve(sub, jnp.minimum(st.reg, REG_RESET), stopped=st.done))
+    return finish(pr, st, inner_solve(subproblem(pr, st), inner_start(pr, st)))
 
 
 def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
