@@ -319,7 +319,7 @@ def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig 
     return _with_scenario(_program(opts, cfg, False, args)(*args), scn)
 
 
-_AHEAD: dict[Any, Any] = {}
+_AHEAD: dict[Any, Any] = programs.holds({})
 _AHEAD_LOCK = threading.Lock()
 
 
@@ -361,7 +361,7 @@ def _solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, ro
     return _program(opts, cfg, False, args).lower(*args).compile()
 
 
-_EXECUTABLES: dict = {}
+_EXECUTABLES: dict = programs.holds({})
 
 
 def _executable(fn, static, args: tuple):

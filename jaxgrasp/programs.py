@@ -19,6 +19,7 @@ processes.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import os
 import pickle
@@ -78,6 +79,30 @@ def enable_persistent_cache() -> Path | None:
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
         _ENABLED = xla
         return xla
+
+
+_HELD: list[dict] = []
+
+
+def holds(table: dict) -> dict:
+    """``table`` (a module's store of compiled executables), emptied by :func:`release_compiled`."""
+    _HELD.append(table)
+    return table
+
+
+def release_compiled() -> None:
+    """Drop every compiled program this process holds: JAX's caches and jaxgrasp's own tables.
+
+    Each XLA CPU executable keeps ~3 memory mappings; a process that has compiled ~20,000
+    programs (eager operations included) reaches Linux's default ``vm.max_map_count``
+    (65,530), after which LLVM fails with "Cannot allocate memory" and the process dies (the
+    test suite's long-lived workers did; ``tests/conftest.py`` calls this after each test
+    file). A later call compiles again, or loads the executable from the persistent cache.
+    """
+    for table in _HELD:
+        table.clear()
+    jax.clear_caches()
+    gc.collect()
 
 
 # ---------------------------------------------------------------------------------------

@@ -104,6 +104,17 @@ def scenario_dir() -> Path:
     return SCENARIOS
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """After each test file, the worker drops its compiled programs: a worker that keeps the
+    whole suite's (~15,000 executables, ~3 memory mappings each) reaches vm.max_map_count
+    and dies in LLVM with "Cannot allocate memory" (:func:`jaxgrasp.programs.release_compiled`)."""
+    yield
+    from jaxgrasp import programs
+
+    programs.release_compiled()
+
+
 def pytest_configure(config):
     assert jax.config.jax_enable_x64
     from jaxgrasp import problem

@@ -97,3 +97,34 @@ def test_key_depends_on_static_options_and_shapes(static):
     assert k1 != programs._program_key("p", static, (jnp.zeros(4),))
     assert k1 != programs._program_key("p", ("b", 0), (jnp.zeros(3),))
     assert k1 == programs._program_key("p", static, (jnp.ones(3),))
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="counts Linux memory mappings")
+def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
+    """Compiled programs each hold memory mappings until released; release_compiled empties
+    jaxgrasp's tables of executables too (a held executable would keep its mappings)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgrasp import planner
+
+    def mappings() -> int:
+        with open("/proc/self/maps") as fh:
+            return sum(1 for _ in fh)
+
+    programs.release_compiled()
+    before = mappings()
+    f = jax.jit(lambda x: jnp.sin(x) * 3.0 + jnp.cos(x) ** 2)
+    for n in range(1, 301):     # 300 programs: one per shape
+        f(jnp.ones(n)).block_until_ready()
+    held, _ = planner._executable(jax.jit(lambda x: x * 2.0), ("release test",), (jnp.ones(3),))
+    grown = mappings() - before
+    assert grown > 300, grown          # at least one mapping each
+    assert planner._EXECUTABLES
+    programs.release_compiled()
+    assert not planner._EXECUTABLES
+    del held
+    import gc
+
+    gc.collect()
+    assert mappings() - before < 0.2 * grown
