@@ -273,3 +273,38 @@ def test_held_out_suite_problem_converges_in_the_fast_phase():
     assert int(sol.inner_iterations) < 200
     assert float(sol.residuals.primal) <= SolverConfig().tol_primal
     assert 1.0 < float(sol.t_e) < 10.0
+
+
+def test_queue_with_more_ended_slots_than_updates_per_round():
+    # Four slots make at most one outer update a round (compact.UPDATE_SHARE = 4); problems
+    # with equal parameters end their inner solves in the same round, so slots wait for their
+    # turn. Each problem must still take exactly its own iterations, and a problem skipped by
+    # its certificate must leave without a step.
+    from jaxgrasp.nlp import compact
+    from jaxgrasp.nlp.compact import solve_nlp_compacted
+
+    assert compact.UPDATE_SHARE == 4
+    L, N = 1.0, 20
+    nlp, w0, p0, fixed = _min_time_chain(3, L, 5.0, N)
+    cfg = SolverConfig(max_outer=200)
+    J = jnp.array([5.0, 5.0, 5.0, 5.0, 2.0, 9.0, 2.0])
+    skip = jnp.array([False, False, False, False, True, False, False])
+    Q = J.shape[0]
+    queue = jax.jit(lambda J_, skip_: solve_nlp_compacted(
+        nlp, jnp.broadcast_to(w0, (Q,) + w0.shape), jnp.broadcast_to(p0, (Q, 1)), fixed, jnp.zeros(N + 1), J_,
+        cfg, skip_, slots=4))
+    res, rounds = queue(J, skip)
+    solve = jax.jit(functools.partial(solve_nlp, nlp, cfg=cfg))
+    steps = []
+    for i in range(Q):
+        if bool(skip[i]):
+            assert int(res.outer_iterations[i]) == 0 and int(res.inner_iterations[i]) == 0
+            continue
+        alone = solve(w0, p0, fixed, jnp.zeros(N + 1), J[i])
+        assert int(res.status[i]) == int(alone.status) == Status.CONVERGED
+        assert int(res.inner_iterations[i]) == int(alone.inner_iterations)
+        assert int(res.outer_iterations[i]) == int(alone.outer_iterations)
+        np.testing.assert_allclose(np.asarray(res.p[i]), np.asarray(alone.p), rtol=1e-12)
+        steps.append(int(alone.inner_iterations))
+    # the four equal problems in four slots: three of them wait a round at each outer update
+    assert int(rounds) > max(steps)

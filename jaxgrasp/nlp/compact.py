@@ -68,6 +68,12 @@ class Schedule:
     """Rounds of the slot batch so far (each is one vmapped Newton step)."""
 
 
+UPDATE_SHARE = 4
+"""At most ceil(slots / UPDATE_SHARE) slots make their outer update (and their next inner
+start) in one round, on gathered copies: that work costs about a Newton step per slot, and
+in a large batch some slot ends its inner solve in nearly every round."""
+
+
 def _take(tree, idx):
     return jax.tree_util.tree_map(lambda a: a[idx], tree)
 
@@ -119,32 +125,51 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
     first = jnp.arange(B, dtype=jnp.int32)
     lane0, state0 = _take(lanes, first), _take(starts, first)
     sched0 = Schedule(first, lane0, state0, jax.vmap(begin)(lane0, state0), jnp.int32(B), starts, jnp.int32(0))
+    K = max(1, min(B, -(-B // UPDATE_SHARE)))
 
     def running(s: Schedule):
         return jnp.any(s.index < Q)
 
-    def body(s: Schedule) -> Schedule:
-        ist, ended = jax.vmap(newton)(s.lane, s.state, s.inner)
-        ended = ended & ~s.state.done & (s.index < Q)
-        # the outer updates only in rounds where some inner solve ended (a branch: outside vmap)
-        st = jax.lax.cond(jnp.any(ended), lambda: _where(ended, jax.vmap(finish)(s.lane, s.state, ist), s.state),
-                          lambda: s.state)
-        # (a problem skipped by its certificate starts stopped, and leaves in its first round)
-        finished = st.done & (s.index < Q)
+    def turnover(s: Schedule, ist: InnerState, ended) -> Schedule:
+        """The slots whose inner solve ended, or whose problem has stopped (one that was skipped
+        by its certificate starts stopped), at most K of them: outer update, result, refill,
+        next inner start, computed on those K gathered slots only."""
+        active = s.index < Q
+        want = (ended | s.state.done) & active
+        sel = jnp.nonzero(want, size=K, fill_value=B)[0]
+        valid = sel < B
+        g = jnp.minimum(sel, B - 1)
+        lane, st0, ist0, idx = _take(s.lane, g), _take(s.state, g), _take(ist, g), s.index[g]
+        upd = valid & ended[g]
+        st = _where(upd, jax.vmap(finish)(lane, st0, ist0), st0)
+        finished = st.done & valid
         results = jax.tree_util.tree_map(
-            lambda r, v: r.at[jnp.where(finished, s.index, Q)].set(v, mode="drop"), s.results, st)
+            lambda r, v: r.at[jnp.where(finished, idx, Q)].set(v, mode="drop"), s.results, st)
         # finished slots take the next problems of the queue, in slot order
         pos = s.next + jnp.cumsum(finished.astype(jnp.int32)) - 1
         refill = finished & (pos < Q)
-        index = jnp.where(refill, pos, jnp.where(finished, Q, s.index)).astype(jnp.int32)
-        take = jnp.clip(index, 0, Q - 1)
-        lane = _where(refill, _take(lanes, take), s.lane)
-        state = _where(refill, _take(starts, take), st)
-        # the next inner solve of every slot whose outer iteration ended and goes on, or that was refilled
-        again = (ended & ~st.done) | refill
-        ist = jax.lax.cond(jnp.any(again), lambda: _where(again, jax.vmap(begin)(lane, state), ist), lambda: ist)
-        return Schedule(index, lane, state, ist, s.next + jnp.sum(finished, dtype=jnp.int32), results,
-                        s.rounds + 1)
+        idx = jnp.where(refill, pos, jnp.where(finished, Q, idx)).astype(jnp.int32)
+        take = jnp.clip(idx, 0, Q - 1)
+        lane = _where(refill, _take(lanes, take), lane)
+        st = _where(refill, _take(starts, take), st)
+        again = (upd & ~st.done) | refill
+        ist1 = _where(again, jax.vmap(begin)(lane, st), ist0)
+        put = jnp.where(valid, sel, B)
+
+        def back(full, part):
+            return jax.tree_util.tree_map(lambda a, b: a.at[put].set(b, mode="drop"), full, part)
+
+        return Schedule(s.index.at[put].set(idx, mode="drop"), back(s.lane, lane), back(s.state, st),
+                        back(ist, ist1), s.next + jnp.sum(finished, dtype=jnp.int32), results, s.rounds)
+
+    def body(s: Schedule) -> Schedule:
+        ist, ended = jax.vmap(newton)(s.lane, s.state, s.inner)
+        ended = ended & ~s.state.done & (s.index < Q)
+        # a slot whose inner solve ended and that is not among this round's K waits (its inner
+        # state stays ended: it takes no step) for a later round
+        busy = jnp.any((ended | s.state.done) & (s.index < Q))
+        s = jax.lax.cond(busy, lambda: turnover(s, ist, ended), lambda: dataclasses.replace(s, inner=ist))
+        return dataclasses.replace(s, rounds=s.rounds + 1)
 
     s = jax.lax.while_loop(running, body, sched0)
     r = s.results
