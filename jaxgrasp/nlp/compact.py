@@ -7,9 +7,10 @@ inside each outer iteration its inner loop runs until the lane with the most New
 in that iteration stops: a batch of problems unlike each other (new paths) pays about
 max_inner steps per outer iteration. Here both loops are one: every round takes one Newton
 step in each slot whose inner solve is running; a slot whose inner solve ended makes its
-outer update (multipliers, penalty, phase) in the same round and starts its next inner
-solve; a slot whose problem stopped writes its result, and the next problem of the queue
-takes it. The batch then runs about as long as its average problem's Newton steps (times
+outer update (multipliers, penalty, phase) and starts its next inner solve in the same round
+(at most ceil(slots / UPDATE_SHARE) slots a round, computed on gathered copies; the others
+wait a round); a slot whose problem stopped writes its result, and the next problem of the
+queue takes it. The batch then runs about as long as its average problem's Newton steps (times
 ``len / slots``) plus the slowest one's tail. Each problem takes exactly the iterations it
 takes alone: only the schedule differs (``tests/test_planner.py``, the queue batch).
 
@@ -70,8 +71,9 @@ class Schedule:
 
 UPDATE_SHARE = 4
 """At most ceil(slots / UPDATE_SHARE) slots make their outer update (and their next inner
-start) in one round, on gathered copies: that work costs about a Newton step per slot, and
-in a large batch some slot ends its inner solve in nearly every round."""
+start) in one round, on gathered copies: computed for every slot it cost about as much as the
+round's Newton step, and in a large batch some slot ends its inner solve in nearly every round
+(held-out batch of 64 on the CPU: 11-13 % faster; benchmarks/results/gpu_runs.md)."""
 
 
 def _take(tree, idx):
