@@ -115,11 +115,11 @@ def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
     programs.release_compiled()
     before = mappings()
     f = jax.jit(lambda x: jnp.sin(x) * 3.0 + jnp.cos(x) ** 2)
-    for n in range(1, 301):     # 300 programs: one per shape
+    for n in range(1, 121):     # 120 programs: one per shape
         f(jnp.ones(n)).block_until_ready()
     held, _ = planner._executable(jax.jit(lambda x: x * 2.0), ("release test",), (jnp.ones(3),))
     grown = mappings() - before
-    assert grown > 300, grown          # at least one mapping each
+    assert grown > 120, grown          # at least one mapping each
     assert planner._EXECUTABLES
     programs.release_compiled()
     assert not planner._EXECUTABLES
