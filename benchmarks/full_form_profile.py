@@ -5,15 +5,16 @@
 Full formulation, N = 100, node-only constraints (the paper's placement), at the solver's
 starting point; each piece jitted alone, compile and run timed separately (mean of 20 runs).
 Writes ``benchmarks/results/full_form_profile.json``. Absolute times are this machine's; the
-split between the pieces is the point.
+split between the pieces is the point. ``node_all`` and ``link_all`` are the two halves of
+:func:`jaxgrasp.nlp.stages.derivatives` (the full form has no composite point rows), timed apart.
 """
-import argparse, json, platform, subprocess, sys, time
+import argparse, json, platform, subprocess, time
 from pathlib import Path
 import jax, jax.numpy as jnp
 from jaxgrasp import planner, arms, load_scenario
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.nlp import newton, stages, outer
-from jaxgrasp.nlp.newton import Subproblem, Step
+from jaxgrasp.nlp.newton import Subproblem
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--scenario", default="3D1")

@@ -306,5 +306,5 @@ def test_queue_with_more_ended_slots_than_updates_per_round():
         assert int(res.outer_iterations[i]) == int(alone.outer_iterations)
         np.testing.assert_allclose(np.asarray(res.p[i]), np.asarray(alone.p), rtol=1e-12)
         steps.append(int(alone.inner_iterations))
-    # the four equal problems in four slots: three of them wait a round at each outer update
+    # the schedule ran at least as many rounds as the longest problem has Newton steps
     assert int(rounds) > max(steps)

@@ -73,7 +73,7 @@ UPDATE_SHARE = 4
 """At most ceil(slots / UPDATE_SHARE) slots make their outer update (and their next inner
 start) in one round, on gathered copies: computed for every slot it cost about as much as the
 round's Newton step, and in a large batch some slot ends its inner solve in nearly every round
-(held-out batch of 64 on the CPU: 11-13 % faster; benchmarks/results/gpu_runs.md)."""
+(held-out batch of 64 on the CPU: 0.89-0.90x the time; benchmarks/results/gpu_runs.md)."""
 
 
 def _take(tree, idx):
@@ -127,17 +127,15 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
     first = jnp.arange(B, dtype=jnp.int32)
     lane0, state0 = _take(lanes, first), _take(starts, first)
     sched0 = Schedule(first, lane0, state0, jax.vmap(begin)(lane0, state0), jnp.int32(B), starts, jnp.int32(0))
-    K = max(1, min(B, -(-B // UPDATE_SHARE)))
+    K = -(-B // UPDATE_SHARE)     # ceil(B / UPDATE_SHARE) >= 1
 
     def running(s: Schedule):
         return jnp.any(s.index < Q)
 
-    def turnover(s: Schedule, ist: InnerState, ended) -> Schedule:
-        """The slots whose inner solve ended, or whose problem has stopped (one that was skipped
-        by its certificate starts stopped), at most K of them: outer update, result, refill,
-        next inner start, computed on those K gathered slots only."""
-        active = s.index < Q
-        want = (ended | s.state.done) & active
+    def turnover(s: Schedule, ist: InnerState, ended, want) -> Schedule:
+        """The ``want`` slots (inner solve ``ended``, or problem stopped: one skipped by its
+        certificate starts stopped), at most K of them: outer update, result, refill, next inner
+        start, computed on those K gathered slots only."""
         sel = jnp.nonzero(want, size=K, fill_value=B)[0]
         valid = sel < B
         g = jnp.minimum(sel, B - 1)
@@ -166,11 +164,13 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
 
     def body(s: Schedule) -> Schedule:
         ist, ended = jax.vmap(newton)(s.lane, s.state, s.inner)
-        ended = ended & ~s.state.done & (s.index < Q)
+        active = s.index < Q
+        ended = ended & ~s.state.done & active
+        want = (ended | s.state.done) & active
         # a slot whose inner solve ended and that is not among this round's K waits (its inner
         # state stays ended: it takes no step) for a later round
-        busy = jnp.any((ended | s.state.done) & (s.index < Q))
-        s = jax.lax.cond(busy, lambda: turnover(s, ist, ended), lambda: dataclasses.replace(s, inner=ist))
+        s = jax.lax.cond(jnp.any(want), lambda: turnover(s, ist, ended, want),
+                         lambda: dataclasses.replace(s, inner=ist))
         return dataclasses.replace(s, rounds=s.rounds + 1)
 
     s = jax.lax.while_loop(running, body, sched0)
