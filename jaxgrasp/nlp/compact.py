@@ -87,6 +87,40 @@ def _where(mask, a_tree, b_tree):
     return jax.tree_util.tree_map(sel, a_tree, b_tree)
 
 
+def _turnover(s: Schedule, ist: InnerState, ended, want, lanes: Lane, starts: OuterState, finish,
+              begin, K: int) -> Schedule:
+    """The ``want`` slots (inner solve ``ended``, or problem stopped: one skipped by its
+    certificate starts stopped), at most K of them: outer update, result, refill, next inner
+    start, computed on those K gathered slots only. ``lanes`` and ``starts``: the queue's problems
+    and their starting states; ``finish`` and ``begin``: a slot's outer update and inner start."""
+    B, Q = s.index.shape[0], s.results.it.shape[0]
+    sel = jnp.nonzero(want, size=K, fill_value=B)[0]
+    valid = sel < B
+    g = jnp.minimum(sel, B - 1)
+    lane, st0, ist0, idx = _take(s.lane, g), _take(s.state, g), _take(ist, g), s.index[g]
+    upd = valid & ended[g]
+    st = _where(upd, jax.vmap(finish)(lane, st0, ist0), st0)
+    finished = st.done & valid
+    results = jax.tree_util.tree_map(
+        lambda r, v: r.at[jnp.where(finished, idx, Q)].set(v, mode="drop"), s.results, st)
+    # finished slots take the next problems of the queue, in slot order
+    pos = s.next + jnp.cumsum(finished.astype(jnp.int32)) - 1
+    refill = finished & (pos < Q)
+    idx = jnp.where(refill, pos, jnp.where(finished, Q, idx)).astype(jnp.int32)
+    take = jnp.clip(idx, 0, Q - 1)
+    lane = _where(refill, _take(lanes, take), lane)
+    st = _where(refill, _take(starts, take), st)
+    again = (upd & ~st.done) | refill
+    ist1 = _where(again, jax.vmap(begin)(lane, st), ist0)
+    put = jnp.where(valid, sel, B)
+
+    def back(full, part):
+        return jax.tree_util.tree_map(lambda a, b: a.at[put].set(b, mode="drop"), full, part)
+
+    return Schedule(s.index.at[put].set(idx, mode="drop"), back(s.lane, lane), back(s.state, st),
+                    back(ist, ist1), s.next + jnp.sum(finished, dtype=jnp.int32), results, s.rounds)
+
+
 def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: SolverConfig = SolverConfig(),
                         skip=None, *, slots: int) -> tuple[NLPResult, jax.Array]:
     """Solve a queue of problems (leading axis of ``w0``, ``p0``, ``params``, ``skip``; ``fixed_w``,
@@ -132,36 +166,6 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
     def running(s: Schedule):
         return jnp.any(s.index < Q)
 
-    def turnover(s: Schedule, ist: InnerState, ended, want) -> Schedule:
-        """The ``want`` slots (inner solve ``ended``, or problem stopped: one skipped by its
-        certificate starts stopped), at most K of them: outer update, result, refill, next inner
-        start, computed on those K gathered slots only."""
-        sel = jnp.nonzero(want, size=K, fill_value=B)[0]
-        valid = sel < B
-        g = jnp.minimum(sel, B - 1)
-        lane, st0, ist0, idx = _take(s.lane, g), _take(s.state, g), _take(ist, g), s.index[g]
-        upd = valid & ended[g]
-        st = _where(upd, jax.vmap(finish)(lane, st0, ist0), st0)
-        finished = st.done & valid
-        results = jax.tree_util.tree_map(
-            lambda r, v: r.at[jnp.where(finished, idx, Q)].set(v, mode="drop"), s.results, st)
-        # finished slots take the next problems of the queue, in slot order
-        pos = s.next + jnp.cumsum(finished.astype(jnp.int32)) - 1
-        refill = finished & (pos < Q)
-        idx = jnp.where(refill, pos, jnp.where(finished, Q, idx)).astype(jnp.int32)
-        take = jnp.clip(idx, 0, Q - 1)
-        lane = _where(refill, _take(lanes, take), lane)
-        st = _where(refill, _take(starts, take), st)
-        again = (upd & ~st.done) | refill
-        ist1 = _where(again, jax.vmap(begin)(lane, st), ist0)
-        put = jnp.where(valid, sel, B)
-
-        def back(full, part):
-            return jax.tree_util.tree_map(lambda a, b: a.at[put].set(b, mode="drop"), full, part)
-
-        return Schedule(s.index.at[put].set(idx, mode="drop"), back(s.lane, lane), back(s.state, st),
-                        back(ist, ist1), s.next + jnp.sum(finished, dtype=jnp.int32), results, s.rounds)
-
     def body(s: Schedule) -> Schedule:
         ist, ended = jax.vmap(newton)(s.lane, s.state, s.inner)
         active = s.index < Q
@@ -169,7 +173,7 @@ def solve_nlp_compacted(nlp: StagewiseNLP, w0, p0, fixed_w, data, params, cfg: S
         want = (ended | s.state.done) & active
         # a slot whose inner solve ended and that is not among this round's K waits (its inner
         # state stays ended: it takes no step) for a later round
-        s = jax.lax.cond(jnp.any(want), lambda: turnover(s, ist, ended, want),
+        s = jax.lax.cond(jnp.any(want), lambda: _turnover(s, ist, ended, want, lanes, starts, finish, begin, K),
                          lambda: dataclasses.replace(s, inner=ist))
         return dataclasses.replace(s, rounds=s.rounds + 1)
 
