@@ -1,5 +1,5 @@
 # GPU batches (benchmarks/device/README.md): each step bounded by timeout so that the later ones run.
-# Usage: bash benchmarks/device/gpu_batches.sh [STEP ...]   (steps 1-6, default 1-4; one call is 600 s at most)
+# Usage: bash benchmarks/device/gpu_batches.sh [STEP ...]   (steps 1-7, default 1-4; one call is 600 s at most)
 set -x
 export PYTHONUNBUFFERED=1
 STEPS=${*:-1 2 3 4}
@@ -16,4 +16,5 @@ for s in $STEPS; do case $s in
 4) timeout 150 python3 benchmarks/sensitivity.py --gpu-batch 1024 --N 100 --points 4 --out $OUT/sensitivity_batch 2>&1 | tee $OUT/log4.txt ;;
 5) timeout 300 $T --paths random:16 --seed 0 --slots 4096 --ipopt 0 --out $OUT/thr_heldout_slots4096.json 2>&1 | tee $OUT/log5.txt ;;
 6) timeout 120 $T --slots 4096 --ipopt 0 --out $OUT/thr_mu_slots4096.json 2>&1 | tee $OUT/log6.txt ;;
+7) timeout 150 python3 benchmarks/newton_step_profile.py --batch 4096 --N 100 --points 4 --out $OUT/newton_step_profile_4096.json 2>&1 | tee $OUT/log7.txt ;;
 esac; done
