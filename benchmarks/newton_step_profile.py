@@ -14,7 +14,10 @@ step (:mod:`jaxgrasp.nlp.newton`) is jit-compiled vmapped over the batch and tim
 - ``segment_search``: the model along the segment to that step;
 - ``inner_step``: one whole Newton step (first solve, segment search, active-set passes,
   trial derivatives, trust-region update);
-- ``outer_finish``: the outer update after an inner solve (KKT evaluation, multipliers).
+- ``outer_finish``: the outer update after an inner solve (KKT evaluation, multipliers);
+- ``factor_solve_unrolled`` and ``inner_step_unrolled`` (``--linear-solver cyclic``): the same
+  with the cyclic reduction's blocks factorised by :mod:`jaxgrasp.nlp.smallchol`'s unrolled
+  Cholesky and triangular solves instead of the library's batched calls.
 
 Compile and run are timed separately (first call minus the median of ``--repeat`` calls).
 The first inner problem is computed once and passed in, so each piece's time is its own.
@@ -36,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp import arms, planner
-from jaxgrasp.nlp import newton, outer
+from jaxgrasp.nlp import cyclic, newton, outer, smallchol
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 
@@ -102,7 +105,24 @@ def pieces(opts: OCPOptions, cfg: planner.SolverConfig):
 
     fns = dict(derivatives=derivatives, system=system, factor_solve=factor_solve,
                segment_search=segment, inner_step=step, outer_finish=finish)
+    if cfg.linear_solver == "cyclic":
+        fns.update(factor_solve_unrolled=with_unrolled_blocks(factor_solve),
+                   inner_step_unrolled=with_unrolled_blocks(step))
     return jax.jit(jax.vmap(start)), {k: jax.jit(jax.vmap(f)) for k, f in fns.items()}
+
+
+def with_unrolled_blocks(fn):
+    """``fn`` traced with the cyclic reduction's blocks factorised by
+    :mod:`jaxgrasp.nlp.smallchol`'s unrolled Cholesky and triangular solves in place of the
+    library's batched calls (``cyclic.cholesky``, ``cyclic.chol_solve``)."""
+    def run(*args):
+        saved = cyclic.cholesky, cyclic.chol_solve
+        cyclic.cholesky, cyclic.chol_solve = smallchol.cholesky, smallchol.chol_solve
+        try:
+            return fn(*args)
+        finally:
+            cyclic.cholesky, cyclic.chol_solve = saved
+    return run
 
 
 def main(argv=None):

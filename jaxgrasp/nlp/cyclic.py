@@ -24,9 +24,18 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 
-def _chol_solve(L: Array, b: Array) -> Array:
-    y = jax.scipy.linalg.solve_triangular(L, b, lower=True)
+def cholesky(A: Array) -> Array:
+    """The blocks' Cholesky factors (batched library call; ``benchmarks/newton_step_profile.py``
+    times :mod:`jaxgrasp.nlp.smallchol`'s unrolled one in its place)."""
+    return jnp.linalg.cholesky(A)
+
+
+def chol_solve(L: Array, B: Array) -> Array:
+    """(L L')^-1 B for the blocks (batched triangular solves)."""
+    y = jax.scipy.linalg.solve_triangular(L, B, lower=True)
     return jax.scipy.linalg.solve_triangular(L, y, lower=True, trans=1)
+
+
 
 
 def _pad_odd(D: Array, E: Array, b: Array) -> tuple[Array, Array, Array]:
@@ -47,17 +56,17 @@ def block_tridiag_solve_cr(
     """Solve the SPD block-tridiagonal system (D, E) x = b for r right-hand sides."""
     K = D.shape[0]
     if K == 1:
-        return _chol_solve(jnp.linalg.cholesky(D[0]), b[0])[None]
+        return chol_solve(cholesky(D[0]), b[0])[None]
     if K == 2:   # padding would not shrink it: one dense 2n system
         A = jnp.block([[D[0], E[0]], [E[0].T, D[1]]])
-        return _chol_solve(jnp.linalg.cholesky(A), b.reshape((-1,) + b.shape[2:])).reshape(b.shape)
+        return chol_solve(cholesky(A), b.reshape((-1,) + b.shape[2:])).reshape(b.shape)
     Dp, Ep, bp = _pad_odd(D, E, b)
     n = D.shape[1]
     D_even, D_odd = Dp[0::2], Dp[1::2]              # (m+1), (m) blocks
     E_left, E_right = Ep[0::2], Ep[1::2]            # E_2m (even -> next odd), E_2m+1 (odd -> next even)
-    L = jnp.linalg.cholesky(D_odd)
+    L = cholesky(D_odd)
     rhs = jnp.concatenate([jnp.swapaxes(E_left, -1, -2), E_right, bp[1::2]], -1)   # (m, n, 2n + r)
-    X = jax.vmap(_chol_solve)(L, rhs)
+    X = chol_solve(L, rhs)
     F, G, h = X[..., :n], X[..., n:2 * n], X[..., 2 * n:]
     zero_nn = jnp.zeros((1, n, n), D.dtype)
     zero_nr = jnp.zeros((1,) + h.shape[1:], D.dtype)
