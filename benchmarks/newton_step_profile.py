@@ -151,10 +151,11 @@ def main(argv=None):
         r["per_problem_us"] = 1e6 * r["run_s"] / a.batch
         rows[name] = r
         print(json.dumps({"piece": name, **{k: v for k, v in r.items() if k != "runs_s"}}), flush=True)
-    out = dict(machine=machine(), scenario=a.scenario, variant=a.variant, N=a.N, points=a.points, batch=a.batch,
-               linear_solver=a.linear_solver, repeat=a.repeat, pieces=rows)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(out, indent=1))
+        # after every piece: a run stopped by a time limit keeps what it measured
+        out = dict(machine=machine(), scenario=a.scenario, variant=a.variant, N=a.N, points=a.points,
+                   batch=a.batch, linear_solver=a.linear_solver, repeat=a.repeat, pieces=rows)
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(out, indent=1))
     print("written", a.out)
 
 
