@@ -6,7 +6,7 @@ Full formulation, N = 100, node-only constraints (the paper's placement), at the
 starting point; each piece jitted alone, compile and run timed separately (mean of 20 runs).
 Writes ``benchmarks/results/full_form_profile.json``. Absolute times are this machine's; the
 split between the pieces is the point. ``node_all`` and ``link_all`` are the two halves of
-:func:`jaxgrasp.nlp.stages.derivatives` (the full form has no composite point rows), timed apart.
+:func:`jaxgrasp.nlp.stages.derivatives` (``node_derivatives``, ``link_derivatives``), timed apart.
 """
 import argparse, json, platform, subprocess, time
 from pathlib import Path
@@ -41,14 +41,10 @@ def timeit(label, f, *a, k=20):
     print(f"{label:28s} {ms:8.2f} ms   (compile {tc:.1f} s)", flush=True)
 
 def node_all(w, p):
-    Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, 1))], -1)
-    f = lambda v, d, y, z: stages.stage_derivatives(lambda v_: nlp.node_fn(v_[:n], v_[n:], d, prm), v, y, z, rho, st.pbm, so)
-    return jax.vmap(f)(Vn, data, mult.node_eq, mult.node_in)
+    return stages.node_derivatives(nlp, w, p, data, prm, mult, rho, st.pbm, so)
 
 def link_all(w, p):
-    Vl = jnp.concatenate([w[:-1], w[1:], jnp.broadcast_to(p, (N, 1))], -1)
-    f = lambda v, d, y, z: stages.stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, prm), v, y, z, rho, st.pbm, so)
-    return jax.vmap(f)(Vl, stages.tail(data), mult.link_eq, mult.link_in)
+    return stages.link_derivatives(nlp, w, p, data, prm, mult, rho, st.pbm, so)
 
 def link_values(w, p):
     return jax.vmap(lambda a, b, d: nlp.link_fn(a, b, p, d, prm))(w[:-1], w[1:], stages.tail(data))

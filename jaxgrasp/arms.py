@@ -198,9 +198,19 @@ def joint_velocities(
     s_dot: Float[ArrayLike, "*#b"],
 ) -> Float[Array, "*#b 12"]:
     """Full formulation: q_dot_j = J_j(q_j)^-1 xi_j(s, s_dot) (eq. 34), left then right."""
-    xl, xr = flange_twists(scn, s, s_dot)
+    return joint_velocities_from_twists(q_left, q_right, *flange_twists(scn, s, s_dot))
+
+
+def joint_velocities_from_twists(
+    q_left: Float[ArrayLike, "*#b 6"],
+    q_right: Float[ArrayLike, "*#b 6"],
+    xi_left: Float[ArrayLike, "*#b 6"],
+    xi_right: Float[ArrayLike, "*#b 6"],
+) -> Float[Array, "*#b 12"]:
+    """q_dot_j = J_j(q_j)^-1 xi_j for given flange twists (base frame j), left then right."""
     out = []
-    for q, xi in ((q_left, xl), (q_right, xr)):
+    for q, xi in ((q_left, xi_left), (q_right, xi_right)):
+        xi = jnp.asarray(xi)
         J = kinematics.jacobian(q)
         batch = jnp.broadcast_shapes(J.shape[:-2], xi.shape[:-1])
         J = jnp.broadcast_to(J, batch + (6, 6))

@@ -43,11 +43,13 @@ to that scaled problem; :func:`unscale_multipliers` gives them in SI units.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, Float
 
 from jaxgrasp import arms, friction, hermite, path
@@ -182,14 +184,16 @@ def _joint_speed_ineq(scn: Scenario, qdot12):
 # ---------------------------------------------------------------------------------------
 
 
-def _rk4_q(scn: Scenario, x6, v, q12, M: int, N: int):
-    """RK4 (M steps over one interval of tau-length 1/N) of dq/dtau = J^-1 xi(s, s') along the
-    exact cubic; returns q at the M+1 points."""
+def _rk4_q(twist, x6, v, q12, M: int, N: int, steps: int | None = None):
+    """RK4 (``steps`` of the M steps over one interval of tau-length 1/N; all M by default)
+    of dq/dtau = J^-1 xi(s, s') along the exact cubic, with ``twist(s)`` the (12,) flange
+    twists per unit s' (xi is linear in s'); returns q at the steps + 1 points."""
     dt = 1.0 / (N * M)
 
     def rhs(q, d):
         xs = propagate(x6, v, d)
-        return arms.joint_velocities(scn, q[:6], q[6:], xs[0], xs[2])
+        xi = twist(xs[0]) * xs[2]
+        return arms.joint_velocities_from_twists(q[:6], q[6:], xi[:6], xi[6:])
 
     def step(q, j):
         d0 = j * dt
@@ -200,8 +204,56 @@ def _rk4_q(scn: Scenario, x6, v, q12, M: int, N: int):
         q1 = q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return q1, q1
 
-    _, qs = jax.lax.scan(step, q12, jnp.arange(M, dtype=x6.dtype))
+    steps = M if steps is None else steps
+    if steps == 0:
+        return q12[None]
+    _, qs = jax.lax.scan(step, q12, jnp.arange(steps, dtype=x6.dtype))
     return jnp.concatenate([q12[None], qs], 0)
+
+
+def _rk4_table_core(table, pieces, z, M: int, N: int, steps: int):
+    """:func:`_rk4_q` with the twists from the feature table's first 12 columns, as a function
+    of z = (s, s', s'', s-jerk, q_l, q_r) (16,): everything of the stage the RK4 reads."""
+    zero = jnp.zeros_like(z[0])
+    x6 = jnp.stack([z[0], zero, z[1], zero, z[2], zero])
+    return _rk4_q(lambda s: hermite.evaluate(table, s, pieces), x6, jnp.stack([z[3], zero]), z[4:], M, N, steps)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
+def _rk4_table(table, pieces, z, M: int, N: int, steps: int):
+    """:func:`_rk4_table_core`, whose forward-mode derivative pushes z's 16 directions through the
+    RK4 once, whatever the number of tangents (jacfwd over a link's 41 variables would push
+    all 41; ``benchmarks/full_form_profile.py``)."""
+    return _rk4_table_core(table, pieces, z, M, N, steps)
+
+
+def _rk4_table_jvp(M, N, steps, primals, tangents):
+    table, pieces, z = primals
+    d_table, d_pieces, dz = tangents
+    f = lambda z_: _rk4_table_core(table, pieces, z_, M, N, steps)  # noqa: E731
+    y = f(z)
+    dy = jnp.zeros_like(y)
+    if not isinstance(dz, SymbolicZero):
+        dy = dy + jax.jacfwd(f)(z) @ dz                                    # (steps+1, 12, 16) @ (16,)
+    if not (isinstance(d_table, SymbolicZero) and isinstance(d_pieces, SymbolicZero)):
+        # the table's own tangent (a derivative in the scenario's numeric fields)
+        d_table = jnp.zeros_like(table) if isinstance(d_table, SymbolicZero) else d_table
+        d_pieces = jnp.zeros_like(pieces) if isinstance(d_pieces, SymbolicZero) else d_pieces
+        dy = dy + jax.jvp(lambda t, k: _rk4_table_core(t, k, z, M, N, steps), (table, pieces),
+                          (d_table, d_pieces))[1]
+    return y, dy
+
+
+_rk4_table.defjvp(_rk4_table_jvp, symbolic_zeros=True)
+
+
+def _rk4_stage(prm, twist, x6, v, q12, M: int, N: int, steps: int | None = None):
+    """:func:`_rk4_q` of a stage: through :func:`_rk4_table` when the twists come from the table."""
+    steps = M if steps is None else steps
+    if prm.features is None or steps == 0:
+        return _rk4_q(twist, x6, v, q12, M, N, steps)
+    z = jnp.concatenate([jnp.stack([x6[0], x6[2], x6[4], v[0]]), q12])
+    return _rk4_table(prm.features[..., :12], prm.pieces, z, M, N, steps)
 
 
 def to_physical(x_tau, v, T):
@@ -230,16 +282,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
     dtau = 1.0 / N
 
     R = opts.robust
-
-    def point_rows(prm: Params, z, qd):
-        """No-slip (``n_contact``, in units of F) then joint-speed (24, ratio) rows at one instant."""
-        scn = prm.scn
-        s, fp, sd, sdd = z[0], z[1], z[2], z[3]
-        if R:
-            ns = rset.contact_rows_direct(scn, prm.robust, s, sd, sdd, fp, eps)
-        else:
-            ns = friction.no_slip_constraints(scn, s, sd, sdd, fp, eps=eps)
-        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, qd)])
+    features_of = full_point_features if full else point_features
 
     def unpack(wt, pt, k, prm: Params):
         sc = prm.scales
@@ -249,16 +292,28 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         last = k == N
         return w, x, v, T, last
 
+    def twist(prm: Params):
+        """Full form: s -> (12,) flange twists per unit s' of both arms (the table's first columns)."""
+        if prm.features is None:
+            return lambda s: jnp.concatenate(arms.flange_twists(prm.scn, s, jnp.ones_like(s)))
+        return lambda s: hermite.evaluate(prm.features[..., :12], s, prm.pieces)
+
     def point_map(wt, pt, k, prm: Params):
-        """Motion state z = (s, f_p, s_dot, s_ddot) in SI units at the M instants of interval k."""
+        """Motion state z = (s, f_p, s_dot, s_ddot) in SI units at the M instants of interval k,
+        then (full form) q_l, q_r there from the RK4 sub-steps."""
         _, x, v, T, last = unpack(wt, pt, k, prm)
         offs = jnp.where(last, 0.0, jnp.asarray(taus))
         xs = jax.vmap(lambda o: propagate(x[:6], v, o))(offs)
-        return jnp.stack([xs[:, 0], xs[:, 1], xs[:, 2] / T, xs[:, 4] / T**2], -1)
+        z = jnp.stack([xs[:, 0], xs[:, 1], xs[:, 2] / T, xs[:, 4] / T**2], -1)
+        if not full:
+            return z
+        qs = _rk4_stage(prm, twist(prm), x[:6], v, x[6:18], M, N, steps=M - 1)
+        qs = jnp.where(last, jnp.broadcast_to(x[6:18], qs.shape), qs)
+        return jnp.concatenate([z, qs], -1)
 
     def point_feature(s, k, prm: Params):
         if prm.features is None:
-            return point_features(prm.scn, s)
+            return features_of(prm.scn, s)
         return hermite.evaluate(prm.features, s, prm.pieces)
 
     def point_fn(z, phi, k, prm: Params):
@@ -269,7 +324,12 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
             ns = rset.contact_rows(scn, prm.robust, local, fp, eps)
         else:
             ns = friction.no_slip_from_local(scn, local, fp, eps=eps)
-        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, phi[:12] * sd)])
+        if full:   # q_dot = J(q)^-1 xi, xi = the twists per unit s' times s_dot
+            xi = phi[:12] * sd
+            qd = arms.joint_velocities_from_twists(z[4:10], z[10:16], xi[:6], xi[6:])
+        else:      # q_dot = q'(s) s_dot
+            qd = phi[:12] * sd
+        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, qd)])
 
     def node_fn(wt, pt, k, prm: Params):
         scn, sc = prm.scn, prm.scales
@@ -278,19 +338,11 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         fp, fpd, fpdd = x[1], x[3], x[5]
         int_fp = d * fp + d**2 / 2 * fpd + d**3 / 6 * fpdd + d**4 / 24 * v[1]
         cost = (T * (d + scn.k1 * int_fp) + scn.k2 * d * jnp.sum(v * v) / T**5) / sc.J0
-        rows = []
-        if full:
-            # q at the constraint instants comes from the RK4 sub-steps: generic derivatives
-            z = point_map(wt, pt, k, prm)
-            qs = _rk4_q(scn, x[:6], v, x[6:18], M, N)
-            qs = jnp.where(last, jnp.broadcast_to(x[6:18], qs.shape), qs)
-            qd = jax.vmap(lambda zj, q: arms.joint_velocities(scn, q[:6], q[6:], zj[0], zj[2]))(z, qs[:-1])
-            rows = [jax.vmap(lambda zj, q: point_rows(prm, zj, q))(z, qd).reshape(-1)]
         jscale = scn.jerk_max * sc.T0**3
         jb = scn.jerk_max * T**3
         jerk = jnp.concatenate([(v - jb) / jscale, (-v - jb) / jscale])
         tmin = jnp.where(last, (T_MIN - T) / sc.T0, -1.0)
-        ineq = jnp.concatenate(rows + [jerk, tmin[None]])
+        ineq = jnp.concatenate([jerk, tmin[None]])
         return cost, jnp.zeros((0,)), ineq
 
     def link_fn(wt, wt1, pt, k, prm: Params):
@@ -299,17 +351,16 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         x, v, x1 = w[:n_x], w[n_x:], w1[:n_x]
         eq = (x1[:6] - propagate(x[:6], v, dtau)) / sc.w[:6]
         if full:
-            qs = _rk4_q(prm.scn, x[:6], v, x[6:18], M, N)
+            qs = _rk4_stage(prm, twist(prm), x[:6], v, x[6:18], M, N)
             eq = jnp.concatenate([eq, x1[6:18] - qs[-1]])
         return jnp.zeros(()), eq, jnp.zeros((0,))
 
     m_pt = opts.n_contact + N_JOINT
     m_in = M * m_pt + 4 + 1
     l_eq = 6 + (12 if full else 0)
-    composite = {} if full else dict(point_map=point_map, point_fn=point_fn, n_points=M,
-                                     m_pt=m_pt, point_feature=point_feature)
     return StagewiseNLP(N=N, n=opts.n, n_p=1, m_eq=0, m_in=m_in, l_eq=l_eq, l_in=0,
-                        node_fn=node_fn, link_fn=link_fn, **composite)
+                        node_fn=node_fn, link_fn=link_fn, point_map=point_map, point_fn=point_fn, n_points=M,
+                        m_pt=m_pt, point_feature=point_feature)
 
 
 def point_features(scn: Scenario, s) -> Float[Array, "44"]:
@@ -319,6 +370,15 @@ def point_features(scn: Scenario, s) -> Float[Array, "44"]:
     dql, dqr = arms.joint_path_derivative(scn, s)
     coef = friction.local_coefficients(scn, path.path_geometry(scn, s))
     return jnp.concatenate([dql, dqr, coef.reshape(-1)])
+
+
+def full_point_features(scn: Scenario, s) -> Float[Array, "44"]:
+    """The full formulation's s-only features (44,): the flange twists per unit s' of both arms
+    in their base frames (xi_j(s, s_dot) = this times s_dot, :func:`arms.flange_twists`), then
+    the pad wrench coefficients as in :func:`point_features`."""
+    xl, xr = arms.flange_twists(scn, s, jnp.ones_like(s))
+    coef = friction.local_coefficients(scn, path.path_geometry(scn, s))
+    return jnp.concatenate([xl, xr, coef.reshape(-1)])
 
 
 FEATURE_ORDER = 32
@@ -336,13 +396,15 @@ def feature_pieces(n_ctrl: int, degree: int, opts: OCPOptions) -> tuple[int, int
 
 
 def feature_table(scn: Scenario, opts: OCPOptions) -> tuple[Float[Array, "R 6 44"], jax.Array] | None:
-    """The Hermite table of :func:`point_features` and its piece count (None for the full
-    form or ``feature_pieces = 0``)."""
-    if opts.formulation == "full" or opts.feature_pieces == 0:
+    """The Hermite table of the s-only point features (:func:`point_features`, or
+    :func:`full_point_features` for the full form) and its piece count (None for
+    ``feature_pieces = 0``)."""
+    if opts.feature_pieces == 0:
         return None
     pieces, rows = feature_pieces(scn.n_ctrl, scn.degree, opts)
     spans = scn.n_ctrl - scn.degree
-    table = hermite.tabulate_spans(lambda s: point_features(scn, s), spans, pieces // spans,
+    fn = full_point_features if opts.formulation == "full" else point_features
+    table = hermite.tabulate_spans(lambda s: fn(scn, s), spans, pieces // spans,
                                    FEATURE_ORDER, rows=rows)
     return table, jnp.asarray(pieces, dtype=jnp.float64)
 

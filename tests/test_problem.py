@@ -274,12 +274,33 @@ def test_feature_table_matches_the_features(scn_3d1):
     dq = (np.concatenate(joint_path(scn_3d1, jnp.asarray(s[:8] + 1e-6)), -1)
           - np.concatenate(joint_path(scn_3d1, jnp.asarray(s[:8] - 1e-6)), -1)) / 2e-6
     np.testing.assert_allclose(ref[:8, :12], dq, rtol=1e-6, atol=1e-6)
-    assert problem.feature_table(scn_3d1, OCPOptions(formulation="full")) is None
     assert problem.feature_table(scn_3d1, OCPOptions(feature_pieces=0)) is None
 
 
-def test_solver_params_drop_the_path_and_keep_every_row(scn_3d1):
-    opts = OCPOptions(N=4, constraint_points=2, feature_pieces=32)
+def test_full_form_feature_table_holds_the_flange_twists_per_unit_s_dot(scn_6d1):
+    """The full form's table: the first twelve columns are d(flange pose)/ds in each base
+    frame (central differences of the flange targets: v = dp/ds, [omega]x = dR/ds R'), the
+    rest the reduced form's pad wrench coefficients."""
+    opts = OCPOptions(formulation="full", feature_pieces=128)
+    table, pieces = jax.jit(lambda sc: problem.feature_table(sc, opts))(scn_6d1)
+    s = np.random.default_rng(5).uniform(0.02, 0.98, 16)
+    got = np.asarray(jax.jit(jax.vmap(lambda a: hermite.evaluate(table, a, pieces)))(jnp.asarray(s)))
+    red = np.asarray(jax.jit(jax.vmap(lambda a: problem.point_features(scn_6d1, a)))(jnp.asarray(s)))
+    np.testing.assert_allclose(got[:, 12:], red[:, 12:], rtol=0, atol=1e-6 * np.ptp(red[:, 12:]))
+    h = 1e-6
+    T_hi, T_lo, T_0 = (np.asarray(jnp.stack(arms.flange_targets(scn_6d1, jnp.asarray(s + d)))) for d in (h, -h, 0.0))
+    dT = (T_hi - T_lo) / (2 * h)                                       # (2, 16, 4, 4)
+    v = dT[..., :3, 3]
+    W = np.einsum("kij,klj->kil", dT[..., :3, :3].reshape(-1, 3, 3), T_0[..., :3, :3].reshape(-1, 3, 3))
+    omega = np.stack([W[:, 2, 1], W[:, 0, 2], W[:, 1, 0]], -1).reshape(2, -1, 3)
+    fd = np.concatenate([np.concatenate([v[j], omega[j]], -1) for j in range(2)], -1)   # (16, 12)
+    assert np.ptp(fd) > 0.1                                            # the path moves and turns
+    np.testing.assert_allclose(got[:, :12], fd, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("formulation", ["reduced", "full"])
+def test_solver_params_drop_the_path_and_keep_every_row(scn_3d1, formulation):
+    opts = OCPOptions(formulation=formulation, N=4, constraint_points=2, feature_pieces=32)
     w0, p0, prm = jax.jit(lambda sc: problem.initial_guess(sc, opts))(scn_3d1)
     core = problem.solver_params(prm, opts)
     assert core.scn.position.shape == (0, 3) and core.scn.euler_xyz.shape == (0, 3)
@@ -287,9 +308,9 @@ def test_solver_params_drop_the_path_and_keep_every_row(scn_3d1):
     ev = jax.jit(lambda pr: stages.evaluate(nlp, w0, p0, jnp.arange(opts.N + 1), pr))
     for a, b in zip(ev(prm), ev(core)):
         np.testing.assert_array_equal(a, b)
-    full = OCPOptions(formulation="full", N=4)
-    prm_full = problem.Params(scn=scn_3d1, scales=problem.make_scales(scn_3d1, full, jnp.asarray(4.0)))
-    assert problem.feature_table(scn_3d1, full) is None and problem.solver_params(prm_full, full) is prm_full
+    exact = OCPOptions(formulation=formulation, N=4, feature_pieces=0)
+    prm_exact = problem.Params(scn=scn_3d1, scales=problem.make_scales(scn_3d1, exact, jnp.asarray(4.0)))
+    assert problem.feature_table(scn_3d1, exact) is None and problem.solver_params(prm_exact, exact) is prm_exact
 
 
 # ---------------------------------------------------------------------------------------

@@ -174,10 +174,8 @@ def point_derivatives(nlp: StagewiseNLP, v, d, params, z_pts, rho, pbm=False, se
     return Ji, g.reshape(-1), 0.5 * (H + H.T)
 
 
-def derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, rho, pbm=False, second_order=True):
-    """The Newton-model pieces of L_A at (w, p), and from the same forward pass the total
-    cost and the constraint blocks (ne, ni, le, li) in the layout of :func:`evaluate`:
-    returns (ModelDerivatives, f, cons)."""
+def node_derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, rho, pbm=False, second_order=True):
+    """(StageDerivatives, cost, eq) of the N+1 nodes over [w_k, p], composite point rows first."""
     n, n_p, N = nlp.n, nlp.n_p, nlp.N
     n_pt = nlp.n_points * nlp.m_pt if nlp.point_fn is not None else 0
 
@@ -191,13 +189,28 @@ def derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, rho, p
         return StageDerivatives(sd.grad, sd.hess + Hp, jnp.concatenate([Jp, sd.jac_in], 0),
                                 jnp.concatenate([gp, sd.ineq])), c, e
 
+    Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, n_p))], -1)
+    return jax.vmap(node_d)(Vn, data, mult.node_eq, mult.node_in)
+
+
+def link_derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, rho, pbm=False, second_order=True):
+    """(StageDerivatives, cost, eq) of the N links over [w_k, w_k+1, p]."""
+    n, n_p, N = nlp.n, nlp.n_p, nlp.N
+
     def link_d(v, d, y, z):
         return stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
                                  v, y, z, rho, pbm, second_order)
 
-    Vn = jnp.concatenate([w, jnp.broadcast_to(p, (N + 1, n_p))], -1)
-    node, node_c, node_e = jax.vmap(node_d)(Vn, data, mult.node_eq, mult.node_in)
     Vl = jnp.concatenate([w[:-1], w[1:], jnp.broadcast_to(p, (N, n_p))], -1)
-    link, link_c, link_e = jax.vmap(link_d)(Vl, tail(data), mult.link_eq, mult.link_in)
+    return jax.vmap(link_d)(Vl, tail(data), mult.link_eq, mult.link_in)
+
+
+def derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, rho, pbm=False, second_order=True):
+    """The Newton-model pieces of L_A at (w, p), and from the same forward pass the total
+    cost and the constraint blocks (ne, ni, le, li) in the layout of :func:`evaluate`:
+    returns (ModelDerivatives, f, cons)."""
+    args = (nlp, w, p, data, params, mult, rho, pbm, second_order)
+    node, node_c, node_e = node_derivatives(*args)
+    link, link_c, link_e = link_derivatives(*args)
     f = jnp.sum(node_c) + jnp.sum(link_c)
     return ModelDerivatives(node, link), f, (node_e, node.ineq, link_e, link.ineq)
