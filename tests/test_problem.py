@@ -8,6 +8,8 @@ table against the features themselves; the fixed entries by name; the multiplier
 against the Lagrangian written in SI units. Small N throughout: no solver is compiled here.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import jaxtyping
@@ -440,3 +442,43 @@ def test_si_multipliers_make_the_si_lagrangian(scn_3d1):
     # the units: a no-slip multiplier per newton is z J0 / F; a defect one per tau-state z J0 / w
     np.testing.assert_allclose(si.node_in[:, 0], mult.node_in[:, 0] * J0 / float(sc.F), rtol=1e-14)
     np.testing.assert_allclose(si.link_eq, mult.link_eq * J0 / np.asarray(sc.w[:6]), rtol=1e-14)
+
+
+def test_full_form_with_the_table_matches_the_exact_path_and_its_derivatives(scn_6d1):
+    """Full form, M = 2: with the feature table the link defects and node rows agree with the
+    exact path's; the link Jacobian (the RK4's custom JVP over its 16 inputs) matches central
+    differences of the defects, and so does a derivative in the table itself. (One value
+    program per parameter structure: the full form's programs are slow to compile.)"""
+    N, M, t_e = 4, 2, 6.0
+    opts = OCPOptions(variant="vary", formulation="full", N=N, constraint_points=M, feature_pieces=128)
+    nlp, n = problem.build_nlp(opts), opts.n
+    table, pieces = jax.jit(lambda sc: problem.feature_table(sc, opts))(scn_6d1)
+    prm_exact = problem.Params(scn=scn_6d1, scales=problem.make_scales(scn_6d1, opts, jnp.asarray(5.0)))
+    prm = dataclasses.replace(prm_exact, features=table, pieces=pieces)
+    x6, u = rest_to_rest(N, t_e, fp=25.0, dfp=4.0)
+    ql, qr = joint_path(scn_6d1, jnp.asarray(x6[:, 0]))
+    wt, pt = _stage_vectors(np.concatenate([x6, np.asarray(ql), np.asarray(qr)], -1), u, t_e, prm.scales)
+    k = jnp.arange(N + 1)
+    ev = jax.jit(lambda w, pr: stages.evaluate(nlp, w, pt, k, pr)[2:4])   # node rows, link defects
+    for a, b in zip(ev(wt, prm), ev(wt, prm_exact)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-7)
+    rng = np.random.default_rng(3)
+    dw = jnp.asarray(rng.normal(size=wt.shape) * 1e-5)
+    fd = (ev(wt + dw, prm)[1] - ev(wt - dw, prm)[1]) / 2
+
+    def link_eq(v, kk):
+        return nlp.link_fn(v[:n], v[n:2 * n], v[2 * n:], kk, prm)[1]
+
+    Vl = jnp.concatenate([wt[:-1], wt[1:], jnp.broadcast_to(pt, (N, 1))], -1)
+    Je = jax.jit(jax.vmap(jax.jacfwd(link_eq)))(Vl, jnp.arange(N))     # through the RK4's custom JVP
+    lin = jnp.einsum("kmi,ki->km", Je, jnp.concatenate([dw[:-1], dw[1:], jnp.zeros((N, 1))], -1))
+    assert float(jnp.abs(lin[:, 6:]).max()) > 1e-7                     # the q defects move
+    np.testing.assert_allclose(lin, fd, rtol=0, atol=1e-9 * max(1.0, float(jnp.abs(lin).max())))
+    # a derivative in the table (the scenario's numeric fields reach the plan through it)
+    dT = jnp.asarray(rng.normal(size=table.shape)) * 1e-4 * jnp.abs(table).max()
+    _, jv = jax.jit(lambda t, v: jax.jvp(lambda a: ev(wt, dataclasses.replace(prm, features=a))[1], (t,), (v,)))(
+        table, dT)
+    fd_t = (ev(wt, dataclasses.replace(prm, features=table + 1e-3 * dT))[1]
+            - ev(wt, dataclasses.replace(prm, features=table - 1e-3 * dT))[1]) / 2e-3
+    assert float(jnp.abs(fd_t).max()) > 0
+    np.testing.assert_allclose(jv, fd_t, rtol=0, atol=1e-7 * float(jnp.abs(fd_t).max()))
