@@ -99,10 +99,10 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
                    devices=None, slots: int | None = None) -> list[Solution]:
     """Solve problems on paths of any shapes (control-point counts, degrees) as one batch.
 
-    The set-up runs once per path shape (a vmapped program each); the reduced form's solver
-    program, which does not depend on the path's shape, then solves every problem in one
-    batch, split over ``devices`` (default: every local device) as
-    :func:`solve_ocp_sharded` does. The full form solves each shape group as its own batch.
+    The set-up runs once per path shape (a vmapped program each); the solver program, which
+    with a feature table (``feature_pieces`` > 0) does not depend on the path's shape, then
+    solves every problem in one batch, split over ``devices`` (default: every local device) as
+    :func:`solve_ocp_sharded` does. Without a table each shape group is its own batch.
     ``slots``: solve that many at a time per device (:func:`solve_ocp_batch`).
     Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
     """
@@ -111,7 +111,7 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     groups: dict[Any, list[int]] = {}
     for i, scn in enumerate(scns):
         groups.setdefault(scn.unlabelled().shape_key(), []).append(i)
-    if opts.formulation == "full" or opts.feature_pieces == 0:
+    if opts.feature_pieces == 0:
         out: list[Solution | None] = [None] * len(scns)
         for idx in groups.values():
             sol = jax.device_get(solve_ocp_sharded(stack_scenarios([scns[i] for i in idx]), opts, cfg, devices,
@@ -139,10 +139,10 @@ def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: Solve
     On a CPU one solve keeps about one core busy, and XLA runs programs dispatched from
     several threads at once: on 2 cores two threads solve the bundled mu sweep 1.8x as fast
     as one (``benchmarks/end_to_end.py``). The first problem is solved alone: it compiles (or
-    loads) the solver program, which the reduced form's paths of every shape share, while the
-    other shapes' set-up programs compile beside it; then the rest, ``workers`` at a time.
-    (The full form's solver program depends on the shape: there the first problem of each
-    shape is solved alone.) ``on_result(i, solution, seconds)`` is called in queue order as
+    loads) the solver program, which paths of every shape share (with a feature table), while
+    the other shapes' set-up programs compile beside it; then the rest, ``workers`` at a time.
+    (Without a table, ``feature_pieces = 0``, the solver program depends on the shape: there
+    the first problem of each shape is solved alone.) ``on_result(i, solution, seconds)`` is called in queue order as
     results arrive (``seconds``: that solve's wall time, overlapping others').
     """
     import os
@@ -174,8 +174,8 @@ def solve_each(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: Solve
     firsts = list(shapes.values())
     with ThreadPoolExecutor(max(1, int(workers))) as ex:
         # the other shapes' set-up programs compile (or load) while the first problem
-        # compiles the solver program they all share (reduced form)
-        if opts.formulation == "full" or opts.feature_pieces == 0:
+        # compiles the solver program they all share (with a feature table)
+        if opts.feature_pieces == 0:
             for i in firsts:
                 out[i] = one(i)
                 report()

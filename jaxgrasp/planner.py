@@ -381,8 +381,8 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     """Solve and time: returns (solution, compile seconds, median solve seconds).
 
     The set-up and solver executables are kept per (options, solver statics, argument
-    shapes): problems that share them (the reduced form's solver program serves every path
-    shape) report their compile time once and 0 afterwards. With the compile cache on, the
+    shapes): problems that share them (with a feature table the solver program serves every
+    path shape) report their compile time once and 0 afterwards. With the compile cache on, the
     "compile" of a later process is the load of the stored program. The solve time covers
     both programs (and the scaling of ``guess``, which :func:`solve_ocp` describes; a
     "bound" guess is built once, before the timed runs, and its SOCP is not timed).
