@@ -23,6 +23,10 @@ Transcription
   integrated by M classical RK4 steps per interval along the exact cubic s(t) (multiple
   shooting); the defect q_{k+1} - RK4(q_k) = 0 is an equality constraint. Only these
   q-dynamics carry discretisation error (in tau, dq/dtau = J^-1 xi(s, s'), free of t_e).
+  Its s-only features (:func:`full_point_features`: the flange twists per unit s', xi being
+  linear in s', and the pad wrench coefficients) come from the same kind of Hermite table,
+  so its solver program does not evaluate the path either; the RK4's derivative pushes the
+  16 stage variables it reads through it once (a custom JVP), whatever the tangent count.
 * Path constraints (no-slip set of :mod:`jaxgrasp.friction`, f_p bounds, joint speeds) are
   imposed at M points per interval, tau = j h / M (j = 0..M-1), and at the last node.
   ``constraint_points = 1`` (``--node-only``) constrains the nodes alone, as the paper
