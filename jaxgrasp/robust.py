@@ -245,7 +245,8 @@ def contact_rows(scn: Scenario, rs: RobustSet, local: Float[Array, "8"], f_p, ep
 
 def contact_rows_direct(scn: Scenario, rs: RobustSet, s, s_dot, s_ddot, f_p, eps: float) -> Float[Array, "m"]:
     """:func:`contact_rows` from the model itself (each realisation's scenario through
-    :func:`friction.no_slip_constraints`): the full formulation's route."""
+    :func:`friction.no_slip_constraints`), without the local coefficients: the reference the
+    tabulated route is checked against."""
     rows = jax.vmap(lambda sc: friction.no_slip_constraints(sc, s, s_dot, s_ddot, f_p, eps=eps))(realise(scn, rs))
     return jnp.concatenate([rows[:, : friction.N_SLIP].reshape(-1), rows[0, friction.N_SLIP:]])
 
