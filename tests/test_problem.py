@@ -302,7 +302,10 @@ def test_full_form_feature_table_holds_the_flange_twists_per_unit_s_dot(scn_6d1)
 
 @pytest.mark.parametrize("formulation", ["reduced", "full"])
 def test_solver_params_drop_the_path_and_keep_every_row(scn_3d1, formulation):
-    opts = OCPOptions(formulation=formulation, N=4, constraint_points=2, feature_pieces=32)
+    # the full form with node-only points (its programs are slow to compile; the RK4 sub-step
+    # route of its point rows is checked against the exact path in the test at the file's end)
+    opts = OCPOptions(formulation=formulation, N=4, constraint_points=2 if formulation == "reduced" else 1,
+                      feature_pieces=32)
     w0, p0, prm = jax.jit(lambda sc: problem.initial_guess(sc, opts))(scn_3d1)
     core = problem.solver_params(prm, opts)
     assert core.scn.position.shape == (0, 3) and core.scn.euler_xyz.shape == (0, 3)
