@@ -234,11 +234,16 @@ def _rk4_table(table, pieces, z, M: int, N: int, steps: int):
 def _rk4_table_jvp(M, N, steps, primals, tangents):
     table, pieces, z = primals
     d_table, d_pieces, dz = tangents
-    f = lambda z_: _rk4_table_core(table, pieces, z_, M, N, steps)  # noqa: E731
-    y = f(z)
-    dy = jnp.zeros_like(y)
-    if not isinstance(dz, SymbolicZero):
-        dy = dy + jax.jacfwd(f)(z) @ dz                                    # (steps+1, 12, 16) @ (16,)
+    def f(z_):
+        out = _rk4_table_core(table, pieces, z_, M, N, steps)
+        return out, out
+
+    if isinstance(dz, SymbolicZero):
+        y = f(z)[0]
+        dy = jnp.zeros_like(y)
+    else:
+        J, y = jax.jacfwd(f, has_aux=True)(z)                             # the primal from the same pass
+        dy = J @ dz                                                       # (steps+1, 12, 16) @ (16,)
     if not (isinstance(d_table, SymbolicZero) and isinstance(d_pieces, SymbolicZero)):
         # the table's own tangent (a derivative in the scenario's numeric fields)
         d_table = jnp.zeros_like(table) if isinstance(d_table, SymbolicZero) else d_table
@@ -251,10 +256,14 @@ def _rk4_table_jvp(M, N, steps, primals, tangents):
 _rk4_table.defjvp(_rk4_table_jvp, symbolic_zeros=True)
 
 
-def _rk4_stage(prm, twist, x6, v, q12, M: int, N: int, steps: int | None = None):
-    """:func:`_rk4_q` of a stage: through :func:`_rk4_table` when the twists come from the table."""
+def _rk4_stage(prm, x6, v, q12, M: int, N: int, steps: int | None = None):
+    """:func:`_rk4_q` of a stage: through :func:`_rk4_table` when the twists come from the
+    table, else with the exact path's twists per unit s'."""
     steps = M if steps is None else steps
     if prm.features is None or steps == 0:
+        def twist(s):
+            return jnp.concatenate(arms.flange_twists(prm.scn, s, jnp.ones_like(s)))
+
         return _rk4_q(twist, x6, v, q12, M, N, steps)
     z = jnp.concatenate([jnp.stack([x6[0], x6[2], x6[4], v[0]]), q12])
     return _rk4_table(prm.features[..., :12], prm.pieces, z, M, N, steps)
@@ -296,12 +305,6 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         last = k == N
         return w, x, v, T, last
 
-    def twist(prm: Params):
-        """Full form: s -> (12,) flange twists per unit s' of both arms (the table's first columns)."""
-        if prm.features is None:
-            return lambda s: jnp.concatenate(arms.flange_twists(prm.scn, s, jnp.ones_like(s)))
-        return lambda s: hermite.evaluate(prm.features[..., :12], s, prm.pieces)
-
     def point_map(wt, pt, k, prm: Params):
         """Motion state z = (s, f_p, s_dot, s_ddot) in SI units at the M instants of interval k,
         then (full form) q_l, q_r there from the RK4 sub-steps."""
@@ -311,7 +314,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         z = jnp.stack([xs[:, 0], xs[:, 1], xs[:, 2] / T, xs[:, 4] / T**2], -1)
         if not full:
             return z
-        qs = _rk4_stage(prm, twist(prm), x[:6], v, x[6:18], M, N, steps=M - 1)
+        qs = _rk4_stage(prm, x[:6], v, x[6:18], M, N, steps=M - 1)
         qs = jnp.where(last, jnp.broadcast_to(x[6:18], qs.shape), qs)
         return jnp.concatenate([z, qs], -1)
 
@@ -355,7 +358,7 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         x, v, x1 = w[:n_x], w[n_x:], w1[:n_x]
         eq = (x1[:6] - propagate(x[:6], v, dtau)) / sc.w[:6]
         if full:
-            qs = _rk4_stage(prm, twist(prm), x[:6], v, x[6:18], M, N)
+            qs = _rk4_stage(prm, x[:6], v, x[6:18], M, N)
             eq = jnp.concatenate([eq, x1[6:18] - qs[-1]])
         return jnp.zeros(()), eq, jnp.zeros((0,))
 
