@@ -19,7 +19,8 @@ step (:mod:`jaxgrasp.nlp.newton`) is jit-compiled vmapped over the batch and tim
   with the cyclic reduction's blocks factorised by :mod:`jaxgrasp.nlp.smallchol`'s unrolled
   Cholesky and triangular solves instead of the library's batched calls.
 
-Compile and run are timed separately (first call minus the median of ``--repeat`` calls).
+Compile and run are timed separately (ahead-of-time compile, then the median of ``--repeat``
+calls; ``constraints_eval.time_fn``).
 The first inner problem is computed once and passed in, so each piece's time is its own.
 The sum of the pieces against ``inner_step`` says what the step's loops (factorisation
 retries, passes, a cond that vmap turns into both branches) add.
@@ -29,8 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 from pathlib import Path
 
 import jaxgrasp  # noqa: F401  (float64)
@@ -43,20 +42,8 @@ from jaxgrasp.nlp import cyclic, newton, outer, smallchol
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 
+from constraints_eval import time_fn
 from solver_throughput import machine
-
-
-def _timed(fn, args, repeat: int) -> dict:
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        runs.append(time.perf_counter() - t0)
-    run = statistics.median(runs)
-    return dict(compile_s=max(first - run, 0.0), run_s=run, runs_s=runs)
 
 
 _SP_FIELDS = ("data", "params", "mult", "rho", "pbm", "w_ref", "p_ref", "prox", "free_w", "free_p", "tol")
@@ -147,10 +134,11 @@ def main(argv=None):
     args = jax.block_until_ready(start(w0, p0, prm))
     rows = {}
     for name, fn in fns.items():
-        r = _timed(fn, args, a.repeat)
-        r["per_problem_us"] = 1e6 * r["run_s"] / a.batch
+        t = time_fn(fn, args, a.repeat)
+        r = dict(compile_s=t["compile_s"], run_s=t["run_median_s"], run_min_s=t["run_min_s"],
+                 per_problem_us=1e6 * t["run_median_s"] / a.batch)
         rows[name] = r
-        print(json.dumps({"piece": name, **{k: v for k, v in r.items() if k != "runs_s"}}), flush=True)
+        print(json.dumps({"piece": name, **r}), flush=True)
         # after every piece: a run stopped by a time limit keeps what it measured
         out = dict(machine=machine(), scenario=a.scenario, variant=a.variant, N=a.N, points=a.points,
                    batch=a.batch, linear_solver=a.linear_solver, repeat=a.repeat, pieces=rows)
