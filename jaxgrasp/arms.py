@@ -207,16 +207,18 @@ def joint_velocities_from_twists(
     xi_left: Float[ArrayLike, "*#b 6"],
     xi_right: Float[ArrayLike, "*#b 6"],
 ) -> Float[Array, "*#b 12"]:
-    """q_dot_j = J_j(q_j)^-1 xi_j for given flange twists (base frame j), left then right."""
-    out = []
-    for q, xi in ((q_left, xi_left), (q_right, xi_right)):
-        xi = jnp.asarray(xi)
-        J = kinematics.jacobian(q)
-        batch = jnp.broadcast_shapes(J.shape[:-2], xi.shape[:-1])
-        J = jnp.broadcast_to(J, batch + (6, 6))
-        xi = jnp.broadcast_to(xi, batch + (6,))
-        out.append(frames.solve_small(J, xi))  # no batched LAPACK call (see solve_small)
-    return jnp.concatenate(out, -1)
+    """q_dot_j = J_j(q_j)^-1 xi_j for given flange twists (base frame j), left then right.
+
+    Both arms in one batched Jacobian and 6x6 solve (the two arms' kinematics are the same
+    function): half the traced program of two calls (``benchmarks/full_form_profile.py``)."""
+    q = jnp.stack(jnp.broadcast_arrays(jnp.asarray(q_left), jnp.asarray(q_right)), -2)      # (*b, 2, 6)
+    xi = jnp.stack(jnp.broadcast_arrays(jnp.asarray(xi_left), jnp.asarray(xi_right)), -2)
+    J = kinematics.jacobian(q)
+    batch = jnp.broadcast_shapes(J.shape[:-2], xi.shape[:-1])
+    J = jnp.broadcast_to(J, batch + (6, 6))
+    xi = jnp.broadcast_to(xi, batch + (6,))
+    qd = frames.solve_small(J, xi)  # no batched LAPACK call (see solve_small)
+    return qd.reshape(qd.shape[:-2] + (12,))
 
 
 # ---------------------------------------------------------------------------------------

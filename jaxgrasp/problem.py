@@ -360,14 +360,17 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
         if full:
             qs = _rk4_stage(prm, x[:6], v, x[6:18], M, N)
             eq = jnp.concatenate([eq, x1[6:18] - qs[-1]])
-        return jnp.zeros(()), eq, jnp.zeros((0,))
+        return link_cost(wt, wt1, pt, k, prm), eq, jnp.zeros((0,))
+
+    def link_cost(wt, wt1, pt, k, prm: Params):
+        return jnp.zeros((), wt.dtype)   # the cost is integrated at the nodes
 
     m_pt = opts.n_contact + N_JOINT
     m_in = M * m_pt + 4 + 1
     l_eq = 6 + (12 if full else 0)
     return StagewiseNLP(N=N, n=opts.n, n_p=1, m_eq=0, m_in=m_in, l_eq=l_eq, l_in=0,
                         node_fn=node_fn, link_fn=link_fn, point_map=point_map, point_fn=point_fn, n_points=M,
-                        m_pt=m_pt, point_feature=point_feature)
+                        m_pt=m_pt, point_feature=point_feature, link_cost=link_cost)
 
 
 def point_features(scn: Scenario, s) -> Float[Array, "44"]:

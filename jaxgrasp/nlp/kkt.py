@@ -38,10 +38,13 @@ def infeasibility(cons, mult: Multipliers, rho):
                               _maxabs(jnp.maximum(li, -mult.link_in / rho))]))
 
 
+_evaluate = jax.jit(evaluate, static_argnums=0)
+
+
 def evaluate_vjp(nlp, w, p, data, params):
     """(cost, constraint blocks, pullback) at (w, p): one forward and one reverse pass serve the
     multiplier update (the constraints) and the stationarity residual (the updated multipliers)."""
-    out, pull = jax.vjp(lambda w_, p_: evaluate(nlp, w_, p_, data, params), w, p)
+    out, pull = jax.vjp(lambda w_, p_: _evaluate(nlp, w_, p_, data, params), w, p)
     return out[0], tuple(out[1:]), pull
 
 

@@ -141,9 +141,12 @@ class _Passes:
     """The last pass improved the step (else stop)."""
 
 
+_derivatives = jax.jit(derivatives, static_argnums=(0, 8))
+
+
 def model_at(sp: Subproblem, w, p):
     """Newton-model pieces at (w, p) and L_A there, proximal term included."""
-    derivs, f, cons = derivatives(sp.nlp, w, p, sp.data, sp.params, sp.mult, sp.rho, sp.pbm,
+    derivs, f, cons = _derivatives(sp.nlp, w, p, sp.data, sp.params, sp.mult, sp.rho, sp.pbm,
                                   sp.cfg.second_order is not False)
     prox = 0.5 * sp.prox * (jnp.sum(sp.free_w * (w - sp.w_ref) ** 2) + jnp.sum(sp.free_p * (p - sp.p_ref) ** 2))
     return derivs, al_value(f, cons, sp.mult, sp.rho, sp.pbm) + prox

@@ -87,12 +87,13 @@ def _feature_taylor(nlp: StagewiseNLP, s0, d, params):
     return phi, dphi, ddphi
 
 
-def stage_derivatives(fn, v, y, z, rho, pbm=False, second_order=True):
+def stage_derivatives(fn, v, y, z, rho, pbm=False, second_order=True, cost_fn=None):
     """Newton-model pieces of one stage's L_A term at v, with its cost and equality values.
 
     With pen the penalty of each row, the exact Hessian is
     hess(cost) + sum pen'(c_i) hess(c_i) + J' diag(pen'') J; without ``second_order`` the
-    middle (constraint-curvature) term is left out. Returns
+    middle (constraint-curvature) term is left out, and hess(cost) is ``cost_fn``'s (the
+    stage's cost alone; default fn's first output). Returns
     (StageDerivatives of this one stage, cost, eq).
     """
     def parts(v_):
@@ -112,7 +113,7 @@ def stage_derivatives(fn, v, y, z, rho, pbm=False, second_order=True):
 
         H2 = jax.hessian(second)(v)
     else:
-        H2 = jax.hessian(lambda v_: fn(v_)[0])(v)
+        H2 = jax.hessian(cost_fn if cost_fn is not None else (lambda v_: fn(v_)[0]))(v)
     H2 = 0.5 * (H2 + H2.T)
     return StageDerivatives(grad0, H2 + rho * Je.T @ Je, Ji, g), c, e
 
@@ -198,8 +199,10 @@ def link_derivatives(nlp: StagewiseNLP, w, p, data, params, mult: Multipliers, r
     n, n_p, N = nlp.n, nlp.n_p, nlp.N
 
     def link_d(v, d, y, z):
+        cost = None if nlp.link_cost is None else (
+            lambda v_: nlp.link_cost(v_[:n], v_[n:2 * n], v_[2 * n:], d, params))
         return stage_derivatives(lambda v_: nlp.link_fn(v_[:n], v_[n:2 * n], v_[2 * n:], d, params),
-                                 v, y, z, rho, pbm, second_order)
+                                 v, y, z, rho, pbm, second_order, cost)
 
     Vl = jnp.concatenate([w[:-1], w[1:], jnp.broadcast_to(p, (N, n_p))], -1)
     return jax.vmap(link_d)(Vl, tail(data), mult.link_eq, mult.link_in)
