@@ -5,9 +5,10 @@
         [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
-jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); compile time (first call
-minus a second call) and the run time of the second call are reported with solves/s and
-the count of each status. ``--devices D`` (D >= 1) splits each batch over the first D local
+jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); ``compile_s`` (a first call
+with the limits at one step, :func:`warm_up_config`: the compile, the set-up and one step)
+and the run time of the second, full call are reported with solves/s and the count of each
+status. ``--devices D`` (D >= 1) splits each batch over the first D local
 devices instead (:func:`jaxgrasp.planner.solve_ocp_sharded`, ``shard_map``), and reports
 the allocator's peak memory of each of them: run it with D = 1, 2, 4, 8 for a scaling study
 on a multi-GPU host.
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import os
 import platform
@@ -95,6 +97,13 @@ def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row) -> None
         on_row(rows)
 
 
+def warm_up_config(cfg: planner.SolverConfig) -> planner.SolverConfig:
+    """``cfg`` stopped after one Newton step of one outer iteration per phase: the same compiled
+    program (the limits are traced), so the untimed first call compiles it without solving
+    the batch a second time (a long held-out batch did not fit a device call twice)."""
+    return dataclasses.replace(cfg, max_outer=1, max_inner=1)
+
+
 def held_out(K: int, seed: int) -> list:
     """K scenarios of the generator's report half (odd indices) of stream ``seed``."""
     from jaxgrasp import generate
@@ -130,7 +139,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
     for B in batches:
         scns = held_out_batch(paths, B, mu_lo, mu_hi, seed)
         t0 = time.perf_counter()
-        planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
+        planner.solve_ocp_many(scns, opts, warm_up_config(cfg), devices=devs, slots=slots)
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
         sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
@@ -140,7 +149,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
         failed = [dict(path=scns[i].name, mu=float(scns[i].mu), status=Status(int(status[i])).label)
                   for i in np.flatnonzero(status != Status.CONVERGED)]
         row = dict(source=f"random:{len(paths)} seed={seed}", linear_solver=cfg.linear_solver, slots=slots, shapes=len({x.n_ctrl for x in paths}), variant=variant,
-                   N=N, points=points, batch=B, devices=len(devs), compile_s=max(t_first - t_run, 0.0), run_s=t_run,
+                   N=N, points=points, batch=B, devices=len(devs), compile_s=t_first, run_s=t_run,
                    solves_per_s=B / t_run, statuses=dict(st), not_converged=failed[:50],
                    mean_outer=float(np.mean([int(x.outer_iterations) for x in sols])),
                    mean_inner=float(np.mean([int(x.inner_iterations) for x in sols])),
@@ -164,15 +173,15 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
         raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
     if devices > 0:
-        solve = lambda scns: planner.solve_ocp_sharded(scns, opts, cfg, devices=devs, slots=slots)  # noqa: E731
+        solve = lambda scns, c=cfg: planner.solve_ocp_sharded(scns, opts, c, devices=devs, slots=slots)  # noqa: E731
     else:
-        solve = lambda scns: planner.solve_ocp_batch(scns, opts, cfg, slots=slots)  # noqa: E731
+        solve = lambda scns, c=cfg: planner.solve_ocp_batch(scns, opts, c, slots=slots)  # noqa: E731
     rows = []
     for B in batches:
         mus = np.linspace(mu_lo, mu_hi, B)
         scns = planner.broadcast_scenario(scn, B, mu=mus)
         t0 = time.perf_counter()
-        sol = jax.block_until_ready(solve(scns))
+        jax.block_until_ready(solve(scns, warm_up_config(cfg)))
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
         sol = jax.block_until_ready(solve(scns))
@@ -182,7 +191,7 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
         row = dict(scenario=scenario, variant=variant, N=N, points=points, batch=B, linear_solver=cfg.linear_solver,
                    slots=slots,
                    devices=len(devs), sharded=devices > 0,
-                   compile_s=max(t_first - t_run, 0.0), run_s=t_run, solves_per_s=B / t_run,
+                   compile_s=t_first, run_s=t_run, solves_per_s=B / t_run,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
                    mean_inner=float(np.mean(np.asarray(sol.inner_iterations))),
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])

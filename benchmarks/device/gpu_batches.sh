@@ -11,10 +11,10 @@ python3 -c "import jax, casadi; print(jax.__version__, casadi.__version__, jax.d
 T="python3 benchmarks/solver_throughput.py --N 100 --points 4 --batches 4096 --mu 0.3:0.7 --linear-solver cyclic"
 for s in $STEPS; do case $s in
 1) timeout 200 $T --slots 2048 --ipopt 8 --out $OUT/thr_mu_slots2048.json 2>&1 | tee $OUT/log1.txt ;;
-2) timeout 250 $T --paths random:16 --seed 0 --slots 2048 --ipopt 4 --out $OUT/thr_heldout_slots2048.json 2>&1 | tee $OUT/log2.txt ;;
+2) timeout 420 $T --paths random:16 --seed 0 --slots 2048 --ipopt 4 --out $OUT/thr_heldout_slots2048.json 2>&1 | tee $OUT/log2.txt ;;
 3) timeout 100 $T --ipopt 0 --out $OUT/thr_mu_lockstep.json 2>&1 | tee $OUT/log3.txt ;;
 4) timeout 150 python3 benchmarks/sensitivity.py --gpu-batch 1024 --N 100 --points 4 --out $OUT/sensitivity_batch 2>&1 | tee $OUT/log4.txt ;;
 5) timeout 300 $T --paths random:16 --seed 0 --slots 4096 --ipopt 0 --out $OUT/thr_heldout_slots4096.json 2>&1 | tee $OUT/log5.txt ;;
-6) timeout 120 $T --slots 4096 --ipopt 0 --out $OUT/thr_mu_slots4096.json 2>&1 | tee $OUT/log6.txt ;;
+6) timeout 160 $T --slots 4096 --ipopt 8 --out $OUT/thr_mu_slots4096.json 2>&1 | tee $OUT/log6.txt ;;
 7) timeout 130 python3 benchmarks/newton_step_profile.py --batch 4096 --N 100 --points 4 --out $OUT/newton_step_profile_4096.json 2>&1 | tee $OUT/log7.txt ;;
 esac; done
