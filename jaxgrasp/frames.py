@@ -118,6 +118,20 @@ def _broadcast_system(A, b):
     return jnp.broadcast_to(A, batch + (n, n)), jnp.broadcast_to(b, batch + (n,))
 
 
+def factor_small(A):
+    """The factors of :func:`solve_small` (an LU with partial pivoting, unrolled), for
+    :func:`solve_factored` with several right-hand sides. Not differentiable through the
+    factorisation: its users build their derivatives from the factors' solves."""
+    return _lu_small(jnp.asarray(A))
+
+
+def solve_factored(factors, B):
+    """X = A^-1 B from :func:`factor_small`'s factors of A (..., n, n), B (..., n, k): the
+    triangular solves vmapped over the k columns."""
+    LU, perms = factors
+    return jax.vmap(lambda b: _lu_apply(LU, perms, b), in_axes=-1, out_axes=-1)(jnp.asarray(B))
+
+
 @solve_small.defjvp
 def _solve_small_jvp(primals, tangents):
     A, b = _broadcast_system(*primals)

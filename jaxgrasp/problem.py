@@ -56,7 +56,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, Float
 
-from jaxgrasp import arms, friction, hermite, path
+from jaxgrasp import arms, frames, friction, hermite, kinematics, path
 from jaxgrasp import robust as rset
 from jaxgrasp.scenario import GRAVITY, Scenario
 from jaxgrasp.solver import StagewiseNLP
@@ -231,18 +231,65 @@ def _rk4_table(table, pieces, z, M: int, N: int, steps: int):
     return _rk4_table_core(table, pieces, z, M, N, steps)
 
 
+def _qdot_sensitivity(table, pieces, sig, q, dq, d):
+    """dq/dtau = J(q)^-1 xi at tau-offset d of the interval (xi = the table's twists at s(d)
+    times s'(d), as :func:`_rk4_q`), and its derivative (12, 16) for a q whose derivative in
+    z = (sig, q_0) is dq (12, 16). Along q: -J^-1 (dJ/dq . q_dot) dq, with dJ/dq from six
+    forward directions per arm; along the s-jet sig (s, s', s'', s-jerk): J^-1 dxi, the same
+    factors' solves. (Forward mode through the RK4 pushes all 16 directions through the
+    kinematics instead; this is ``benchmarks/full_form_profile.py``'s link derivatives.)"""
+    one = jnp.ones_like(d)
+    cs = jnp.stack([one, d, d * d / 2, d * d * d / 6])      # d s(d) / d sig
+    cv = jnp.stack([0.0 * one, one, d, d * d / 2])          # d s'(d) / d sig
+    x6 = jnp.stack([sig[0], 0.0 * sig[0], sig[1], 0.0 * sig[0], sig[2], 0.0 * sig[0]])
+    xs = propagate(x6, jnp.stack([sig[3], 0.0 * sig[3]]), d)
+    T, dT = jax.jvp(lambda s_: hermite.evaluate(table, s_, pieces), (xs[0],), (jnp.ones_like(xs[0]),))
+    xi = (T * xs[2]).reshape(2, 6)
+    dxi = (dT[:, None] * xs[2] * cs + T[:, None] * cv).reshape(2, 6, 4)
+    dJ, J = jax.vmap(jax.jacfwd(lambda q_: (kinematics.jacobian(q_),) * 2, has_aux=True))(q.reshape(2, 6))
+    factors = frames.factor_small(J)
+    qd = frames.solve_factored(factors, xi[..., None])[..., 0]                      # (2, 6)
+    G = jnp.einsum("...abi,...b->...ai", dJ, qd)                                     # d(J x)/dq at x = q_dot
+    rhs = jnp.concatenate([dxi, jnp.zeros((2, 6, 12), dxi.dtype)], -1) - G @ dq.reshape(2, 6, 16)
+    return qd.reshape(12), frames.solve_factored(factors, rhs).reshape(12, 16)
+
+
+def _rk4_table_sensitivity(table, pieces, z, M: int, N: int, steps: int):
+    """(:func:`_rk4_table_core`, its Jacobian in z (steps+1, 12, 16)): the RK4's sensitivity
+    recursion, each stage's derivative from :func:`_qdot_sensitivity`."""
+    dt = 1.0 / (N * M)
+    sig, q0 = z[:4], z[4:]
+    dq0 = jnp.concatenate([jnp.zeros((12, 4), z.dtype), jnp.eye(12, dtype=z.dtype)], -1)
+
+    def step(c, j):
+        q, dq = c
+        d0 = j * dt
+
+        def stage(a, da, k, dk, d):
+            return _qdot_sensitivity(table, pieces, sig, q + a * k, dq + a * dk, d)
+
+        k1, dk1 = stage(0.0, 0.0, 0.0, 0.0, d0)
+        k2, dk2 = stage(0.5 * dt, 0.5 * dt, k1, dk1, d0 + 0.5 * dt)
+        k3, dk3 = stage(0.5 * dt, 0.5 * dt, k2, dk2, d0 + 0.5 * dt)
+        k4, dk4 = stage(dt, dt, k3, dk3, d0 + dt)
+        q1 = q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        dq1 = dq + dt / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
+        return (q1, dq1), (q1, dq1)
+
+    if steps == 0:
+        return q0[None], dq0[None]
+    _, (qs, dqs) = jax.lax.scan(step, (q0, dq0), jnp.arange(steps, dtype=z.dtype))
+    return jnp.concatenate([q0[None], qs], 0), jnp.concatenate([dq0[None], dqs], 0)
+
+
 def _rk4_table_jvp(M, N, steps, primals, tangents):
     table, pieces, z = primals
     d_table, d_pieces, dz = tangents
-    def f(z_):
-        out = _rk4_table_core(table, pieces, z_, M, N, steps)
-        return out, out
-
     if isinstance(dz, SymbolicZero):
-        y = f(z)[0]
+        y = _rk4_table_core(table, pieces, z, M, N, steps)
         dy = jnp.zeros_like(y)
     else:
-        J, y = jax.jacfwd(f, has_aux=True)(z)                             # the primal from the same pass
+        y, J = _rk4_table_sensitivity(table, pieces, z, M, N, steps)
         dy = J @ dz                                                       # (steps+1, 12, 16) @ (16,)
     if not (isinstance(d_table, SymbolicZero) and isinstance(d_pieces, SymbolicZero)):
         # the table's own tangent (a derivative in the scenario's numeric fields)

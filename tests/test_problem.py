@@ -485,3 +485,24 @@ def test_full_form_with_the_table_matches_the_exact_path_and_its_derivatives(scn
             - ev(wt, dataclasses.replace(prm, features=table - 1e-3 * dT))[1]) / 2e-3
     assert float(jnp.abs(fd_t).max()) > 0
     np.testing.assert_allclose(jv, fd_t, rtol=0, atol=1e-7 * float(jnp.abs(fd_t).max()))
+
+
+def test_rk4_sensitivity_recursion_equals_forward_mode_through_the_rk4():
+    """The full form's RK4 derivative (the sensitivity recursion with dJ/dq from six directions
+    per arm) against jax.jacfwd through the RK4 itself, on a random table of twists and a
+    random non-singular pose, for 0, 1 and 2 sub-steps."""
+    rng = np.random.default_rng(7)
+    table = jnp.asarray(rng.normal(size=(8, 6, 12)) * 0.3)
+    pieces = jnp.asarray(8)
+    z = jnp.asarray(np.concatenate([[0.4, 0.9, -0.3, 0.5], [0.3, -1.2, 1.5, -1.8, -1.4, 0.2],
+                                    [-0.4, -1.9, -1.3, -1.1, 1.6, 0.1]]))
+    for steps in (0, 1, 2):
+        def core(z_):
+            return problem._rk4_table_core(table, pieces, z_, 2, 5, steps)
+
+        y, J = jax.jit(lambda z_: problem._rk4_table_sensitivity(table, pieces, z_, 2, 5, steps))(z)
+        np.testing.assert_allclose(y, core(z), rtol=0, atol=1e-15)
+        Jf = jax.jit(jax.jacfwd(core))(z)
+        if steps:
+            assert float(jnp.abs(Jf[-1, :, :4]).max()) > 1e-2      # the s-jet moves q
+        np.testing.assert_allclose(J, Jf, rtol=0, atol=1e-13 * float(jnp.abs(Jf).max()))
