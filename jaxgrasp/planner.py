@@ -132,6 +132,8 @@ def _solver_inputs(opts: OCPOptions, cfg: SolverConfig):
         # Newton steps than the exact curvature on the reduced form, and the only one that
         # compiles in reasonable time on the full form (RK4 of J^-1 xi)
         cfg = dataclasses.replace(cfg, second_order=False)
+    if cfg.reg_update is None:
+        cfg = dataclasses.replace(cfg, reg_update="nielsen" if opts.formulation == "full" else "classic")
     return cfg, problem.build_nlp(opts), jnp.asarray(problem.fixed_mask(opts)), jnp.arange(opts.N + 1)
 
 

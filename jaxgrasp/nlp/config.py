@@ -96,8 +96,23 @@ class SolverConfig:
     dependent steps: the fastest on a CPU) or "cyclic" (block cyclic reduction, log2 K
     levels of batched blocks, ~2x the arithmetic: for large batches on a GPU,
     benchmarks/solver_throughput.py). Static: it changes the program."""
+    reg_update: str | None = _static(None)
+    """How the Levenberg shift follows the ratio r of actual to predicted decrease:
+    "classic" (divided by REG_SHRINK when r > 0.75, times REG_GROW when r < 0.25) or
+    "nielsen" (after an accepted step with r > 0.5 multiplied by Nielsen's
+    max(1/3, 1 - (2r - 1)^3); times REG_GROW when r < 0.25 and REG_GROW_WORSE when the
+    step raised L_A). None: "classic" in ``solve_nlp``; the planner picks "nielsen" for the
+    full form (12 % fewer Newton steps on the held-out suite's tuning half, none fewer on
+    the reduced form: benchmarks/results/solver_vs_casadi_full.md). Static."""
     verbose: int = _static(0)
     """1: one line per outer iteration, 2: also per Newton step (jax.debug.print). Static."""
+
+    def __post_init__(self):
+        # the static choices, checked where the config is made (not deep inside a trace)
+        if self.linear_solver not in ("sequential", "cyclic"):
+            raise ValueError(f"SolverConfig.linear_solver = {self.linear_solver!r}: expected 'sequential' or 'cyclic'")
+        if self.reg_update not in (None, "classic", "nielsen"):
+            raise ValueError(f"SolverConfig.reg_update = {self.reg_update!r}: expected None, 'classic' or 'nielsen'")
 
 
 # --- outer loop (augmented Lagrangian, ALGENCAN-style safeguards) ----------------------
@@ -145,7 +160,13 @@ REG_MAX = 1e8
 REG_RESET = 1.0
 """Largest shift an inner solve starts from (the previous solve's shift is carried below it)."""
 REG_SHRINK = 5.0
-"""Shift divided by this after a step whose ratio exceeds 0.75."""
+"""Shift divided by this after a step whose ratio exceeds 0.75 ("classic" update)."""
+REG_GROW = 5.0
+"""Shift multiplied by this after a step whose ratio is below 0.25."""
+REG_GROW_WORSE = 100.0
+"""Shift multiplied by this after a step that raised L_A ("nielsen" update): from the
+rounding-level shift of a phase's start the full form's first steps were rejected ten
+times in a row at REG_GROW (benchmarks/results/solver_vs_casadi_full.md)."""
 TR_ACCEPT = 1e-4
 """Smallest ratio of actual to predicted decrease of an accepted step."""
 MODEL_PASSES = 2

@@ -21,8 +21,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from jaxgrasp.nlp.config import (MODEL_PASSES, PASS_GAIN, REG_MAX, REG_MIN, REG_SHRINK, SEGMENT_FIRST,
-                                 SEGMENT_STEPS, TR_ACCEPT, SolverConfig)
+from jaxgrasp.nlp.config import (MODEL_PASSES, PASS_GAIN, REG_GROW, REG_GROW_WORSE, REG_MAX, REG_MIN, REG_SHRINK,
+                                 SEGMENT_FIRST, SEGMENT_STEPS, TR_ACCEPT, SolverConfig)
 from jaxgrasp.nlp.model import NewtonSystem, active_system, model_line
 from jaxgrasp.nlp.penalty import al_value
 from jaxgrasp.nlp.stages import ModelDerivatives, derivatives
@@ -251,6 +251,19 @@ def newton_step(sp: Subproblem, st: InnerState, sys0: NewtonSystem, reg_try) -> 
     return Trial(d, reg, ok, pred, derivs_t, val)
 
 
+def shift_update(rule: str | None, reg, ratio, accept):
+    """The next Levenberg shift from the ratio of actual to predicted decrease
+    (:attr:`SolverConfig.reg_update`; None is "classic")."""
+    if rule in (None, "classic"):
+        return jnp.where(ratio > 0.75, reg / REG_SHRINK, jnp.where(ratio < 0.25, reg * REG_GROW, reg))
+    if rule != "nielsen":
+        raise ValueError(f"SolverConfig.reg_update = {rule!r}: expected 'classic' or 'nielsen'")
+    r = jnp.clip(ratio, 0.0, 1.0)
+    shrink = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * r - 1.0) ** 3)
+    grown = jnp.where(ratio < 0.0, reg * REG_GROW_WORSE, reg * REG_GROW)
+    return jnp.where(accept & (ratio > 0.5), reg * shrink, jnp.where(ratio < 0.25, grown, reg))
+
+
 def trust_region_update(sp: Subproblem, st: InnerState, trial: Trial, gnorm, converged) -> InnerState:
     """Accept or reject the trial by the ratio of actual to predicted decrease, and update the shift.
 
@@ -260,7 +273,7 @@ def trust_region_update(sp: Subproblem, st: InnerState, trial: Trial, gnorm, con
     reg, val, pred = trial.reg, trial.value, trial.pred
     ratio = jnp.where(jnp.isfinite(val) & (pred > 0), (st.value - val) / jnp.maximum(pred, 1e-300), -jnp.inf)
     accept = trial.ok & jnp.isfinite(val) & (ratio >= TR_ACCEPT) & ~converged & (pred > 0)
-    reg_next = jnp.where(ratio > 0.75, reg / REG_SHRINK, jnp.where(ratio < 0.25, reg * 5.0, reg))
+    reg_next = shift_update(sp.cfg.reg_update, reg, ratio, accept)
     reg_next = jnp.where(trial.ok, reg_next, reg * 10.0)
     reg_next = jnp.where(converged, reg, jnp.maximum(reg_next, REG_MIN))
     failed = ~converged & (reg_next > REG_MAX)
