@@ -308,3 +308,25 @@ def test_queue_with_more_ended_slots_than_updates_per_round():
         steps.append(int(alone.inner_iterations))
     # the schedule ran at least as many rounds as the longest problem has Newton steps
     assert int(rounds) > max(steps)
+
+
+def test_shift_update_rules():
+    """The Levenberg shift's two update rules at the ratios that select each branch: classic
+    (/REG_SHRINK above 0.75, *REG_GROW below 0.25) and Nielsen's (max(1/3, 1 - (2r - 1)^3)
+    after an accepted step with r > 0.5, *REG_GROW_WORSE after a step that raised L_A)."""
+    from jaxgrasp.nlp.config import REG_GROW, REG_GROW_WORSE, REG_SHRINK
+    from jaxgrasp.nlp.newton import shift_update
+
+    reg = 1e-3
+    ratios = jnp.array([-jnp.inf, -0.5, 0.1, 0.4, 0.6, 0.75, 0.9, 1.0, 2.0])
+    acc = jnp.array([False, False, True, True, True, True, True, True, True])
+    classic = np.array([REG_GROW, REG_GROW, REG_GROW, 1, 1, 1, 1 / REG_SHRINK, 1 / REG_SHRINK, 1 / REG_SHRINK]) * reg
+    np.testing.assert_allclose(shift_update("classic", reg, ratios, acc), classic, rtol=1e-15)
+    np.testing.assert_allclose(shift_update(None, reg, ratios, acc), classic, rtol=1e-15)
+    nielsen = np.array([REG_GROW_WORSE, REG_GROW_WORSE, REG_GROW, 1, 1 - 0.2 ** 3, 1 - 0.5 ** 3, 1 - 0.8 ** 3,
+                        1 / 3, 1 / 3]) * reg
+    np.testing.assert_allclose(shift_update("nielsen", reg, ratios, acc), nielsen, rtol=1e-14)
+    # a rejected step never shrinks the shift
+    assert float(shift_update("nielsen", reg, jnp.array(0.9), jnp.array(False))) == reg
+    with pytest.raises(ValueError, match="reg_update"):
+        SolverConfig(reg_update="nielson")
