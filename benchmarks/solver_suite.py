@@ -2,10 +2,12 @@
 
     python -m benchmarks.solver_suite [--half tuning|report|both] [--n 24] [--seed 2026]
         [--variants const,vary] [--N 100] [--points 4] [--repeats 3] [--only 0,4]
-        [--bundled] [--no-ipopt] [--out benchmarks/results/solver_suite.json]
+        [--formulation reduced|full] [--bundled] [--no-ipopt] [--cfg reg_update=nielsen]
+        [--out benchmarks/results/solver_suite.json]
 
 Problems: scenarios 0..n-1 of :func:`jaxgrasp.generate.random_scenarios` (seed ``--seed``;
-kinds perturbed / new3d / new6d in turn), each in both variants, reduced form, N nodes,
+kinds perturbed / new3d / new6d in turn), each in both variants, the reduced form (or
+``--formulation full``), N nodes,
 ``--points`` constraint points per interval. The split is fixed by the scenario index:
 even = tuning half, odd = report half (:func:`jaxgrasp.generate.split_half`), both
 variants of a scenario in the same half. ``--bundled`` runs the four bundled scenarios
@@ -129,7 +131,8 @@ def markdown(res: dict) -> str:
     f = lambda x, fmt: "-" if x is None else format(x, fmt)  # noqa: E731
     lines = [f"Solver suite: commit {res['commit']}, {res['date']}, {res['machine']['platform']}, "
              f"{res['machine']['cpus']} CPUs, JAX {res['machine']['jax_backend']}; "
-             f"seed {res['seed']}, N = {res['N']}, {res['constraint_points']} constraint points, reduced form, "
+             f"seed {res['seed']}, N = {res['N']}, {res['constraint_points']} constraint points, "
+             f"{res.get('formulation', 'reduced')} form, cfg '{res.get('cfg', '')}', "
              f"{res['repeats']} alternating repeats (medians).", "",
              "| half | problems | converged | fast phase | Newton steps median / max | median ratio | max ratio | > 1x |"
              " max abs obj. rel. diff |", "|" + "---|" * 9]
@@ -149,6 +152,15 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _cfg_value(default, text: str):
+    """A --cfg value in the type of the field's default (strings kept for the static choices)."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    if default is None or isinstance(default, str):
+        return text
+    return type(default)(float(text))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--half", choices=("tuning", "report", "both"), default="both")
@@ -157,6 +169,7 @@ def main(argv=None):
     ap.add_argument("--variants", default="const,vary")
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--points", type=int, default=4)
+    ap.add_argument("--formulation", choices=("reduced", "full"), default="reduced")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--only", default=None, help="comma-separated scenario indices")
     ap.add_argument("--bundled", action="store_true", help="the four bundled scenarios instead")
@@ -165,14 +178,14 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_suite.json"))
     a = ap.parse_args(argv)
     base = SolverConfig()
-    cfg = SolverConfig(**{k: type(getattr(base, k))(float(v)) for k, v in (kv.split("=") for kv in a.cfg.split(",") if kv)})
+    cfg = SolverConfig(**{k: _cfg_value(getattr(base, k), v) for k, v in (kv.split("=") for kv in a.cfg.split(",") if kv)})
     res = {"machine": machine(), "commit": commit(),
            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "seed": a.seed, "n": a.n, "N": a.N, "constraint_points": a.points, "repeats": a.repeats,
-           "cfg": a.cfg, "rows": []}
+           "cfg": a.cfg, "formulation": a.formulation, "rows": []}
     for i, kind, half, scn in problems(a):
         for variant in a.variants.split(","):
-            opts = OCPOptions(variant=variant, formulation="reduced", N=a.N, constraint_points=a.points)
+            opts = OCPOptions(variant=variant, formulation=a.formulation, N=a.N, constraint_points=a.points)
             row = {"seed": a.seed, "index": i, "name": scn.name, "kind": kind, "half": half,
                    **one_problem(scn, opts, cfg, a.repeats, a.ipopt)}
             res["rows"].append(row)

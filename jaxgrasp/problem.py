@@ -188,6 +188,28 @@ def _joint_speed_ineq(scn: Scenario, qdot12):
 # ---------------------------------------------------------------------------------------
 
 
+_RK4_A = (0.0, 0.5, 0.5, 1.0)
+"""Classical RK4: where each stage evaluates (fractions of the step)."""
+_RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
+"""Classical RK4: each stage's weight."""
+
+
+def _rk4_step(f, y, d0, dt):
+    """One classical RK4 step of dy/dtau = f(y, d) from tau-offset d0 (y a pytree): the four
+    stages as one ``lax.scan``, so the stage (the full form's J^-1 xi and its derivatives) is
+    traced once instead of four times (a quarter of the program to compile,
+    ``benchmarks/results/solver_vs_casadi_full.md``)."""
+    def stage(c, ab):
+        acc, k = c
+        a, b = ab
+        k = f(jax.tree_util.tree_map(lambda y_, k_: y_ + (a * dt) * k_, y, k), d0 + a * dt)
+        return (jax.tree_util.tree_map(lambda s_, k_: s_ + (b * dt) * k_, acc, k), k), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, y)
+    (acc, _), _ = jax.lax.scan(stage, (y, zero), (jnp.asarray(_RK4_A), jnp.asarray(_RK4_B)))
+    return acc
+
+
 def _rk4_q(twist, x6, v, q12, M: int, N: int, steps: int | None = None):
     """RK4 (``steps`` of the M steps over one interval of tau-length 1/N; all M by default)
     of dq/dtau = J^-1 xi(s, s') along the exact cubic, with ``twist(s)`` the (12,) flange
@@ -200,12 +222,7 @@ def _rk4_q(twist, x6, v, q12, M: int, N: int, steps: int | None = None):
         return arms.joint_velocities_from_twists(q[:6], q[6:], xi[:6], xi[6:])
 
     def step(q, j):
-        d0 = j * dt
-        k1 = rhs(q, d0)
-        k2 = rhs(q + 0.5 * dt * k1, d0 + 0.5 * dt)
-        k3 = rhs(q + 0.5 * dt * k2, d0 + 0.5 * dt)
-        k4 = rhs(q + dt * k3, d0 + dt)
-        q1 = q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        q1 = _rk4_step(rhs, q, j * dt, dt)
         return q1, q1
 
     steps = M if steps is None else steps
@@ -261,20 +278,12 @@ def _rk4_table_sensitivity(table, pieces, z, M: int, N: int, steps: int):
     sig, q0 = z[:4], z[4:]
     dq0 = jnp.concatenate([jnp.zeros((12, 4), z.dtype), jnp.eye(12, dtype=z.dtype)], -1)
 
+    def rhs(y, d):
+        return _qdot_sensitivity(table, pieces, sig, y[0], y[1], d)
+
     def step(c, j):
-        q, dq = c
-        d0 = j * dt
-
-        def stage(a, da, k, dk, d):
-            return _qdot_sensitivity(table, pieces, sig, q + a * k, dq + a * dk, d)
-
-        k1, dk1 = stage(0.0, 0.0, 0.0, 0.0, d0)
-        k2, dk2 = stage(0.5 * dt, 0.5 * dt, k1, dk1, d0 + 0.5 * dt)
-        k3, dk3 = stage(0.5 * dt, 0.5 * dt, k2, dk2, d0 + 0.5 * dt)
-        k4, dk4 = stage(dt, dt, k3, dk3, d0 + dt)
-        q1 = q + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        dq1 = dq + dt / 6 * (dk1 + 2 * dk2 + 2 * dk3 + dk4)
-        return (q1, dq1), (q1, dq1)
+        c1 = _rk4_step(rhs, c, j * dt, dt)
+        return c1, c1
 
     if steps == 0:
         return q0[None], dq0[None]
