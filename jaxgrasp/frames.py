@@ -120,8 +120,10 @@ def _broadcast_system(A, b):
 
 def factor_small(A):
     """The factors of :func:`solve_small` (an LU with partial pivoting, unrolled), for
-    :func:`solve_factored` with several right-hand sides. Not differentiable through the
-    factorisation: its users build their derivatives from the factors' solves."""
+    :func:`solve_factored` with several right-hand sides. Autodiff goes through the
+    elimination itself (without :func:`solve_small`'s rule that reuses the factors): a
+    caller that needs a derivative builds it from the factors' solves, as the full form's
+    RK4 sensitivity does."""
     return _lu_small(jnp.asarray(A))
 
 
