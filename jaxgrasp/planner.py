@@ -209,7 +209,7 @@ def _cfg_key(cfg: SolverConfig) -> tuple:
 log = logging.getLogger("jaxgrasp")
 
 # cold trace + XLA compile of one program on a 2-core CPU (benchmarks/results/end_to_end.md;
-# the full form: solver_vs_casadi_full.md, 45-60 s)
+# the full form: solver_vs_casadi_full.md, 32-36 s)
 _COMPILE_ESTIMATE_S = {"setup": 30.0, "reduced": 30.0, "full": 60.0}
 
 

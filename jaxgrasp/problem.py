@@ -197,7 +197,7 @@ _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 def _rk4_step(f, y, d0, dt):
     """One classical RK4 step of dy/dtau = f(y, d) from tau-offset d0 (y a pytree): the four
     stages as one ``lax.scan``, so the stage (the full form's J^-1 xi and its derivatives) is
-    traced once instead of four times (a quarter of the program to compile,
+    traced once instead of four times (a smaller program to compile, at some run time:
     ``benchmarks/results/solver_vs_casadi_full.md``)."""
     def stage(c, ab):
         acc, k = c
@@ -232,12 +232,18 @@ def _rk4_q(twist, x6, v, q12, M: int, N: int, steps: int | None = None):
     return jnp.concatenate([q12[None], qs], 0)
 
 
+def _path_state(sig):
+    """(x6, v) of :func:`propagate` for the s-jet sig = (s, s', s'', s-jerk), f_p's entries zero
+    (the RK4 reads s alone)."""
+    zero = jnp.zeros_like(sig[0])
+    return jnp.stack([sig[0], zero, sig[1], zero, sig[2], zero]), jnp.stack([sig[3], zero])
+
+
 def _rk4_table_core(table, pieces, z, M: int, N: int, steps: int):
     """:func:`_rk4_q` with the twists from the feature table's first 12 columns, as a function
     of z = (s, s', s'', s-jerk, q_l, q_r) (16,): everything of the stage the RK4 reads."""
-    zero = jnp.zeros_like(z[0])
-    x6 = jnp.stack([z[0], zero, z[1], zero, z[2], zero])
-    return _rk4_q(lambda s: hermite.evaluate(table, s, pieces), x6, jnp.stack([z[3], zero]), z[4:], M, N, steps)
+    x6, v = _path_state(z[:4])
+    return _rk4_q(lambda s: hermite.evaluate(table, s, pieces), x6, v, z[4:], M, N, steps)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
@@ -254,12 +260,11 @@ def _qdot_sensitivity(table, pieces, sig, q, dq, d):
     z = (sig, q_0) is dq (12, 16). Along q: -J^-1 (dJ/dq . q_dot) dq, with dJ/dq from six
     forward directions per arm; along the s-jet sig (s, s', s'', s-jerk): J^-1 dxi, the same
     factors' solves. (Forward mode through the RK4 pushes all 16 directions through the
-    kinematics instead; this is ``benchmarks/full_form_profile.py``'s link derivatives.)"""
+    kinematics instead: ``benchmarks/full_form_profile.py``'s link derivatives.)"""
     one = jnp.ones_like(d)
     cs = jnp.stack([one, d, d * d / 2, d * d * d / 6])      # d s(d) / d sig
     cv = jnp.stack([0.0 * one, one, d, d * d / 2])          # d s'(d) / d sig
-    x6 = jnp.stack([sig[0], 0.0 * sig[0], sig[1], 0.0 * sig[0], sig[2], 0.0 * sig[0]])
-    xs = propagate(x6, jnp.stack([sig[3], 0.0 * sig[3]]), d)
+    xs = propagate(*_path_state(sig), d)
     T, dT = jax.jvp(lambda s_: hermite.evaluate(table, s_, pieces), (xs[0],), (jnp.ones_like(xs[0]),))
     xi = (T * xs[2]).reshape(2, 6)
     dxi = (dT[:, None] * xs[2] * cs + T[:, None] * cv).reshape(2, 6, 4)

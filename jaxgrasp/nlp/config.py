@@ -102,8 +102,8 @@ class SolverConfig:
     "nielsen" (after an accepted step with r > 0.5 multiplied by Nielsen's
     max(1/3, 1 - (2r - 1)^3); times REG_GROW when r < 0.25 and REG_GROW_WORSE when the
     step raised L_A). None: "classic" in ``solve_nlp``; the planner picks "nielsen" for the
-    full form (12 % fewer Newton steps on the held-out suite's tuning half, none fewer on
-    the reduced form: benchmarks/results/solver_vs_casadi_full.md). Static."""
+    full form (fewer Newton steps on the held-out suite's tuning half there, none fewer on
+    the reduced form: benchmarks/results/reg_update_tuning.md). Static."""
     verbose: int = _static(0)
     """1: one line per outer iteration, 2: also per Newton step (jax.debug.print). Static."""
 
@@ -166,7 +166,7 @@ REG_GROW = 5.0
 REG_GROW_WORSE = 100.0
 """Shift multiplied by this after a step that raised L_A ("nielsen" update): from the
 rounding-level shift of a phase's start the full form's first steps were rejected ten
-times in a row at REG_GROW (benchmarks/results/solver_vs_casadi_full.md)."""
+times in a row at REG_GROW (benchmarks/results/reg_update_tuning.md)."""
 TR_ACCEPT = 1e-4
 """Smallest ratio of actual to predicted decrease of an accepted step."""
 MODEL_PASSES = 2

@@ -67,8 +67,8 @@ class StagewiseNLP:
     link_cost: StageFn | None = None
     """(w_k, w_k1, p, data_k, params) -> link k's cost alone (link_fn's first output), or None.
     The Gauss-Newton curvature (``second_order`` False) is this one's Hessian: differentiating
-    link_fn's cost instead traces its constraints twice over (the full form's RK4: ~13 s of
-    tracing per derivative site, ``benchmarks/full_form_profile.py``)."""
+    link_fn's cost instead traces its constraints twice over (the full form's RK4:
+    ``benchmarks/results/solver_vs_casadi_full.md``)."""
 
 
 @jax.tree_util.register_dataclass
