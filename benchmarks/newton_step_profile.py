@@ -14,10 +14,12 @@ step (:mod:`jaxgrasp.nlp.newton`) is jit-compiled vmapped over the batch and tim
 - ``segment_search``: the model along the segment to that step;
 - ``inner_step``: one whole Newton step (first solve, segment search, active-set passes,
   trial derivatives, trust-region update);
+- ``inner_step_one_pass``: the same with ``SolverConfig.model_passes = 1`` (no second pass);
 - ``outer_finish``: the outer update after an inner solve (KKT evaluation, multipliers);
 - ``factor_solve_unrolled`` and ``inner_step_unrolled`` (``--linear-solver cyclic``): the same
-  with the cyclic reduction's blocks factorised by :mod:`jaxgrasp.nlp.smallchol`'s unrolled
-  Cholesky and triangular solves instead of the library's batched calls.
+  with ``linear_solver="cyclic-unrolled"`` (the cyclic reduction's blocks factorised by
+  :mod:`jaxgrasp.nlp.smallchol`'s unrolled Cholesky and triangular solves instead of the
+  library's batched calls).
 
 Compile and run are timed separately (ahead-of-time compile, then the median of ``--repeat``
 calls; ``constraints_eval.time_fn``).
@@ -29,6 +31,7 @@ retries, passes, a cond that vmap turns into both branches) add.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -38,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp import arms, planner
-from jaxgrasp.nlp import cyclic, newton, outer, smallchol
+from jaxgrasp.nlp import newton, outer
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 
@@ -85,31 +88,22 @@ def pieces(opts: OCPOptions, cfg: planner.SolverConfig):
     def step(arrays, st, inner):
         return newton.inner_step(sub(arrays), inner)
 
+    def step_one_pass(arrays, st, inner):
+        sp = newton.Subproblem(nlp=nlp, cfg=dataclasses.replace(cfg, model_passes=1), **arrays)
+        return newton.inner_step(sp, inner)
+
     def finish(arrays, st, inner):
         pr = outer.OuterProblem(nlp, arrays["data"], arrays["params"], cfg, arrays["free_w"], arrays["free_p"],
                                 st, st)
         return outer.finish(pr, st, inner)
 
     fns = dict(derivatives=derivatives, system=system, factor_solve=factor_solve,
-               segment_search=segment, inner_step=step, outer_finish=finish)
+               segment_search=segment, inner_step=step, inner_step_one_pass=step_one_pass, outer_finish=finish)
+    fns = {k: jax.jit(jax.vmap(f)) for k, f in fns.items()}
     if cfg.linear_solver == "cyclic":
-        fns.update(factor_solve_unrolled=with_unrolled_blocks(factor_solve),
-                   inner_step_unrolled=with_unrolled_blocks(step))
-    return jax.jit(jax.vmap(start)), {k: jax.jit(jax.vmap(f)) for k, f in fns.items()}
-
-
-def with_unrolled_blocks(fn):
-    """``fn`` traced with the cyclic reduction's blocks factorised by
-    :mod:`jaxgrasp.nlp.smallchol`'s unrolled Cholesky and triangular solves in place of the
-    library's batched calls (``cyclic.cholesky``, ``cyclic.chol_solve``)."""
-    def run(*args):
-        saved = cyclic.cholesky, cyclic.chol_solve
-        cyclic.cholesky, cyclic.chol_solve = smallchol.cholesky, smallchol.chol_solve
-        try:
-            return fn(*args)
-        finally:
-            cyclic.cholesky, cyclic.chol_solve = saved
-    return run
+        _, unrolled = pieces(opts, dataclasses.replace(cfg, linear_solver="cyclic-unrolled"))
+        fns.update(factor_solve_unrolled=unrolled["factor_solve"], inner_step_unrolled=unrolled["inner_step"])
+    return jax.jit(jax.vmap(start)), fns
 
 
 def main(argv=None):

@@ -152,15 +152,6 @@ def markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _cfg_value(default, text: str):
-    """A --cfg value in the type of the field's default (strings kept for the static choices)."""
-    if text.lower() in ("true", "false"):
-        return text.lower() == "true"
-    if default is None or isinstance(default, str):
-        return text
-    return type(default)(float(text))
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--half", choices=("tuning", "report", "both"), default="both")
@@ -177,8 +168,7 @@ def main(argv=None):
     ap.add_argument("--cfg", default="", help="SolverConfig overrides, e.g. pbm_rho0=100,pbm_z0=0.3")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_suite.json"))
     a = ap.parse_args(argv)
-    base = SolverConfig()
-    cfg = SolverConfig(**{k: _cfg_value(getattr(base, k), v) for k, v in (kv.split("=") for kv in a.cfg.split(",") if kv)})
+    cfg = SolverConfig.from_overrides(a.cfg)
     res = {"machine": machine(), "commit": commit(),
            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
            "seed": a.seed, "n": a.n, "N": a.N, "constraint_points": a.points, "repeats": a.repeats,

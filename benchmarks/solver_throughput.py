@@ -2,7 +2,7 @@
 
     python benchmarks/solver_throughput.py [--scenario 3D1] [--variant const] [--N 20]
         [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--ipopt K] [--devices D]
-        [--out FILE.json]
+        [--cfg "model_passes=1;linear_solver=cyclic-unrolled"] [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
 jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); ``compile_s`` (a first call
@@ -13,8 +13,9 @@ devices instead (:func:`jaxgrasp.planner.solve_ocp_sharded`, ``shard_map``), and
 the allocator's peak memory of each of them: run it with D = 1, 2, 4, 8 for a scaling study
 on a multi-GPU host.
 
-``--paths random:K [--seed S]``: instead of one path, a held-out batch from the scenario
-generator (:mod:`jaxgrasp.generate`, its report half: odd indices): K random 3D/6D paths
+``--paths random:K [--seed S] [--half report|tuning]``: instead of one path, a held-out batch
+from the scenario generator (:mod:`jaxgrasp.generate`, its report half: odd indices; the
+tuning half, even indices, for choosing settings): K random 3D/6D paths
 with random mass, mu, COM and pad offsets; a batch of B problems takes path i mod K with mu
 drawn uniformly in the --mu range (seeded). Paths of different shapes are solved together
 (:func:`jaxgrasp.planner.solve_ocp_many`: a set-up program per shape, one batch of the
@@ -97,6 +98,13 @@ def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row) -> None
         on_row(rows)
 
 
+def _cfg_text(cfg: planner.SolverConfig) -> str:
+    """The fields of ``cfg`` that differ from the defaults, as --cfg would give them."""
+    base = planner.SolverConfig()
+    return ",".join(f"{f.name}={getattr(cfg, f.name)}" for f in dataclasses.fields(cfg)
+                    if getattr(cfg, f.name) != getattr(base, f.name))
+
+
 def warm_up_config(cfg: planner.SolverConfig) -> planner.SolverConfig:
     """``cfg`` stopped after one Newton step of one outer iteration per phase: the same compiled
     program (the limits are traced), so the untimed first call compiles it without solving
@@ -104,11 +112,13 @@ def warm_up_config(cfg: planner.SolverConfig) -> planner.SolverConfig:
     return dataclasses.replace(cfg, max_outer=1, max_inner=1)
 
 
-def held_out(K: int, seed: int) -> list:
-    """K scenarios of the generator's report half (odd indices) of stream ``seed``."""
+def held_out(K: int, seed: int, half: str = "report") -> list:
+    """K scenarios of the generator's report half (odd indices) of stream ``seed``, or of its
+    tuning half (even indices) for choosing settings."""
     from jaxgrasp import generate
 
-    return [generate.random_scenario(seed, 2 * i + 1) for i in range(K)]
+    first = {"report": 1, "tuning": 0}[half]
+    return [generate.random_scenario(seed, 2 * i + first) for i in range(K)]
 
 
 def held_out_batch(paths: list, B: int, mu_lo: float, mu_hi: float, seed: int) -> list:
@@ -148,7 +158,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
         st = collections.Counter(Status(int(c)).label for c in status)
         failed = [dict(path=scns[i].name, mu=float(scns[i].mu), status=Status(int(status[i])).label)
                   for i in np.flatnonzero(status != Status.CONVERGED)]
-        row = dict(source=f"random:{len(paths)} seed={seed}", linear_solver=cfg.linear_solver, slots=slots, shapes=len({x.n_ctrl for x in paths}), variant=variant,
+        row = dict(source=f"random:{len(paths)} seed={seed}", cfg=_cfg_text(cfg), linear_solver=cfg.linear_solver, slots=slots, shapes=len({x.n_ctrl for x in paths}), variant=variant,
                    N=N, points=points, batch=B, devices=len(devs), compile_s=t_first, run_s=t_run,
                    solves_per_s=B / t_run, statuses=dict(st), not_converged=failed[:50],
                    mean_outer=float(np.mean([int(x.outer_iterations) for x in sols])),
@@ -188,7 +198,7 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
         t_run = time.perf_counter() - t0
         st = collections.Counter(Status(int(c)).label for c in np.asarray(sol.status))
         conv = np.asarray(sol.status) == Status.CONVERGED
-        row = dict(scenario=scenario, variant=variant, N=N, points=points, batch=B, linear_solver=cfg.linear_solver,
+        row = dict(scenario=scenario, variant=variant, N=N, points=points, batch=B, cfg=_cfg_text(cfg), linear_solver=cfg.linear_solver,
                    slots=slots,
                    devices=len(devs), sharded=devices > 0,
                    compile_s=t_first, run_s=t_run, solves_per_s=B / t_run,
@@ -214,7 +224,11 @@ def main(argv=None):
     ap.add_argument("--paths", default="", metavar="random:K",
                     help="a held-out batch of K random paths from the generator instead of --scenario")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--linear-solver", choices=("sequential", "cyclic"), default="sequential",
+    ap.add_argument("--half", choices=("report", "tuning"), default="report",
+                    help="which half of the generator --paths draws from (tuning: for choosing settings)")
+    ap.add_argument("--cfg", default="", help="SolverConfig overrides, e.g. model_passes=1; several sets "
+                    "separated by ';' are each run on the same batches (one IPOPT measurement for all)")
+    ap.add_argument("--linear-solver", choices=("sequential", "cyclic", "cyclic-unrolled"), default="sequential",
                     help="the Newton system's block-tridiagonal solve (SolverConfig.linear_solver)")
     ap.add_argument("--slots", type=int, default=0, metavar="S",
                     help="solve S problems at a time, finished ones making way for waiting ones "
@@ -230,7 +244,7 @@ def main(argv=None):
         if kind != "random" or not k.isdigit() or int(k) < 1:
             raise SystemExit(f"--paths {a.paths!r}: expected random:K with K >= 1")
         t0 = time.perf_counter()
-        paths = held_out(int(k), a.seed)
+        paths = held_out(int(k), a.seed, a.half)
         print(json.dumps({"generated_paths": len(paths), "seconds": time.perf_counter() - t0,
                           "control_points": sorted({p.n_ctrl for p in paths})}), flush=True)
     ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
@@ -253,13 +267,18 @@ def main(argv=None):
                                      "rows": rows}, indent=1))
 
     save([])
-    cfg = planner.SolverConfig(linear_solver=a.linear_solver)
-    if paths:
-        save(run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=save, ipopt=ipopt,
-                          devices=a.devices, cfg=cfg, slots=a.slots))
-    else:
-        save(run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=save, ipopt=ipopt,
-                 devices=a.devices, cfg=cfg, slots=a.slots))
+    rows: list = []
+    for text in a.cfg.split(";"):
+        cfg = planner.SolverConfig.from_overrides(text, planner.SolverConfig(linear_solver=a.linear_solver))
+        done = list(rows)
+        keep = lambda new, done=done: save(done + new)  # noqa: E731
+        if paths:
+            rows = done + run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=keep,
+                                       ipopt=ipopt, devices=a.devices, cfg=cfg, slots=a.slots)
+        else:
+            rows = done + run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=keep, ipopt=ipopt,
+                              devices=a.devices, cfg=cfg, slots=a.slots)
+        save(rows)
     print("written", a.out)
 
 

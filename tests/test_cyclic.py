@@ -27,14 +27,16 @@ def _random_spd(rng, K, n, cond):
     return A, D, E
 
 
+@pytest.mark.parametrize("unrolled", [False, True])
 @pytest.mark.parametrize("K", [1, 2, 3, 7, 8, 21, 101])
 @pytest.mark.parametrize("cond", [1e2, 1e10])
-def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond):
+def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond, unrolled):
     rng = np.random.default_rng(K * 7 + int(np.log10(cond)))
     n, r = 8, 3
     A, D, E = _random_spd(rng, K, n, cond)
     b = rng.normal(size=(K, n, r))
-    x_cr = np.asarray(jax.jit(block_tridiag_solve_cr)(jnp.asarray(D), jnp.asarray(E), jnp.asarray(b)))
+    solve = jax.jit(block_tridiag_solve_cr, static_argnums=3)
+    x_cr = np.asarray(solve(jnp.asarray(D), jnp.asarray(E), jnp.asarray(b), unrolled))
     L, C = blocktri.block_tridiag_factor(jnp.asarray(D), jnp.asarray(E))
     x_seq = np.asarray(blocktri.block_tridiag_solve(L, C, jnp.asarray(b)))
     x_dense = np.linalg.solve(A, b.reshape(K * n, r)).reshape(K, n, r)
@@ -47,12 +49,13 @@ def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond):
     assert resid <= 1e-10 * np.abs(A).max() * scale
 
 
-def test_not_positive_definite_gives_non_finite():
+@pytest.mark.parametrize("unrolled", [False, True])
+def test_not_positive_definite_gives_non_finite(unrolled):
     rng = np.random.default_rng(0)
     _, D, E = _random_spd(rng, 9, 4, 1e3)
     D = D.copy()
     D[5] = -np.eye(4)
-    x = block_tridiag_solve_cr(jnp.asarray(D), jnp.asarray(E), jnp.ones((9, 4, 1)))
+    x = block_tridiag_solve_cr(jnp.asarray(D), jnp.asarray(E), jnp.ones((9, 4, 1)), unrolled)
     assert not np.all(np.isfinite(np.asarray(x)))
 
 
@@ -81,11 +84,12 @@ def test_bordered_solve_cyclic_equals_sequential(cond):
     args = [jnp.asarray(a) for a in (D, E, B, P, g_w, g_p)]
     seq = blocktri.bordered_solve(*args)
     cyc = blocktri.bordered_solve(*args, method="cyclic")
-    assert bool(seq[2]) and bool(cyc[2])
+    unr = blocktri.bordered_solve(*args, method="cyclic-unrolled")
+    assert bool(seq[2]) and bool(cyc[2]) and bool(unr[2])
     H = np.block([[A, B.reshape(K * n, p)], [B.reshape(K * n, p).T, P]])
     ref = np.linalg.solve(H, -np.concatenate([g_w.ravel(), g_p]))
     tol = 1e-14 * np.linalg.cond(H) * np.abs(ref).max()        # backward-stable solves
-    for dw, dp in (seq[:2], cyc[:2]):
+    for dw, dp in (seq[:2], cyc[:2], unr[:2]):
         np.testing.assert_allclose(np.concatenate([np.asarray(dw).ravel(), np.asarray(dp)]), ref, atol=tol, rtol=0)
-    with pytest.raises(ValueError, match="sequential' or 'cyclic"):
+    with pytest.raises(ValueError, match="'sequential', 'cyclic' or 'cyclic-unrolled'"):
         blocktri.bordered_solve(*args, method="qr")

@@ -330,3 +330,38 @@ def test_shift_update_rules():
     assert float(shift_update("nielsen", reg, jnp.array(0.9), jnp.array(False))) == reg
     with pytest.raises(ValueError, match="reg_update"):
         SolverConfig(reg_update="nielson")
+
+
+def test_model_passes_is_traced_and_each_lane_solves_as_alone():
+    # SolverConfig.model_passes is a while-loop bound, not a static field: one compiled batch
+    # solves lanes with 1 and 3 passes, each lane exactly as its own single solve, and every
+    # setting reaches the analytic minimum time 2 sqrt(L / a_max).
+    L, a_max, N = 2.0, 1.5, 40
+    nlp, w0, p0, fixed = _min_time_chain(2, L, a_max, N)
+    run = jax.jit(lambda cfg: solve_nlp(nlp, w0, p0, fixed, jnp.zeros(N + 1), jnp.array(a_max), cfg))
+    singles = {k: run(SolverConfig(model_passes=k)) for k in (1, 3)}
+    batch = jax.jit(jax.vmap(lambda k: solve_nlp(nlp, w0, p0, fixed, jnp.zeros(N + 1), jnp.array(a_max),
+                                                 SolverConfig(model_passes=k))))(jnp.array([1, 3]))
+    for i, k in enumerate((1, 3)):
+        one = singles[k]
+        assert int(one.status) == int(batch.status[i]) == Status.CONVERGED
+        assert float(one.p[0]) == pytest.approx(2 * np.sqrt(L / a_max), rel=1e-7)
+        assert int(batch.inner_iterations[i]) == int(one.inner_iterations)
+        np.testing.assert_allclose(np.asarray(batch.w[i]), np.asarray(one.w), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="model_passes"):
+        SolverConfig(model_passes=0)
+
+
+def test_solver_config_from_overrides():
+    cfg = SolverConfig.from_overrides("model_passes=1, reg_update=nielsen,pbm_rho0=100,pbm_first=false",
+                                      SolverConfig(linear_solver="cyclic"))
+    assert (cfg.model_passes, cfg.reg_update, cfg.pbm_rho0, cfg.pbm_first, cfg.linear_solver) == \
+        (1, "nielsen", 100.0, False, "cyclic")
+    assert isinstance(cfg.model_passes, int) and isinstance(cfg.pbm_rho0, float)
+    assert SolverConfig.from_overrides("") == SolverConfig()
+    with pytest.raises(ValueError, match="'pbm_rh0=1'"):
+        SolverConfig.from_overrides("pbm_rh0=1")
+    with pytest.raises(ValueError, match="pbm_rho0='x'"):
+        SolverConfig.from_overrides("pbm_rho0=x")
+    with pytest.raises(ValueError, match="reg_update"):
+        SolverConfig.from_overrides("reg_update=fast")

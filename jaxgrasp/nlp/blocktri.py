@@ -86,27 +86,36 @@ def bordered_solve(
 ) -> tuple[Float[Array, "K n"], Float[Array, "p"], jax.Array]:
     """Solve the arrowhead system H [dw; dp] = -[g_w; g_p] (see module docstring).
 
-    ``method``: "sequential" (the block Cholesky sweep) or "cyclic" (block cyclic
-    reduction, :mod:`jaxgrasp.nlp.cyclic`: depth log2 K instead of K). Returns (dw, dp, ok)
+    ``method``: "sequential" (the block Cholesky sweep), "cyclic" (block cyclic
+    reduction, :mod:`jaxgrasp.nlp.cyclic`: depth log2 K instead of K) or "cyclic-unrolled"
+    (the same with every block, and the border's Schur complement, factorised by
+    :mod:`jaxgrasp.nlp.smallchol`'s elementwise operations: no library call per step). Returns (dw, dp, ok)
     where ``ok`` is False when H is not numerically positive definite (a block Cholesky
     pivot or the Schur complement failed).
     """
     rhs = jnp.concatenate([g_w[..., None], B], -1)  # (K, n, 1 + p)
-    if method == "cyclic":
+    unrolled = method == "cyclic-unrolled"
+    if method in ("cyclic", "cyclic-unrolled"):
         from jaxgrasp.nlp.cyclic import block_tridiag_solve_cr
 
-        sol = block_tridiag_solve_cr(D, E, rhs)
+        sol = block_tridiag_solve_cr(D, E, rhs, unrolled)
         L = sol
     elif method == "sequential":
         L, C = block_tridiag_factor(D, E)
         sol = block_tridiag_solve(L, C, rhs)
     else:
-        raise ValueError(f"bordered_solve: method = {method!r}: expected 'sequential' or 'cyclic'")
+        raise ValueError(f"bordered_solve: method = {method!r}: expected 'sequential', 'cyclic' or 'cyclic-unrolled'")
     y, X = sol[..., 0], sol[..., 1:]
     S = P - jnp.einsum("kip,kiq->pq", B, X)
     r = -g_p + jnp.einsum("kip,ki->p", B, y)
-    Ls = jnp.linalg.cholesky(S)
-    dp = jax.scipy.linalg.cho_solve((Ls, True), r)
+    if unrolled:
+        from jaxgrasp.nlp import smallchol
+
+        Ls = smallchol.cholesky(S)
+        dp = smallchol.chol_solve_vec(Ls, r)
+    else:
+        Ls = jnp.linalg.cholesky(S)
+        dp = jax.scipy.linalg.cho_solve((Ls, True), r)
     dw = -y - jnp.einsum("kip,p->ki", X, dp)
     ok = jnp.all(jnp.isfinite(L)) & jnp.all(jnp.isfinite(Ls)) & jnp.all(jnp.isfinite(dw))
     ok = ok & jnp.all(jnp.isfinite(dp))

@@ -81,6 +81,12 @@ class SolverConfig:
     phase in a mu scan of 3D1 vary, 0.1-0.2 reached a worse local optimum of 3D1 const at N = 20."""
     pbm_budget: int | jax.Array = 400
     """Newton steps a PBM phase may take before it counts as failed."""
+    model_passes: int | jax.Array = 2
+    """Active-set passes on the piecewise model per Newton step (>= 1): each pass is one
+    factorisation and segment search. Traced (a while-loop bound): a batch may set it
+    without recompiling. Under vmap every lane pays the passes of the lane that makes most,
+    so a batch's step costs all of them; on one problem 1, 2 and 3 took 2.84, 2.69 and 3.02 s
+    on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
@@ -95,7 +101,9 @@ class SolverConfig:
     """The Newton system's block-tridiagonal solve: "sequential" (block Cholesky sweep, K
     dependent steps: the fastest on a CPU) or "cyclic" (block cyclic reduction, log2 K
     levels of batched blocks, ~2x the arithmetic: for large batches on a GPU,
-    benchmarks/solver_throughput.py). Static: it changes the program."""
+    benchmarks/solver_throughput.py) or "cyclic-unrolled" (the same, its 8x8 blocks
+    factorised by elementwise operations instead of batched library calls:
+    :mod:`jaxgrasp.nlp.smallchol`). Static: it changes the program."""
     reg_update: str | None = _static(None)
     """How the Levenberg shift follows the ratio r of actual to predicted decrease:
     "classic" (divided by REG_SHRINK when r > 0.75, times REG_GROW when r < 0.25) or
@@ -109,10 +117,39 @@ class SolverConfig:
 
     def __post_init__(self):
         # the static choices, checked where the config is made (not deep inside a trace)
-        if self.linear_solver not in ("sequential", "cyclic"):
-            raise ValueError(f"SolverConfig.linear_solver = {self.linear_solver!r}: expected 'sequential' or 'cyclic'")
+        if self.linear_solver not in ("sequential", "cyclic", "cyclic-unrolled"):
+            raise ValueError(f"SolverConfig.linear_solver = {self.linear_solver!r}: "
+                             "expected 'sequential', 'cyclic' or 'cyclic-unrolled'")
         if self.reg_update not in (None, "classic", "nielsen"):
             raise ValueError(f"SolverConfig.reg_update = {self.reg_update!r}: expected None, 'classic' or 'nielsen'")
+        if isinstance(self.model_passes, (int, float)) and not self.model_passes >= 1:
+            raise ValueError(f"SolverConfig.model_passes = {self.model_passes!r}: expected an integer >= 1")
+
+    @classmethod
+    def from_overrides(cls, text: str, base: "SolverConfig | None" = None) -> "SolverConfig":
+        """``base`` (default: the defaults) with the fields of ``text`` ("name=value,name=value")
+        set, each value read in the type of the field's default (strings for the static choices)."""
+        base = cls() if base is None else base
+        names = {f.name for f in dataclasses.fields(cls)}
+        out = {}
+        for kv in (t.strip() for t in text.split(",") if t.strip()):
+            k, sep, v = kv.partition("=")
+            k, v = k.strip(), v.strip()
+            if not sep or k not in names:
+                raise ValueError(f"solver option {kv!r}: expected name=value with name one of {sorted(names)}")
+            default = getattr(base, k)
+            if v.lower() in ("true", "false"):
+                out[k] = v.lower() == "true"
+            elif v.lower() == "none":
+                out[k] = None
+            elif default is None or isinstance(default, str):
+                out[k] = v
+            else:
+                try:
+                    out[k] = type(default)(float(v))
+                except ValueError:
+                    raise ValueError(f"solver option {k}={v!r}: expected a number") from None
+        return dataclasses.replace(base, **out)
 
 
 # --- outer loop (augmented Lagrangian, ALGENCAN-style safeguards) ----------------------
@@ -169,9 +206,6 @@ rounding-level shift of a phase's start the full form's first steps were rejecte
 times in a row at REG_GROW (benchmarks/results/reg_update_tuning.md)."""
 TR_ACCEPT = 1e-4
 """Smallest ratio of actual to predicted decrease of an accepted step."""
-MODEL_PASSES = 2
-"""Active-set passes on the piecewise model per Newton step: 1, 2 and 3 took 2.84, 2.69 and
-3.02 s on the eight campaign cases (timed as benchmarks/solver_vs_casadi.py does, 2-core CPU)."""
 PASS_GAIN = 1e-3
 """A further pass is kept only if it lowers the regularised model by this fraction."""
 SEGMENT_STEPS = 12

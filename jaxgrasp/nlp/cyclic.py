@@ -23,19 +23,21 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-
-def cholesky(A: Array) -> Array:
-    """The blocks' Cholesky factors (batched library call; ``benchmarks/newton_step_profile.py``
-    times :mod:`jaxgrasp.nlp.smallchol`'s unrolled one in its place)."""
-    return jnp.linalg.cholesky(A)
+from jaxgrasp.nlp import smallchol
 
 
-def chol_solve(L: Array, B: Array) -> Array:
-    """(L L')^-1 B for the blocks (batched triangular solves)."""
+def cholesky(A: Array, unrolled: bool = False) -> Array:
+    """The blocks' Cholesky factors: the batched library call, or (``unrolled``)
+    :mod:`jaxgrasp.nlp.smallchol`'s elementwise one."""
+    return smallchol.cholesky(A) if unrolled else jnp.linalg.cholesky(A)
+
+
+def chol_solve(L: Array, B: Array, unrolled: bool = False) -> Array:
+    """(L L')^-1 B for the blocks (batched triangular solves, or unrolled substitutions)."""
+    if unrolled:
+        return smallchol.chol_solve(L, B)
     y = jax.scipy.linalg.solve_triangular(L, B, lower=True)
     return jax.scipy.linalg.solve_triangular(L, y, lower=True, trans=1)
-
-
 
 
 def _pad_odd(D: Array, E: Array, b: Array) -> tuple[Array, Array, Array]:
@@ -51,22 +53,24 @@ def _pad_odd(D: Array, E: Array, b: Array) -> tuple[Array, Array, Array]:
 
 
 def block_tridiag_solve_cr(
-    D: Float[Array, "K n n"], E: Float[Array, "K-1 n n"], b: Float[Array, "K n r"]
+    D: Float[Array, "K n n"], E: Float[Array, "K-1 n n"], b: Float[Array, "K n r"], unrolled: bool = False
 ) -> Float[Array, "K n r"]:
-    """Solve the SPD block-tridiagonal system (D, E) x = b for r right-hand sides."""
+    """Solve the SPD block-tridiagonal system (D, E) x = b for r right-hand sides.
+    ``unrolled`` (static): the blocks factorised and solved by :mod:`jaxgrasp.nlp.smallchol`
+    (elementwise operations) instead of the batched library calls."""
     K = D.shape[0]
     if K == 1:
-        return chol_solve(cholesky(D[0]), b[0])[None]
+        return chol_solve(cholesky(D[0], unrolled), b[0], unrolled)[None]
     if K == 2:   # padding would not shrink it: one dense 2n system
         A = jnp.block([[D[0], E[0]], [E[0].T, D[1]]])
-        return chol_solve(cholesky(A), b.reshape((-1,) + b.shape[2:])).reshape(b.shape)
+        return chol_solve(cholesky(A, unrolled), b.reshape((-1,) + b.shape[2:]), unrolled).reshape(b.shape)
     Dp, Ep, bp = _pad_odd(D, E, b)
     n = D.shape[1]
     D_even, D_odd = Dp[0::2], Dp[1::2]              # (m+1), (m) blocks
     E_left, E_right = Ep[0::2], Ep[1::2]            # E_2m (even -> next odd), E_2m+1 (odd -> next even)
-    L = cholesky(D_odd)
+    L = cholesky(D_odd, unrolled)
     rhs = jnp.concatenate([jnp.swapaxes(E_left, -1, -2), E_right, bp[1::2]], -1)   # (m, n, 2n + r)
-    X = chol_solve(L, rhs)
+    X = chol_solve(L, rhs, unrolled)
     F, G, h = X[..., :n], X[..., n:2 * n], X[..., 2 * n:]
     zero_nn = jnp.zeros((1, n, n), D.dtype)
     zero_nr = jnp.zeros((1,) + h.shape[1:], D.dtype)
@@ -76,7 +80,7 @@ def block_tridiag_solve_cr(
     b_new = bp[0::2] - jnp.concatenate([E_left @ h, zero_nr], 0) \
         - jnp.concatenate([zero_nr, jnp.swapaxes(E_right, -1, -2) @ h], 0)
     E_new = -(E_left @ G)
-    x_even = block_tridiag_solve_cr(D_new, E_new, b_new)
+    x_even = block_tridiag_solve_cr(D_new, E_new, b_new, unrolled)
     x_odd = h - F @ x_even[:-1] - G @ x_even[1:]
     x = jnp.stack([x_even[:-1], x_odd], 1).reshape((-1,) + x_odd.shape[1:])
     x = jnp.concatenate([x, x_even[-1:]], 0)

@@ -21,7 +21,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from jaxgrasp.nlp.config import (MODEL_PASSES, PASS_GAIN, REG_GROW, REG_GROW_WORSE, REG_MAX, REG_MIN, REG_SHRINK,
+from jaxgrasp.nlp.config import (PASS_GAIN, REG_GROW, REG_GROW_WORSE, REG_MAX, REG_MIN, REG_SHRINK,
                                  SEGMENT_FIRST, SEGMENT_STEPS, TR_ACCEPT, SolverConfig)
 from jaxgrasp.nlp.model import NewtonSystem, active_system, model_line
 from jaxgrasp.nlp.penalty import al_value
@@ -216,9 +216,9 @@ def segment_search(sp: Subproblem, derivs: ModelDerivatives, w, p, reg, d0: Step
 def active_set_passes(sp: Subproblem, derivs: ModelDerivatives, w, p, reg, start: _Passes) -> _Passes:
     """Further active-set passes (same reg), each a factorisation at the linearisation of the
     current step and a segment search towards its solution, while a pass still buys
-    PASS_GAIN of the regularised model and fewer than MODEL_PASSES were made."""
+    PASS_GAIN of the regularised model and fewer than ``cfg.model_passes`` were made."""
     def more(c: _Passes):
-        return (c.count < MODEL_PASSES) & c.moved
+        return (c.count < sp.cfg.model_passes) & c.moved
 
     def one_pass(c: _Passes) -> _Passes:
         d1, ok1 = solve_free(sp, newton_system(sp, derivs, w, p, c.step), reg)
