@@ -27,8 +27,8 @@ def _random_spd(rng, K, n, cond):
     return A, D, E
 
 
-@pytest.mark.parametrize("unrolled", [False, True])
-@pytest.mark.parametrize("K", [1, 2, 3, 7, 8, 21, 101])
+@pytest.mark.parametrize("K, unrolled", [(K, False) for K in (1, 2, 3, 7, 8, 21, 101)]
+                         + [(K, True) for K in (1, 2, 8, 101)])   # unrolled: each size compiles for ~10 s
 @pytest.mark.parametrize("cond", [1e2, 1e10])
 def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond, unrolled):
     rng = np.random.default_rng(K * 7 + int(np.log10(cond)))
