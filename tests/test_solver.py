@@ -336,7 +336,7 @@ def test_model_passes_is_traced_and_each_lane_solves_as_alone():
     # SolverConfig.model_passes is a while-loop bound, not a static field: one compiled batch
     # solves lanes with 1 and 3 passes, each lane exactly as its own single solve, and every
     # setting reaches the analytic minimum time 2 sqrt(L / a_max).
-    L, a_max, N = 2.0, 1.5, 40
+    L, a_max, N = 2.0, 1.5, 20
     nlp, w0, p0, fixed = _min_time_chain(2, L, a_max, N)
     run = jax.jit(lambda cfg: solve_nlp(nlp, w0, p0, fixed, jnp.zeros(N + 1), jnp.array(a_max), cfg))
     singles = {k: run(SolverConfig(model_passes=k)) for k in (1, 3)}
