@@ -85,8 +85,9 @@ class SolverConfig:
     """Active-set passes on the piecewise model per Newton step (>= 1): each pass is one
     factorisation and segment search. Traced (a while-loop bound): a batch may set it
     without recompiling. Under vmap every lane pays the passes of the lane that makes most,
-    so a batch's step costs all of them; on one problem 1, 2 and 3 took 2.84, 2.69 and 3.02 s
-    on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
+    so a batch's step costs all of them: in a queued batch on the CPU 1 ran 12-29 % faster than 2
+    (benchmarks/results/gpu_runs.md, session 17); on one problem 1, 2 and 3 took 2.84, 2.69 and
+    3.02 s on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
