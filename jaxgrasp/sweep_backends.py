@@ -13,6 +13,27 @@ from jaxgrasp.scenario import Scenario
 from jaxgrasp.sweep_spec import SweepConfig
 
 
+GPU_CHUNK = 4096
+"""Problems per batched call on a GPU: the throughput grows with the batch (N = 100, 4 points,
+one H100: 25.6, 64.3 and 114 solves/s at 256, 1,024 and 4,096; benchmarks/results/gpu_runs.md)."""
+CPU_CHUNK = 256
+"""Problems per batched call on CPUs (execution=batch)."""
+
+
+def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
+    """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
+    ``per_device`` problems per device. On a GPU: the cyclic reduction through a queue of half
+    the problems (4,096 through 2,048 slots on an H100: 222.6 solves/s, against 151.6 in
+    lockstep and 114 with the sequential sweep; benchmarks/results/gpu_runs.md); on CPUs the
+    defaults in lockstep. ``cfg.solver_options`` is applied on top."""
+    from jaxgrasp.nlp.config import SolverConfig
+
+    on_gpu = any(d.platform != "cpu" for d in devices)
+    base = SolverConfig(linear_solver="cyclic") if on_gpu else SolverConfig()
+    slots = per_device // 2 if on_gpu and per_device >= 2 else None
+    return SolverConfig.from_overrides(cfg.solver_options, base), slots
+
+
 def sweep_options(cfg: SweepConfig, variant: str):
     """The OCPOptions of the sweep's solves of ``variant``."""
     from jaxgrasp.problem import OCPOptions
@@ -85,7 +106,7 @@ class _JaxSingleBackend:
                 on_result(plan.converged)
 
         # one solve per core at a time (planner.solve_each)
-        planner.solve_each([scns[i] for i in todo], opts, on_result=row)
+        planner.solve_each([scns[i] for i in todo], opts, solver_settings(self.cfg)[0], on_result=row)
         return out
 
 
@@ -97,14 +118,17 @@ class _JaxBackend:
     compilation per problem shape.
     """
 
-    def __init__(self, cfg: SweepConfig, chunk: int = 256, devices=None, n_points: int | None = None):
+    def __init__(self, cfg: SweepConfig, chunk: int | None = None, devices=None, n_points: int | None = None):
         import jax
 
         self.cfg = cfg
         self.devices = tuple(jax.devices() if devices is None else devices)
         nd = len(self.devices)
+        if chunk is None:
+            chunk = CPU_CHUNK if all(d.platform == "cpu" for d in self.devices) else GPU_CHUNK
         want = max(1, min(chunk, n_points if n_points is not None else chunk))
         self.width = -(-want // nd) * nd            # want rounded up to a multiple of nd
+        self.solver_cfg, self.slots = solver_settings(cfg, self.devices, self.width // nd)
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:
         from jaxgrasp import planner
@@ -116,7 +140,8 @@ class _JaxBackend:
             n_real = len(part)
             part += [part[-1]] * (self.width - n_real)
             t0 = time.perf_counter()
-            sols = planner.solve_ocp_many(part, opts, devices=self.devices)   # any mix of path shapes
+            sols = planner.solve_ocp_many(part, opts, self.solver_cfg, devices=self.devices,   # any mix of path shapes
+                                          slots=self.slots)
             dt = (time.perf_counter() - t0) / n_real
             for one in sols[:n_real]:
                 out.append(one.to_plan(solve_time_s=dt))

@@ -26,7 +26,7 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
 OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
-               "bound")
+               "bound", "solver_options")
 PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
@@ -79,6 +79,9 @@ class SweepConfig:
     """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
     over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
     and a batch runs as long as its slowest problem; batch on a GPU)."""
+    solver_options: str = ""
+    """JAX solver settings, ``name=value,...`` (:meth:`jaxgrasp.solver.SolverConfig.from_overrides`),
+    on top of the back end's own (e.g. ``model_passes=1`` for batches)."""
     bound: bool = False
     """Also the convex bound of every converged plan's point and the plan's gap to it
     (:func:`jaxgrasp.bound.bound`: one SOCP per point, ~0.1-1 s each, hence off by default)."""
@@ -236,6 +239,16 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if opts["execution"] not in ("auto", "single", "batch"):
             raise SweepError(f"execution={opts['execution']}: expected auto, single or batch")
         cfg["execution"] = opts["execution"]
+    if "solver_options" in opts:
+        if cfg.get("solver") == "casadi":
+            raise SweepError("solver_options= sets the JAX solver; it does not apply with solver=casadi")
+        from jaxgrasp.nlp.config import SolverConfig
+
+        try:
+            SolverConfig.from_overrides(opts["solver_options"])
+        except ValueError as e:
+            raise SweepError(f"solver_options={opts['solver_options']}: {e}") from None
+        cfg["solver_options"] = opts["solver_options"]
     conf = SweepConfig(**cfg)
     if not conf.points:
         raise SweepError("the sweep is empty")

@@ -42,6 +42,9 @@ def test_cartesian_product_and_options():
     (["paths=random:4", "scenario=3D1", "mu=0.5"], "choose one"),
     (["paths=/no/such/folder", "mu=0.5"], "not a folder"),
     (["seed=-1", "mu=0.5"], "non-negative integer"),
+    (["solver_options=model_passes=0", "mu=0.5"], "model_passes = 0"),
+    (["solver_options=passes=1", "mu=0.5"], "'passes=1'"),
+    (["solver_options=model_passes=1", "solver=casadi", "mu=0.5"], "does not apply with solver=casadi"),
 ])
 def test_invalid_arguments_are_one_line_errors(args, match):
     with pytest.raises(SweepError, match=match) as err:
@@ -164,3 +167,26 @@ def test_minimal_mu_search_brackets_the_threshold(width):
     assert rounds <= int(np.ceil(np.log(0.5 / 1e-3) / np.log(width + 1))) + 1
     assert min_feasible_mu(be, scn, "const", 0.3, 0.6) == 0.3          # lo already feasible
     assert min_feasible_mu(be, scn, "const", 0.1, 0.2) is None         # hi infeasible
+
+
+class _Device:
+    def __init__(self, platform):
+        self.platform = platform
+
+
+def test_solver_settings_per_device_kind():
+    """On a GPU the batch back end runs the cyclic reduction through a queue of half its
+    problems; on CPUs the defaults in lockstep; solver_options= goes on top of either."""
+    from jaxgrasp.solver import SolverConfig
+    from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings
+
+    plain = parse_args(["mu=0.5"])
+    assert solver_settings(plain, [_Device("cpu")], 256) == (SolverConfig(), None)
+    cfg, slots = solver_settings(plain, [_Device("gpu")], 4096)
+    assert cfg == SolverConfig(linear_solver="cyclic") and slots == 2048
+    tuned = parse_args(["mu=0.5", "solver_options=model_passes=1,linear_solver=cyclic-unrolled"])
+    assert tuned.solver_options == "model_passes=1,linear_solver=cyclic-unrolled"
+    cfg, slots = solver_settings(tuned, [_Device("gpu")] * 2, 512)
+    assert (cfg.model_passes, cfg.linear_solver, slots) == (1, "cyclic-unrolled", 256)
+    assert solver_settings(tuned, [_Device("cpu")])[0] == SolverConfig(model_passes=1, linear_solver="cyclic-unrolled")
+    assert GPU_CHUNK > CPU_CHUNK
