@@ -23,9 +23,9 @@ CPU_CHUNK = 256
 def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
     ``per_device`` problems per device. On a GPU: the cyclic reduction through a queue of half
-    the problems (4,096 through 2,048 slots on an H100: 222.6 solves/s, against 151.6 in
-    lockstep and 114 with the sequential sweep; benchmarks/results/gpu_runs.md); on CPUs the
-    defaults in lockstep. ``cfg.solver_options`` is applied on top."""
+    the problems (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots 222.6
+    solves/s against 151.6 in lockstep on an H100; cyclic 143.3 against sequential 114.0 in
+    lockstep on an H200); on CPUs the defaults in lockstep. ``cfg.solver_options`` is applied on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
     on_gpu = any(d.platform != "cpu" for d in devices)
