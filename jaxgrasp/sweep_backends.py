@@ -15,7 +15,8 @@ from jaxgrasp.sweep_spec import SweepConfig
 
 GPU_CHUNK = 4096
 """Problems per batched call on a GPU: the throughput grows with the batch (N = 100, 4 points,
-one H100: 25.6, 64.3 and 114 solves/s at 256, 1,024 and 4,096; benchmarks/results/gpu_runs.md)."""
+sequential in lockstep: 25.6 and 64.3 solves/s at 256 and 1,024 on an H100, 114.0 at 4,096 on an
+H200; benchmarks/results/gpu_runs.md)."""
 CPU_CHUNK = 256
 """Problems per batched call on CPUs (execution=batch)."""
 
