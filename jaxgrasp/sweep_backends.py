@@ -21,6 +21,11 @@ CPU_CHUNK = 256
 """Problems per batched call on CPUs (execution=batch)."""
 
 
+def _on_gpu(devices) -> bool:
+    """Any of ``devices`` is an accelerator (the GPU settings and chunk apply)."""
+    return any(d.platform != "cpu" for d in devices)
+
+
 def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
     ``per_device`` problems per device. On a GPU: the cyclic reduction through a queue of half
@@ -29,7 +34,7 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     lockstep on an H200); on CPUs the defaults in lockstep. ``cfg.solver_options`` is applied on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
-    on_gpu = any(d.platform != "cpu" for d in devices)
+    on_gpu = _on_gpu(devices)
     base = SolverConfig(linear_solver="cyclic") if on_gpu else SolverConfig()
     slots = per_device // 2 if on_gpu and per_device >= 2 else None
     return SolverConfig.from_overrides(cfg.solver_options, base), slots
@@ -126,7 +131,7 @@ class _JaxBackend:
         self.devices = tuple(jax.devices() if devices is None else devices)
         nd = len(self.devices)
         if chunk is None:
-            chunk = CPU_CHUNK if all(d.platform == "cpu" for d in self.devices) else GPU_CHUNK
+            chunk = GPU_CHUNK if _on_gpu(self.devices) else CPU_CHUNK
         want = max(1, min(chunk, n_points if n_points is not None else chunk))
         self.width = -(-want // nd) * nd            # want rounded up to a multiple of nd
         self.solver_cfg, self.slots = solver_settings(cfg, self.devices, self.width // nd)

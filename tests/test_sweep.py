@@ -190,3 +190,10 @@ def test_solver_settings_per_device_kind():
     assert (cfg.model_passes, cfg.linear_solver, slots) == (1, "cyclic-unrolled", 256)
     assert solver_settings(tuned, [_Device("cpu")])[0] == SolverConfig(model_passes=1, linear_solver="cyclic-unrolled")
     assert GPU_CHUNK > CPU_CHUNK
+    # the batch back end's call width and queue follow the devices (no device is touched here)
+    from jaxgrasp.sweep_backends import _JaxBackend
+
+    gpu = _JaxBackend(plain, devices=[_Device("gpu")], n_points=10_000)
+    assert (gpu.width, gpu.slots, gpu.solver_cfg.linear_solver) == (GPU_CHUNK, GPU_CHUNK // 2, "cyclic")
+    cpu = _JaxBackend(plain, devices=[_Device("cpu")] * 2, n_points=10_000)
+    assert (cpu.width, cpu.slots, cpu.solver_cfg) == (CPU_CHUNK, None, SolverConfig())

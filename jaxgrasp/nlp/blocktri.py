@@ -21,6 +21,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from jaxgrasp.nlp import smallchol
+
 
 def _chol(a: jax.Array) -> jax.Array:
     return jnp.linalg.cholesky(a)
@@ -109,8 +111,6 @@ def bordered_solve(
     S = P - jnp.einsum("kip,kiq->pq", B, X)
     r = -g_p + jnp.einsum("kip,ki->p", B, y)
     if unrolled:
-        from jaxgrasp.nlp import smallchol
-
         Ls = smallchol.cholesky(S)
         dp = smallchol.chol_solve_vec(Ls, r)
     else:
