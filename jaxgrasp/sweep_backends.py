@@ -19,6 +19,9 @@ sequential in lockstep: 25.6 and 64.3 solves/s at 256 and 1,024 on an H100, 114.
 H200; benchmarks/results/gpu_runs.md)."""
 CPU_CHUNK = 256
 """Problems per batched call on CPUs (execution=batch)."""
+BATCH_MODEL_PASSES = 1
+"""SolverConfig.model_passes of the sweep's batches on CPUs (the library default, 2, is the
+faster for one problem alone: benchmarks/results/gpu_runs.md, sessions 17-18)."""
 
 
 def _on_gpu(devices) -> bool:
@@ -31,11 +34,18 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     ``per_device`` problems per device. On a GPU: the cyclic reduction through a queue of half
     the problems (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots 222.6
     solves/s against 151.6 in lockstep on an H100; cyclic 143.3 against sequential 114.0 in
-    lockstep on an H200); on CPUs the defaults in lockstep. ``cfg.solver_options`` is applied on top."""
+    lockstep on an H200); on CPUs the sequential sweep in lockstep, for calls of more than one
+    problem with one active-set pass per Newton step (under vmap every lane pays the passes of
+    the lane that makes most: 64 problems in lockstep 52.4 s against 73.2 s with two,
+    benchmarks/results/gpu_runs.md, session 18).
+    ``cfg.solver_options`` is applied on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
     on_gpu = _on_gpu(devices)
-    base = SolverConfig(linear_solver="cyclic") if on_gpu else SolverConfig()
+    if on_gpu:
+        base = SolverConfig(linear_solver="cyclic")
+    else:
+        base = SolverConfig(model_passes=BATCH_MODEL_PASSES) if per_device > 1 else SolverConfig()
     slots = per_device // 2 if on_gpu and per_device >= 2 else None
     return SolverConfig.from_overrides(cfg.solver_options, base), slots
 
