@@ -8,6 +8,7 @@ import functools
 import os
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import dataclasses
@@ -91,6 +92,21 @@ if "jaxgrasp" in sys.modules:  # imported before this file (a plugin?): the chec
 jax.tree_util.register_dataclass = _register_and_note
 jaxtyping.jaxtyped = _jaxtyped_for_pytrees   # what the import hook's decorator calls
 jaxtyping.install_import_hook("jaxgrasp", "beartype.beartype")
+
+# CPython 3.11 keeps one AST-conversion depth counter per interpreter (python/cpython#106905):
+# two threads building code from an AST at once fail with "AST constructor recursion depth
+# mismatch". The hooked imports compile from an AST, and the sweep imports on a spare thread
+# (the convex bound) while the main thread imports jaxgrasp.verify: one at a time.
+_AST_LOCK = threading.Lock()
+_hook_source_to_code = jaxtyping._import_hook._JaxtypingLoader.source_to_code
+
+
+def _source_to_code_one_at_a_time(self, *args, **kwargs):
+    with _AST_LOCK:
+        return _hook_source_to_code(self, *args, **kwargs)
+
+
+jaxtyping._import_hook._JaxtypingLoader.source_to_code = _source_to_code_one_at_a_time
 
 import jaxgrasp  # noqa: E402, F401  (enables x64)
 
