@@ -22,7 +22,8 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
   sharded over every device. ``casadi``: the CasADi + IPOPT reference, one NLP built per
   scenario and re-solved for every point), ``execution=auto|single|batch`` (JAX only:
   ``auto`` picks single solves on a CPU and batches on a GPU: there of up to 4,096 problems
-  through a queue of half as many slots, with the cyclic reduction), ``solver_options=`` (JAX
+  through a queue of half as many slots, with the cyclic reduction of unrolled blocks;
+  on a CPU's batches one active-set pass per Newton step), ``solver_options=`` (JAX
   only: ``name=value,...`` of :class:`jaxgrasp.solver.SolverConfig`, e.g.
   ``solver_options=model_passes=1``), ``bound=yes`` (also the convex
   lower bound at every converged point and the plan's gap to it, (t_e - t_bound) / t_bound

@@ -31,10 +31,11 @@ def _on_gpu(devices) -> bool:
 
 def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
-    ``per_device`` problems per device. On a GPU: the cyclic reduction through a queue of half
-    the problems (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots 222.6
-    solves/s against 151.6 in lockstep on an H100; cyclic 143.3 against sequential 114.0 in
-    lockstep on an H200); on CPUs the sequential sweep in lockstep, for calls of more than one
+    ``per_device`` problems per device. On a GPU: the cyclic reduction with its blocks
+    factorised elementwise ("cyclic-unrolled") through a queue of half the problems, two
+    active-set passes (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots
+    222.6 solves/s against 151.6 in lockstep on an H100; on an H200 286.3 unrolled against
+    240.6 with the library's batched blocks, and 226.1 with one pass); on CPUs the sequential sweep in lockstep, for calls of more than one
     problem with one active-set pass per Newton step (under vmap every lane pays the passes of
     the lane that makes most: 64 problems in lockstep 52.4 s against 73.2 s with two,
     benchmarks/results/gpu_runs.md, session 18).
@@ -43,7 +44,7 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
 
     on_gpu = _on_gpu(devices)
     if on_gpu:
-        base = SolverConfig(linear_solver="cyclic")
+        base = SolverConfig(linear_solver="cyclic-unrolled")
     else:
         base = SolverConfig(model_passes=BATCH_MODEL_PASSES) if per_device > 1 else SolverConfig()
     slots = per_device // 2 if on_gpu and per_device >= 2 else None

@@ -175,8 +175,8 @@ class _Device:
 
 
 def test_solver_settings_per_device_kind():
-    """On a GPU the batch back end runs the cyclic reduction through a queue of half its
-    problems; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
+    """On a GPU the batch back end runs the unrolled cyclic reduction through a queue of half
+    its problems; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
     solver_options= goes on top of either."""
     from jaxgrasp.solver import SolverConfig
     from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings
@@ -185,17 +185,17 @@ def test_solver_settings_per_device_kind():
     assert solver_settings(plain, [_Device("cpu")], 256) == (SolverConfig(model_passes=1), None)
     assert solver_settings(plain, [_Device("cpu")], 1) == (SolverConfig(), None)  # one problem: the defaults
     cfg, slots = solver_settings(plain, [_Device("gpu")], 4096)
-    assert cfg == SolverConfig(linear_solver="cyclic") and slots == 2048
-    tuned = parse_args(["mu=0.5", "solver_options=model_passes=1,linear_solver=cyclic-unrolled"])
-    assert tuned.solver_options == "model_passes=1,linear_solver=cyclic-unrolled"
+    assert cfg == SolverConfig(linear_solver="cyclic-unrolled") and slots == 2048
+    tuned = parse_args(["mu=0.5", "solver_options=model_passes=1,linear_solver=cyclic"])
+    assert tuned.solver_options == "model_passes=1,linear_solver=cyclic"
     cfg, slots = solver_settings(tuned, [_Device("gpu")] * 2, 512)
-    assert (cfg.model_passes, cfg.linear_solver, slots) == (1, "cyclic-unrolled", 256)
-    assert solver_settings(tuned, [_Device("cpu")])[0] == SolverConfig(model_passes=1, linear_solver="cyclic-unrolled")
+    assert (cfg.model_passes, cfg.linear_solver, slots) == (1, "cyclic", 256)
+    assert solver_settings(tuned, [_Device("cpu")])[0] == SolverConfig(model_passes=1, linear_solver="cyclic")
     assert GPU_CHUNK > CPU_CHUNK
     # the batch back end's call width and queue follow the devices (no device is touched here)
     from jaxgrasp.sweep_backends import _JaxBackend
 
     gpu = _JaxBackend(plain, devices=[_Device("gpu")], n_points=10_000)
-    assert (gpu.width, gpu.slots, gpu.solver_cfg.linear_solver) == (GPU_CHUNK, GPU_CHUNK // 2, "cyclic")
+    assert (gpu.width, gpu.slots, gpu.solver_cfg.linear_solver) == (GPU_CHUNK, GPU_CHUNK // 2, "cyclic-unrolled")
     cpu = _JaxBackend(plain, devices=[_Device("cpu")] * 2, n_points=10_000)
     assert (cpu.width, cpu.slots, cpu.solver_cfg) == (CPU_CHUNK, None, SolverConfig(model_passes=1))
