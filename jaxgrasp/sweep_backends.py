@@ -35,10 +35,10 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     factorised elementwise ("cyclic-unrolled") through a queue of half the problems, two
     active-set passes (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots
     222.6 solves/s against 151.6 in lockstep on an H100; on an H200 286.3 unrolled against
-    240.6 with the library's batched blocks, and 226.1 with one pass); on CPUs the sequential sweep in lockstep, for calls of more than one
-    problem with one active-set pass per Newton step (under vmap every lane pays the passes of
-    the lane that makes most: 64 problems in lockstep 52.4 s against 73.2 s with two,
-    benchmarks/results/gpu_runs.md, session 18).
+    240.6 with the library's batched blocks, and 226.1 with one pass); on CPUs the sequential
+    sweep in lockstep, for calls of more than one problem with one active-set pass per Newton
+    step (under vmap every lane pays the passes of the lane that makes most: 64 problems in
+    lockstep 52.4 s against 73.2 s with two, benchmarks/results/gpu_runs.md, session 18).
     ``cfg.solver_options`` is applied on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
