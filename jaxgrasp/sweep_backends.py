@@ -14,14 +14,13 @@ from jaxgrasp.sweep_spec import SweepConfig
 
 
 GPU_CHUNK = 4096
-"""Problems per batched call on a GPU: the throughput grows with the batch (N = 100, 4 points,
-sequential in lockstep: 25.6 and 64.3 solves/s at 256 and 1,024 on an H100, 114.0 at 4,096 on an
-H200; benchmarks/results/gpu_runs.md)."""
+"""Problems per batched call on a GPU: the throughput grows with the batch up to 4,096
+(benchmarks/results/gpu_runs.md)."""
 CPU_CHUNK = 256
 """Problems per batched call on CPUs (execution=batch)."""
 BATCH_MODEL_PASSES = 1
-"""SolverConfig.model_passes of the sweep's batches on CPUs (the library default, 2, is the
-faster for one problem alone: benchmarks/results/gpu_runs.md, sessions 17-18)."""
+"""SolverConfig.model_passes of the sweep's batches on CPUs, where one pass is the faster
+(the library default, 2, is the faster alone and on a GPU: benchmarks/results/gpu_runs.md)."""
 
 
 def _on_gpu(devices) -> bool:
@@ -31,23 +30,19 @@ def _on_gpu(devices) -> bool:
 
 def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
-    ``per_device`` problems per device. On a GPU: the cyclic reduction with its blocks
-    factorised elementwise ("cyclic-unrolled") through a queue of half the problems, two
-    active-set passes (4,096 problems, benchmarks/results/gpu_runs.md: through 2,048 slots
-    222.6 solves/s against 151.6 in lockstep on an H100; on an H200 286.3 unrolled against
-    240.6 with the library's batched blocks, and 226.1 with one pass); on CPUs the sequential
-    sweep in lockstep, for calls of more than one problem with one active-set pass per Newton
-    step (under vmap every lane pays the passes of the lane that makes most: 64 problems in
-    lockstep 52.4 s against 73.2 s with two, benchmarks/results/gpu_runs.md, session 18).
-    ``cfg.solver_options`` is applied on top."""
+    ``per_device`` problems per device: the fastest measured for each (benchmarks/results/gpu_runs.md).
+    On a GPU the unrolled cyclic reduction through a queue of half the problems; on CPUs, for
+    a batch, lockstep with one active-set pass (under vmap every lane pays the passes of the
+    lane that makes most); one problem alone, the defaults. ``cfg.solver_options`` goes on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
-    on_gpu = _on_gpu(devices)
-    if on_gpu:
-        base = SolverConfig(linear_solver="cyclic-unrolled")
+    batched = per_device > 1
+    if _on_gpu(devices):
+        base, slots = SolverConfig(linear_solver="cyclic-unrolled"), (per_device // 2 if batched else None)
+    elif batched:
+        base, slots = SolverConfig(model_passes=BATCH_MODEL_PASSES), None
     else:
-        base = SolverConfig(model_passes=BATCH_MODEL_PASSES) if per_device > 1 else SolverConfig()
-    slots = per_device // 2 if on_gpu and per_device >= 2 else None
+        base, slots = SolverConfig(), None
     return SolverConfig.from_overrides(cfg.solver_options, base), slots
 
 

@@ -85,10 +85,8 @@ class SolverConfig:
     """Active-set passes on the piecewise model per Newton step (>= 1): each pass is one
     factorisation and segment search. Traced (a while-loop bound): a batch may set it
     without recompiling. Under vmap every lane pays the passes of the lane that makes most,
-    so a batch's step costs all of them: in batches on the CPU 1 ran 12-29 % faster than 2, on
-    an H200 6 % slower (4,096 problems through 2,048 slots; benchmarks/results/gpu_runs.md,
-    sessions 17-18); on one problem 1, 2 and 3 took 2.84, 2.69 and
-    3.02 s on the eight campaign cases (benchmarks/solver_vs_casadi.py, 2-core CPU)."""
+    so a batch's step costs all of them: 1 is the faster for batches on a CPU, 2 alone and
+    for batches on a GPU (benchmarks/results/gpu_runs.md; one problem: benchmarks/solver_vs_casadi.py)."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
@@ -105,8 +103,8 @@ class SolverConfig:
     levels of batched blocks, ~2x the arithmetic: for large batches on a GPU,
     benchmarks/solver_throughput.py) or "cyclic-unrolled" (the same, its 8x8 blocks
     factorised by elementwise operations instead of batched library calls:
-    :mod:`jaxgrasp.nlp.smallchol`; on an H200 1.19x the cyclic's solves/s on 4,096 problems,
-    on a CPU no faster: benchmarks/results/gpu_runs.md, session 18). Static: it changes the program."""
+    :mod:`jaxgrasp.nlp.smallchol`: the fastest on a GPU, no faster on a CPU;
+    benchmarks/results/gpu_runs.md). Static: it changes the program."""
     reg_update: str | None = _static(None)
     """How the Levenberg shift follows the ratio r of actual to predicted decrease:
     "classic" (divided by REG_SHRINK when r > 0.75, times REG_GROW when r < 0.25) or
