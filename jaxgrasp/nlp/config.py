@@ -87,6 +87,16 @@ class SolverConfig:
     without recompiling. Under vmap every lane pays the passes of the lane that makes most,
     so a batch's step costs all of them: 1 is the faster for batches on a CPU, 2 alone and
     for batches on a GPU (benchmarks/results/gpu_runs.md; one problem: benchmarks/solver_vs_casadi.py)."""
+    factor_attempts: int | jax.Array = 0
+    """Factorisations a Newton step may try (the Levenberg shift times ``factor_growth``
+    after each that fails) before the step counts as rejected and the next step starts from the grown shift;
+    0: until one factorises or the shift passes REG_MAX. Under vmap a step's retries run
+    while any lane's still fail, so in a large batch nearly every step pays the longest
+    retry sequence of its lanes (eight after a shift that had shrunk to REG_MIN): a bound
+    lets a lane spread its retries over its own steps (benchmarks/results/gpu_runs.md).
+    Traced: a batch may set it without recompiling."""
+    factor_growth: float | jax.Array = 10.0
+    """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
@@ -125,6 +135,10 @@ class SolverConfig:
             raise ValueError(f"SolverConfig.reg_update = {self.reg_update!r}: expected None, 'classic' or 'nielsen'")
         if isinstance(self.model_passes, (int, float)) and not self.model_passes >= 1:
             raise ValueError(f"SolverConfig.model_passes = {self.model_passes!r}: expected an integer >= 1")
+        if isinstance(self.factor_attempts, (int, float)) and not self.factor_attempts >= 0:
+            raise ValueError(f"SolverConfig.factor_attempts = {self.factor_attempts!r}: expected an integer >= 0")
+        if isinstance(self.factor_growth, (int, float)) and not self.factor_growth > 1:
+            raise ValueError(f"SolverConfig.factor_growth = {self.factor_growth!r}: expected a number > 1")
 
     @classmethod
     def from_overrides(cls, text: str, base: "SolverConfig | None" = None) -> "SolverConfig":

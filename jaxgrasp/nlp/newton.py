@@ -166,18 +166,22 @@ def solve_free(sp: Subproblem, sys: NewtonSystem, reg):
 
 
 def first_solve(sp: Subproblem, sys: NewtonSystem, reg_try, zero: Step):
-    """(reg, ok, Step): the step with the smallest shift reg_try 10^k that factorises
-    (k = 0, 1, ... up to REG_MAX); a zero step and ok False when none does."""
+    """(reg, ok, Step): the step with the smallest shift reg_try g^k that factorises
+    (g = ``cfg.factor_growth``, k = 0, 1, ... up to REG_MAX, at most ``cfg.factor_attempts``
+    values of k when that is > 0); a zero step, ok False and the next shift to try when none does."""
+    attempts = jnp.asarray(sp.cfg.factor_attempts)
+    attempts = jnp.where(attempts > 0, attempts, jnp.iinfo(jnp.int32).max)
+
     def unsolved(c):
-        reg, ok, _ = c
-        return (~ok) & (reg <= REG_MAX)
+        reg, ok, k, _ = c
+        return (~ok) & (reg <= REG_MAX) & (k < attempts)
 
     def attempt(c):
-        reg, _, _ = c
+        reg, _, k, _ = c
         d, ok = solve_free(sp, sys, reg)
-        return jnp.where(ok, reg, reg * 10.0), ok, d
+        return jnp.where(ok, reg, reg * sp.cfg.factor_growth), ok, k + 1, d
 
-    reg, ok, d = jax.lax.while_loop(unsolved, attempt, (reg_try, jnp.array(False), zero))
+    reg, ok, _, d = jax.lax.while_loop(unsolved, attempt, (reg_try, jnp.array(False), jnp.array(0), zero))
     return reg, ok, Step(jnp.where(ok, d.dw, 0.0), jnp.where(ok, d.dp, 0.0))
 
 
@@ -274,7 +278,8 @@ def trust_region_update(sp: Subproblem, st: InnerState, trial: Trial, gnorm, con
     ratio = jnp.where(jnp.isfinite(val) & (pred > 0), (st.value - val) / jnp.maximum(pred, 1e-300), -jnp.inf)
     accept = trial.ok & jnp.isfinite(val) & (ratio >= TR_ACCEPT) & ~converged & (pred > 0)
     reg_next = shift_update(sp.cfg.reg_update, reg, ratio, accept)
-    reg_next = jnp.where(trial.ok, reg_next, reg * 10.0)
+    # no factorisation: first_solve has grown the shift past its last failed try
+    reg_next = jnp.where(trial.ok, reg_next, reg)
     reg_next = jnp.where(converged, reg, jnp.maximum(reg_next, REG_MIN))
     failed = ~converged & (reg_next > REG_MAX)
     # nothing left to gain: the model predicts a relative decrease below rounding
