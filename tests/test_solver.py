@@ -365,3 +365,49 @@ def test_solver_config_from_overrides():
         SolverConfig.from_overrides("pbm_rho0=x")
     with pytest.raises(ValueError, match="reg_update"):
         SolverConfig.from_overrides("reg_update=fast")
+
+
+def test_factor_attempts_bound_a_newton_steps_retries():
+    # A system with one eigenvalue -5e-3 factorises from a shift of 1e-2 on. Unbounded, the
+    # first solve tries 1e-10, 1e-9, ... and returns the step at 1e-2; bounded to two tries at
+    # growth 1000 it stops after 1e-10 and 1e-7 with a zero step and 1e-4 as the next shift, the
+    # trust-region update keeps the iterate and carries that shift, and the next step's tries
+    # 1e-4, 1e-1 succeed at 1e-1 with the exact shifted Newton step.
+    from jaxgrasp.nlp.model import NewtonSystem
+    from jaxgrasp.nlp.newton import Step, Subproblem, first_solve
+    from jaxgrasp.nlp.types import Multipliers
+
+    K, n, n_p = 3, 2, 1
+    D = np.tile(np.eye(n), (K, 1, 1))
+    D[1, 1, 1] = -5e-3
+    g_w, g_p = np.arange(1.0, K * n + 1).reshape(K, n), np.array([0.5])
+    sys_ = NewtonSystem(g_w=jnp.asarray(g_w), g_p=jnp.asarray(g_p), D=jnp.asarray(D), E=jnp.zeros((K - 1, n, n)),
+                        B=jnp.zeros((K, n, n_p)), P=jnp.eye(n_p))
+    zero = Step(jnp.zeros((K, n)), jnp.zeros(n_p))
+
+    def run(cfg, reg):
+        nlp = StagewiseNLP(N=K - 1, n=n, n_p=n_p, m_eq=0, m_in=0, l_eq=0, l_in=0,
+                           node_fn=lambda w, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)),
+                           link_fn=lambda w, w1, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)))
+        sp = Subproblem(nlp, None, None, cfg, Multipliers.zeros(nlp), jnp.asarray(1.0), jnp.asarray(True),
+                        jnp.zeros((K, n)), jnp.zeros(n_p), jnp.asarray(0.0), jnp.ones((K, n)), jnp.ones(n_p),
+                        jnp.asarray(1e-8))
+        return first_solve(sp, sys_, jnp.asarray(reg), zero)
+
+    def exact(reg):
+        return -g_w / (np.diagonal(D, axis1=1, axis2=2) + reg), -g_p / (1.0 + reg)
+
+    reg, ok, d = run(SolverConfig(), 1e-10)
+    assert bool(ok) and float(reg) == pytest.approx(1e-2, rel=1e-9)
+    np.testing.assert_allclose(np.asarray(d.dw), exact(1e-2)[0], rtol=1e-12)
+    bounded = SolverConfig(factor_attempts=2, factor_growth=1000.0)
+    reg, ok, d = run(bounded, 1e-10)
+    assert not bool(ok) and float(reg) == pytest.approx(1e-4, rel=1e-9)
+    assert float(jnp.abs(d.dw).max()) == 0.0 and float(jnp.abs(d.dp).max()) == 0.0
+    reg, ok, d = run(bounded, reg)
+    assert bool(ok) and float(reg) == pytest.approx(1e-1, rel=1e-9)
+    np.testing.assert_allclose(np.asarray(d.dw), exact(1e-1)[0], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(d.dp), exact(1e-1)[1], rtol=1e-12)
+    for bad in (dict(factor_attempts=-1), dict(factor_growth=1.0)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SolverConfig(**bad)
