@@ -96,6 +96,17 @@ def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
     assert float(cyc.objective) == pytest.approx(float(sol.objective), rel=1e-9)
 
 
+def test_bounded_factorisation_retries_reach_the_same_plan(scn, sol):
+    """SolverConfig(factor_attempts=1, factor_growth=100) (traced: the same program): a Newton
+    step's failed factorisations move into later steps, and the plan is the default's."""
+    cfg = planner.SolverConfig(factor_attempts=1, factor_growth=100.0)
+    got = planner.solve_ocp(scn, OPTS, cfg)
+    assert got.status_enum == Status.CONVERGED, got.message
+    assert int(got.inner_iterations) != int(sol.inner_iterations)
+    assert float(got.objective) == pytest.approx(float(sol.objective), rel=1e-7)
+    np.testing.assert_allclose(np.asarray(got.x), np.asarray(sol.x), rtol=1e-5, atol=1e-6)
+
+
 def test_verbose_solve_prints_each_outer_iteration(scn, sol, capfd):
     """SolverConfig(verbose=1) through the planner (its program holds host callbacks, which
     the store of exported programs cannot hold): the same plan, one line per outer iteration."""
