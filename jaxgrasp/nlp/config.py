@@ -92,9 +92,10 @@ class SolverConfig:
     after each that fails) before the step counts as rejected and the next step starts from the grown shift;
     0: until one factorises or the shift passes REG_MAX. Under vmap a step's retries run
     while any lane's still fail, so in a large batch nearly every step pays the longest
-    retry sequence of its lanes (eight after a shift that had shrunk to REG_MIN): a bound
-    lets a lane spread its retries over its own steps (benchmarks/results/gpu_runs.md).
-    Traced: a batch may set it without recompiling."""
+    retry sequence of its lanes (up to nine after a shift that had shrunk to REG_MIN): a
+    bound lets a lane spread its retries over its own steps, for more Newton steps. On a CPU,
+    where a factorisation is cheap, no faster (slower in lockstep); on a GPU not yet measured
+    (benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
     pbm_retry_rho0: float | jax.Array = 100.0
