@@ -384,11 +384,11 @@ def test_factor_attempts_bound_a_newton_steps_retries():
     sys_ = NewtonSystem(g_w=jnp.asarray(g_w), g_p=jnp.asarray(g_p), D=jnp.asarray(D), E=jnp.zeros((K - 1, n, n)),
                         B=jnp.zeros((K, n, n_p)), P=jnp.eye(n_p))
     zero = Step(jnp.zeros((K, n)), jnp.zeros(n_p))
+    nlp = StagewiseNLP(N=K - 1, n=n, n_p=n_p, m_eq=0, m_in=0, l_eq=0, l_in=0,
+                       node_fn=lambda w, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)),
+                       link_fn=lambda w, w1, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)))
 
     def run(cfg, reg):
-        nlp = StagewiseNLP(N=K - 1, n=n, n_p=n_p, m_eq=0, m_in=0, l_eq=0, l_in=0,
-                           node_fn=lambda w, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)),
-                           link_fn=lambda w, w1, p, d, prm: (0.0, jnp.zeros(0), jnp.zeros(0)))
         sp = Subproblem(nlp, None, None, cfg, Multipliers.zeros(nlp), jnp.asarray(1.0), jnp.asarray(True),
                         jnp.zeros((K, n)), jnp.zeros(n_p), jnp.asarray(0.0), jnp.ones((K, n)), jnp.ones(n_p),
                         jnp.asarray(1e-8))

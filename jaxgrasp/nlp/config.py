@@ -91,7 +91,7 @@ class SolverConfig:
     """Factorisations a Newton step may try (the Levenberg shift times ``factor_growth``
     after each that fails) before the step counts as rejected and the next step starts from
     the grown shift; 0: until one factorises or the shift passes REG_MAX. Under vmap a step's retries run
-    while any lane's still fail, so in a large batch nearly every step pays the longest
+    while any lane still fails, so in a large batch nearly every step pays the longest
     retry sequence of its lanes (up to nine after a shift that had shrunk to REG_MIN): a
     bound lets a lane spread its retries over its own steps, for more Newton steps. On a CPU,
     where a factorisation is cheap, no faster (slower in lockstep); on a GPU not yet measured
