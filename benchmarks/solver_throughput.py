@@ -48,7 +48,7 @@ import jaxgrasp  # noqa: F401  (float64)
 import jax
 import numpy as np
 
-from jaxgrasp import arms, planner
+from jaxgrasp import arms, batch, planner
 from jaxgrasp.problem import OCPOptions
 from jaxgrasp.scenario import bundled_path, load_scenario
 from jaxgrasp.solver import Status
@@ -141,7 +141,7 @@ def ipopt_each(scns: list, opts: OCPOptions) -> dict:
 
 def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float, seed: int,
                  on_row=None, ipopt: dict | None = None, devices: int = 0,
-                 cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0) -> list[dict]:
+                 cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0, each: bool = False) -> list[dict]:
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
     slots = slots or None
@@ -149,16 +149,26 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
     for B in batches:
         scns = held_out_batch(paths, B, mu_lo, mu_hi, seed)
         t0 = time.perf_counter()
-        planner.solve_ocp_many(scns, opts, warm_up_config(cfg), devices=devs, slots=slots)
+        if each:  # single solves, one thread per core (the CPU sweep's default): compile on one problem per shape
+            first = list({s.unlabelled().shape_key(): s for s in scns}.values())
+            batch.solve_each(first, opts, warm_up_config(cfg))
+        else:
+            planner.solve_ocp_many(scns, opts, warm_up_config(cfg), devices=devs, slots=slots)
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
+        if each:
+            progress = lambda i, sol, sec: (i + 1) % 256 == 0 and print(  # noqa: E731
+                json.dumps({"solved": i + 1, "of": B, "elapsed_s": round(time.perf_counter() - t0, 1)}), flush=True)
+            sols = batch.solve_each(scns, opts, cfg, on_result=progress)
+        else:
+            sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
         t_run = time.perf_counter() - t0
         status = np.array([int(x.status) for x in sols])
         st = collections.Counter(Status(int(c)).label for c in status)
         failed = [dict(path=scns[i].name, mu=float(scns[i].mu), status=Status(int(status[i])).label)
                   for i in np.flatnonzero(status != Status.CONVERGED)]
-        row = dict(source=f"random:{len(paths)} seed={seed}", cfg=_cfg_text(cfg), linear_solver=cfg.linear_solver, slots=slots, shapes=len({x.n_ctrl for x in paths}), variant=variant,
+        row = dict(source=f"random:{len(paths)} seed={seed}", cfg=_cfg_text(cfg), linear_solver=cfg.linear_solver, slots=slots,
+                   form="single solves (batch.solve_each)" if each else ("queue" if slots else "lockstep"), shapes=len({x.n_ctrl for x in paths}), variant=variant,
                    N=N, points=points, batch=B, devices=len(devs), compile_s=t_first, run_s=t_run,
                    solves_per_s=B / t_run, statuses=dict(st), not_converged=failed[:50],
                    mean_outer=float(np.mean([int(x.outer_iterations) for x in sols])),
@@ -233,12 +243,17 @@ def main(argv=None):
     ap.add_argument("--slots", type=int, default=0, metavar="S",
                     help="solve S problems at a time, finished ones making way for waiting ones "
                          "(jaxgrasp.nlp.compact); 0: the whole batch in lockstep")
+    ap.add_argument("--each", action="store_true",
+                    help="with --paths: solve the problems one by one, a thread per core (jaxgrasp.batch.solve_each), "
+                         "instead of as one batch")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
     a.out.parent.mkdir(parents=True, exist_ok=True)
     batches = [int(b) for b in a.batches.split(",")]
     paths = []
+    if a.each and not a.paths:
+        raise SystemExit("--each: only with --paths (the mu batch's single solves are benchmarks/end_to_end.py's)")
     if a.paths:
         kind, _, k = a.paths.partition(":")
         if kind != "random" or not k.isdigit() or int(k) < 1:
@@ -274,7 +289,7 @@ def main(argv=None):
         keep = lambda new, done=done: save(done + new)  # noqa: E731
         if paths:
             rows = done + run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=keep,
-                                       ipopt=ipopt, devices=a.devices, cfg=cfg, slots=a.slots)
+                                       ipopt=ipopt, devices=a.devices, cfg=cfg, slots=a.slots, each=a.each)
         else:
             rows = done + run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=keep, ipopt=ipopt,
                               devices=a.devices, cfg=cfg, slots=a.slots)
