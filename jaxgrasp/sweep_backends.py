@@ -21,6 +21,10 @@ CPU_CHUNK = 256
 BATCH_MODEL_PASSES = 1
 """SolverConfig.model_passes of the sweep's batches on CPUs, where one pass is the faster
 (the library default, 2, is the faster alone and on a GPU: benchmarks/results/gpu_runs.md)."""
+GPU_BATCH_FACTOR = dict(factor_attempts=1, factor_growth=100.0)
+"""Factorisation retries of the sweep's batches on a GPU: one try per Newton step, the shift
+times 100 after a failure (a batch's retries run while any lane fails; 1.30x the solves/s of
+the unbounded default on the 4,096 mu batch, H200: benchmarks/results/gpu_runs.md, session 20)."""
 
 
 def _on_gpu(devices) -> bool:
@@ -31,14 +35,16 @@ def _on_gpu(devices) -> bool:
 def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
     ``per_device`` problems per device: the fastest measured for each (benchmarks/results/gpu_runs.md).
-    On a GPU the unrolled cyclic reduction through a queue of half the problems; on CPUs, for
+    On a GPU the unrolled cyclic reduction, for a batch through a queue of half the problems with
+    one factorisation try per Newton step; on CPUs, for
     a batch, lockstep with one active-set pass (under vmap every lane pays the passes of the
     lane that makes most); one problem alone, the defaults. ``cfg.solver_options`` goes on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
     batched = per_device > 1
     if _on_gpu(devices):
-        base, slots = SolverConfig(linear_solver="cyclic-unrolled"), (per_device // 2 if batched else None)
+        base = SolverConfig(linear_solver="cyclic-unrolled", **(GPU_BATCH_FACTOR if batched else {}))
+        slots = per_device // 2 if batched else None
     elif batched:
         base, slots = SolverConfig(model_passes=BATCH_MODEL_PASSES), None
     else:

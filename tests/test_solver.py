@@ -275,6 +275,31 @@ def test_held_out_suite_problem_converges_in_the_fast_phase():
     assert 1.0 < float(sol.t_e) < 10.0
 
 
+def test_penalty_drops_at_the_rounding_floor():
+    # A report-half path of the held-out generator at mu = 0.314, reduced, N = 100, 4 points
+    # (one of the 23 problems of the held-out 4,096 batch that stopped at MAX_ITERATIONS,
+    # benchmarks/results/solver_throughput_cpu_heldout4096_each_2026-12-24.json): its PBM
+    # phase reached IPOPT's optimum at rho = 1e7, where a Newton step's predicted decrease of
+    # L_A is below its rounding while the gradient stays ~1e-4, and both phases then ran to
+    # max_outer (5,743 Newton steps). Lowering the penalty there ends it in PBM, at IPOPT's optimum.
+    casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
+    from jaxgrasp import generate, planner
+    from jaxgrasp.problem import OCPOptions
+
+    scn = generate.random_scenario(0, 21).replace(mu=0.3141462259916775)
+    assert generate.split_half(21) == "report"
+    opts = OCPOptions(variant="const", formulation="reduced", N=100, constraint_points=4)
+    sol = jax.block_until_ready(planner.solve_ocp(scn, opts))
+    assert sol.status_enum == Status.CONVERGED, sol.message
+    assert bool(sol.pbm) and int(sol.inner_iterations) < 200
+    assert float(sol.rho) < 1e7
+    cfg = SolverConfig()
+    assert float(sol.residuals.primal) <= cfg.tol_primal and float(sol.residuals.compl) <= cfg.tol_compl
+    ref = casadi_ref.solve_casadi(scn, "const", "reduced", 100, 4)
+    assert ref.status == "converged"
+    assert float(sol.objective) == pytest.approx(float(ref.objective), rel=1e-7)
+
+
 def test_queue_with_more_ended_slots_than_updates_per_round():
     # Four slots make at most one outer update a round (compact.UPDATE_SHARE = 4); problems
     # with equal parameters end their inner solves in the same round, so slots wait for their

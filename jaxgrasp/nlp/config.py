@@ -94,8 +94,9 @@ class SolverConfig:
     while any lane still fails, so in a large batch nearly every step pays the longest
     retry sequence of its lanes (up to nine after a shift that had shrunk to REG_MIN): a
     bound lets a lane spread its retries over its own steps, for more Newton steps. On a CPU,
-    where a factorisation is cheap, no faster (slower in lockstep); on a GPU not yet measured
-    (benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
+    where a factorisation is cheap, no faster (slower in lockstep); on a GPU 1 try at growth
+    100 gave 1.30x the solves/s of a 4,096 batch (the sweep's GPU batches use it:
+    benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
     pbm_retry_rho0: float | jax.Array = 100.0
@@ -179,6 +180,11 @@ their tolerances."""
 RHO_MAX = 1e9
 """Largest penalty; reaching it with stalled infeasibility is INFEASIBLE (a stationary point
 of the infeasibility)."""
+RHO_DROP_MIN = 1e3
+"""Smallest penalty that an outer iteration at the rounding floor lowers rho to (by RHO_GROWTH
+each time): a feasible, complementary point whose inner solve finds no decrease above rounding
+while its gradient is above tolerance (the outer loop in :mod:`.outer`; the PBM phase's
+default start pbm_rho0)."""
 RHO_GROWTH = 10.0
 """Penalty growth factor when the infeasibility did not fall enough (ALGENCAN's default)."""
 FEAS_DECREASE = 0.25
