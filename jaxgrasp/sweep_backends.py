@@ -21,10 +21,12 @@ CPU_CHUNK = 256
 BATCH_MODEL_PASSES = 1
 """SolverConfig.model_passes of the sweep's batches on CPUs, where one pass is the faster
 (the library default, 2, is the faster alone and on a GPU: benchmarks/results/gpu_runs.md)."""
-GPU_BATCH_FACTOR = dict(factor_attempts=1, factor_growth=100.0)
+GPU_BATCH_FACTOR = dict(factor_attempts=1, factor_growth=100.0, floor_drop=True)
 """Factorisation retries of the sweep's batches on a GPU: one try per Newton step, the shift
 times 100 after a failure (a batch's retries run while any lane fails; 1.30x the solves/s of
-the unbounded default on the 4,096 mu batch, H200: benchmarks/results/gpu_runs.md, session 20)."""
+the unbounded default on the 4,096 mu batch, H200: benchmarks/results/gpu_runs.md, session 20);
+and the penalty lowered at the rounding floor (``SolverConfig.floor_drop``: every problem of the
+held-out 4,096 converges, 23 stalled without it)."""
 
 
 def _on_gpu(devices) -> bool:

@@ -281,7 +281,8 @@ def test_penalty_drops_at_the_rounding_floor():
     # benchmarks/results/solver_throughput_cpu_heldout4096_each_2026-12-24.json): its PBM
     # phase reached IPOPT's optimum at rho = 1e7, where a Newton step's predicted decrease of
     # L_A is below its rounding while the gradient stays ~1e-4, and both phases then ran to
-    # max_outer (5,743 Newton steps). Lowering the penalty there ends it in PBM, at IPOPT's optimum.
+    # max_outer (5,743 Newton steps). Lowering the penalty there (floor_drop) ends it in PBM, at
+    # IPOPT's optimum.
     casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
     from jaxgrasp import generate, planner
     from jaxgrasp.problem import OCPOptions
@@ -289,7 +290,9 @@ def test_penalty_drops_at_the_rounding_floor():
     scn = generate.random_scenario(0, 21).replace(mu=0.3141462259916775)
     assert generate.split_half(21) == "report"
     opts = OCPOptions(variant="const", formulation="reduced", N=100, constraint_points=4)
-    sol = jax.block_until_ready(planner.solve_ocp(scn, opts))
+    stalled = jax.block_until_ready(planner.solve_ocp(scn, opts))
+    assert stalled.status_enum == Status.MAX_ITERATIONS and int(stalled.inner_iterations) > 1000
+    sol = jax.block_until_ready(planner.solve_ocp(scn, opts, SolverConfig(floor_drop=True)))
     assert sol.status_enum == Status.CONVERGED, sol.message
     assert bool(sol.pbm) and int(sol.inner_iterations) < 200
     assert float(sol.rho) < 1e7

@@ -99,6 +99,15 @@ class SolverConfig:
     benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
+    floor_drop: bool | jax.Array = False
+    """Lower the penalty (by RHO_GROWTH, down to RHO_DROP_MIN) at the rounding floor: an outer
+    iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
+    above rounding while its gradient is above tolerance. At rho = 1e7 some low-mu problems reach
+    IPOPT's optimum there and then run both phases to max_outer: on the held-out generator's
+    tuning half at mu 0.30-0.33 it turns 229 of 256 converged into 256 (benchmarks/results/gpu_runs.md,
+    session 20); the sweep's GPU batches set it. Off by default: at the sensitivity tests' tight
+    tolerances the re-solves it ends are not close enough for their Newton polish to reach 1e-11
+    (tests/test_sensitivity_fd_6d2.py). Traced."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
@@ -181,10 +190,7 @@ RHO_MAX = 1e9
 """Largest penalty; reaching it with stalled infeasibility is INFEASIBLE (a stationary point
 of the infeasibility)."""
 RHO_DROP_MIN = 1e3
-"""Smallest penalty that an outer iteration at the rounding floor lowers rho to (by RHO_GROWTH
-each time): a feasible, complementary point whose inner solve finds no decrease above rounding
-while its gradient is above tolerance (the outer loop in :mod:`.outer`; the PBM phase's
-default start pbm_rho0)."""
+"""Smallest penalty that ``SolverConfig.floor_drop`` lowers rho to (the PBM phase's default start pbm_rho0)."""
 RHO_GROWTH = 10.0
 """Penalty growth factor when the infeasibility did not fall enough (ALGENCAN's default)."""
 FEAS_DECREASE = 0.25
