@@ -21,12 +21,11 @@ CPU_CHUNK = 256
 BATCH_MODEL_PASSES = 1
 """SolverConfig.model_passes of the sweep's batches on CPUs, where one pass is the faster
 (the library default, 2, is the faster alone and on a GPU: benchmarks/results/gpu_runs.md)."""
-GPU_BATCH_FACTOR = dict(factor_attempts=1, factor_growth=100.0, floor_drop=True)
-"""Factorisation retries of the sweep's batches on a GPU: one try per Newton step, the shift
-times 100 after a failure (a batch's retries run while any lane fails; 1.30x the solves/s of
-the unbounded default on the 4,096 mu batch, H200: benchmarks/results/gpu_runs.md, session 20);
-and the penalty lowered at the rounding floor (``SolverConfig.floor_drop``: every problem of the
-held-out 4,096 converges, 23 stalled without it)."""
+GPU_BATCH_OPTIONS = dict(factor_attempts=1, factor_growth=100.0, floor_drop=True)
+"""SolverConfig fields of the sweep's batches on a GPU: one factorisation try per Newton step,
+the shift times 100 after a failure (a batch's retries run while any lane fails), and the
+penalty lowered at the rounding floor (``floor_drop``, off in the library default): the faster
+on a GPU, and with it every problem of the held-out 4,096 converged on a CPU (benchmarks/results/gpu_runs.md)."""
 
 
 def _on_gpu(devices) -> bool:
@@ -38,14 +37,14 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     """(SolverConfig, queue slots or None) of the JAX back end on ``devices`` for calls of
     ``per_device`` problems per device: the fastest measured for each (benchmarks/results/gpu_runs.md).
     On a GPU the unrolled cyclic reduction, for a batch through a queue of half the problems with
-    one factorisation try per Newton step; on CPUs, for
+    :data:`GPU_BATCH_OPTIONS`; on CPUs, for
     a batch, lockstep with one active-set pass (under vmap every lane pays the passes of the
     lane that makes most); one problem alone, the defaults. ``cfg.solver_options`` goes on top."""
     from jaxgrasp.nlp.config import SolverConfig
 
     batched = per_device > 1
     if _on_gpu(devices):
-        base = SolverConfig(linear_solver="cyclic-unrolled", **(GPU_BATCH_FACTOR if batched else {}))
+        base = SolverConfig(linear_solver="cyclic-unrolled", **(GPU_BATCH_OPTIONS if batched else {}))
         slots = per_device // 2 if batched else None
     elif batched:
         base, slots = SolverConfig(model_passes=BATCH_MODEL_PASSES), None

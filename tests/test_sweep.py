@@ -176,7 +176,7 @@ class _Device:
 
 def test_solver_settings_per_device_kind():
     """On a GPU the batch back end runs the unrolled cyclic reduction through a queue of half
-    its problems, one factorisation try per Newton step; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
+    its problems, one factorisation try per Newton step and the penalty drop at the rounding floor; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
     solver_options= goes on top of either."""
     from jaxgrasp.solver import SolverConfig
     from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings

@@ -103,9 +103,8 @@ class SolverConfig:
     """Lower the penalty (by RHO_GROWTH, down to RHO_DROP_MIN) at the rounding floor: an outer
     iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
     above rounding while its gradient is above tolerance. At rho = 1e7 some low-mu problems reach
-    IPOPT's optimum there and then run both phases to max_outer: on the held-out generator's
-    tuning half at mu 0.30-0.33 it turns 229 of 256 converged into 256 (benchmarks/results/gpu_runs.md,
-    session 20); the sweep's GPU batches set it. Off by default: at the sensitivity tests' tight
+    IPOPT's optimum there and then run both phases to max_outer, which this ends
+    (benchmarks/results/gpu_runs.md); the sweep's GPU batches set it. Off by default: at the sensitivity tests' tight
     tolerances the re-solves it ends are not close enough for their Newton polish to reach 1e-11
     (tests/test_sensitivity_fd_6d2.py). Traced."""
     pbm_retry_rho0: float | jax.Array = 100.0

@@ -211,7 +211,8 @@ def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
     # penalty holds stationarity above tol_dual; with accurate multipliers a smaller one has the
     # same minimiser (23 of the held-out 4,096 stalled at rho = 1e7: benchmarks/results/gpu_runs.md)
     floor = inner.done & ~inner.failed & (inner.grad_norm > st.inner_tol)
-    drop = cfg.floor_drop & floor & (primal <= cfg.tol_primal) & (res.compl <= cfg.tol_compl) & ~converged & (st.rho > RHO_DROP_MIN)
+    drop = (cfg.floor_drop & floor & (primal <= cfg.tol_primal) & (res.compl <= cfg.tol_compl) & ~converged
+            & (st.rho > RHO_DROP_MIN))
     rho = jnp.where(drop, jnp.maximum(st.rho / RHO_GROWTH, RHO_DROP_MIN), rho)
     # infeasible: penalty already maximal, inner problem solved, violation no longer
     # decreasing: a stationary point of the infeasibility
