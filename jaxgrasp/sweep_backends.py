@@ -21,11 +21,10 @@ CPU_CHUNK = 256
 BATCH_MODEL_PASSES = 1
 """SolverConfig.model_passes of the sweep's batches on CPUs, where one pass is the faster
 (the library default, 2, is the faster alone and on a GPU: benchmarks/results/gpu_runs.md)."""
-GPU_BATCH_OPTIONS = dict(factor_attempts=1, factor_growth=100.0, floor_drop=True)
-"""SolverConfig fields of the sweep's batches on a GPU: one factorisation try per Newton step,
-the shift times 100 after a failure (a batch's retries run while any lane fails), and the
-penalty lowered at the rounding floor (``floor_drop``, off in the library default): the faster
-on a GPU, and with it every problem of the held-out 4,096 converged on a CPU (benchmarks/results/gpu_runs.md)."""
+GPU_BATCH_OPTIONS = dict(factor_attempts=1, factor_growth=100.0)
+"""SolverConfig fields of the sweep's batches on a GPU: one factorisation try per Newton step and
+the shift times 100 after a failure (a batch's retries run while any lane fails): the faster on
+a GPU (benchmarks/results/gpu_runs.md)."""
 
 
 def _on_gpu(devices) -> bool:

@@ -86,21 +86,36 @@ def warm_program(opts):
     return jax.jit(run)
 
 
+STEP_CUTS = 2
+"""Times the finite-difference step is cut by 10 when a side's re-solve leaves the base point's
+active set (a row whose margin is below the step's effect: 6D2 const's cone_right at node 2,
+margin 1.8e-4, switches off at mu - 1e-4)."""
+
+
+def _side(opts, scn, name: str, x: float, warm):
+    status, res, same, figs = jax.device_get(warm_program(opts)(perturbed(scn, name, x).unlabelled(), warm))
+    # a re-solve that stops at its iteration limit near the point (3D1 const at com_offset.0 - 1e-5 m
+    # does, at these tight tolerances) is accepted only if the Newton polish reaches the KKT point
+    assert int(status) in (Status.CONVERGED, Status.MAX_ITERATIONS), (name, x, Status(int(status)).message)
+    return float(res) <= 1e-11 and bool(same), (Status(int(status)).label, float(res), bool(same)), figs
+
+
 def central(base, name: str, rel: float, fig: str):
+    """Central difference of ``fig`` in ``name`` with the step rel * max(|x|, 1), cut by 10 (at most
+    STEP_CUTS times) while a side's polished re-solve is not at the base point's active set."""
     scn, sol = base[0], base[1]
     warm = sensitivity.plan_point(sol)
     x0 = value(scn, name)
     h = rel * max(abs(x0), 1.0)
-    out = []
-    for sgn in (1.0, -1.0):
-        status, res, same, figs = jax.device_get(warm_program(sol.options)(
-            perturbed(scn, name, x0 + sgn * h).unlabelled(), warm))
-        # a re-solve that stops at its iteration limit near the point (3D1 const at com_offset.0 - 1e-5 m
-        # does, at these tight tolerances) is accepted only if the Newton polish reaches the KKT point
-        assert int(status) in (Status.CONVERGED, Status.MAX_ITERATIONS), (name, sgn, Status(int(status)).message)
-        assert float(res) <= 1e-11 and bool(same), (name, sgn, Status(int(status)).label, float(res), bool(same))
-        out.append(float(figs[sensitivity.FIGURES.index(fig)]))
-    return (out[0] - out[1]) / (2 * h)
+    for cut in range(STEP_CUTS + 1):
+        sides = [_side(sol.options, scn, name, x0 + sgn * h, warm) for sgn in (1.0, -1.0)]
+        if all(ok for ok, _, _ in sides) or cut == STEP_CUTS:
+            break
+        h /= 10.0
+    for sgn, (ok, why, _) in zip((1.0, -1.0), sides):
+        assert ok, (name, sgn, h, why)
+    i = sensitivity.FIGURES.index(fig)
+    return (float(sides[0][2][i]) - float(sides[1][2][i])) / (2 * h)
 
 
 def check_central(base, fig: str, name: str, rel: float, label: str) -> None:

@@ -277,12 +277,11 @@ def test_held_out_suite_problem_converges_in_the_fast_phase():
 
 def test_penalty_drops_at_the_rounding_floor():
     # A report-half path of the held-out generator at mu = 0.314, reduced, N = 100, 4 points
-    # (one of the 23 problems of the held-out 4,096 batch that stopped at MAX_ITERATIONS,
-    # benchmarks/results/solver_throughput_cpu_heldout4096_each_2026-12-24.json): its PBM
-    # phase reached IPOPT's optimum at rho = 1e7, where a Newton step's predicted decrease of
-    # L_A is below its rounding while the gradient stays ~1e-4, and both phases then ran to
-    # max_outer (5,743 Newton steps). Lowering the penalty there (floor_drop) ends it in PBM, at
-    # IPOPT's optimum.
+    # (one of the 23 problems of the held-out 4,096 batch that stopped at MAX_ITERATIONS without
+    # the drop, benchmarks/results/solver_throughput_cpu_heldout4096_each_2026-12-24.json): its
+    # PBM phase reaches IPOPT's optimum at rho = 1e7, where the rounding of rho * c holds the
+    # gradient at ~1e-4; without floor_drop both phases then run to max_outer (5,743 Newton
+    # steps). Lowering the penalty there (the default) ends it in PBM, at IPOPT's optimum.
     casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
     from jaxgrasp import generate, planner
     from jaxgrasp.problem import OCPOptions
@@ -290,13 +289,14 @@ def test_penalty_drops_at_the_rounding_floor():
     scn = generate.random_scenario(0, 21).replace(mu=0.3141462259916775)
     assert generate.split_half(21) == "report"
     opts = OCPOptions(variant="const", formulation="reduced", N=100, constraint_points=4)
-    stalled = jax.block_until_ready(planner.solve_ocp(scn, opts))
+    stalled = jax.block_until_ready(planner.solve_ocp(scn, opts, SolverConfig(floor_drop=False)))
     assert stalled.status_enum == Status.MAX_ITERATIONS and int(stalled.inner_iterations) > 1000
-    sol = jax.block_until_ready(planner.solve_ocp(scn, opts, SolverConfig(floor_drop=True)))
+    sol = jax.block_until_ready(planner.solve_ocp(scn, opts))
     assert sol.status_enum == Status.CONVERGED, sol.message
     assert bool(sol.pbm) and int(sol.inner_iterations) < 200
     assert float(sol.rho) < 1e7
     cfg = SolverConfig()
+    assert cfg.floor_drop is True
     assert float(sol.residuals.primal) <= cfg.tol_primal and float(sol.residuals.compl) <= cfg.tol_compl
     ref = casadi_ref.solve_casadi(scn, "const", "reduced", 100, 4)
     assert ref.status == "converged"

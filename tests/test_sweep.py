@@ -185,8 +185,7 @@ def test_solver_settings_per_device_kind():
     assert solver_settings(plain, [_Device("cpu")], 256) == (SolverConfig(model_passes=1), None)
     assert solver_settings(plain, [_Device("cpu")], 1) == (SolverConfig(), None)  # one problem: the defaults
     cfg, slots = solver_settings(plain, [_Device("gpu")], 4096)
-    assert cfg == SolverConfig(linear_solver="cyclic-unrolled", factor_attempts=1, factor_growth=100.0,
-                        floor_drop=True) and slots == 2048
+    assert cfg == SolverConfig(linear_solver="cyclic-unrolled", factor_attempts=1, factor_growth=100.0) and slots == 2048
     assert solver_settings(plain, [_Device("gpu")], 1) == (SolverConfig(linear_solver="cyclic-unrolled"), None)
     tuned = parse_args(["mu=0.5", "solver_options=model_passes=1,linear_solver=cyclic"])
     assert tuned.solver_options == "model_passes=1,linear_solver=cyclic"

@@ -99,14 +99,14 @@ class SolverConfig:
     benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
-    floor_drop: bool | jax.Array = False
+    floor_drop: bool | jax.Array = True
     """Lower the penalty (by RHO_GROWTH, down to RHO_DROP_MIN) at the rounding floor: an outer
     iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
-    above rounding while its gradient is above tolerance. At rho = 1e7 some low-mu problems reach
-    IPOPT's optimum there and then run both phases to max_outer, which this ends
-    (benchmarks/results/gpu_runs.md); the sweep's GPU batches set it. Off by default: at the sensitivity tests' tight
-    tolerances the re-solves it ends are not close enough for their Newton polish to reach 1e-11
-    (tests/test_sensitivity_fd_6d2.py). Traced."""
+    above rounding while its gradient is above tolerance. At rho = 1e7 the rounding of rho * c
+    holds the gradient at ~1e-4 on some low-mu problems, which then ran both phases to max_outer
+    (benchmarks/results/gpu_runs.md, session 20); with it every problem of the held-out 4,096
+    converged in PBM, and 6D2 const at tight tolerances reaches IPOPT's optimum instead of a worse
+    one through PHR (benchmarks/results/floor_drop_default.md). Traced."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
