@@ -33,6 +33,20 @@ def test_against_finite_differences(bases, variant, fig, name, rel):
 
 
 @pytest.mark.parametrize("variant", ["const", "vary"])
+def test_base_point_is_ipopts_optimum(bases, variant):
+    """The tight solve the derivatives are taken at is IPOPT's optimum (6D2 const has another local
+    one, 1.7e-4 worse, that the solver reached through PHR without the floor drop:
+    benchmarks/results/floor_drop_default.md)."""
+    casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
+    sol = bases[variant][1]
+    ref = casadi_ref.solve_casadi(bases[variant][0], variant, "reduced", 20, 1)
+    assert ref.status == "converged"
+    assert float(sol.objective) == pytest.approx(float(ref.objective), rel=1e-7)
+    assert float(sol.t_e) == pytest.approx(float(ref.t_e), rel=1e-6)
+    assert bool(sol.pbm)
+
+
+@pytest.mark.parametrize("variant", ["const", "vary"])
 def test_envelope_theorem(bases, variant):
     """dJ*/dθ = ∂L/∂θ at (x*, λ*) against the implicit route, on a path whose orientation moves."""
     base = bases[variant]

@@ -104,7 +104,7 @@ class SolverConfig:
     iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
     above rounding while its gradient is above tolerance. At rho = 1e7 the rounding of rho * c
     holds the gradient at ~1e-4 on some low-mu problems, which then ran both phases to max_outer
-    (benchmarks/results/gpu_runs.md, session 20); with it every problem of the held-out 4,096
+    (benchmarks/results/gpu_runs.md); with it every problem of the held-out 4,096
     converged in PBM, and 6D2 const at tight tolerances reaches IPOPT's optimum instead of a worse
     one through PHR (benchmarks/results/floor_drop_default.md). Traced."""
     pbm_retry_rho0: float | jax.Array = 100.0
