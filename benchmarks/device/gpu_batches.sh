@@ -16,7 +16,7 @@ for s in $STEPS; do case $s in
 4) timeout 150 python3 benchmarks/sensitivity.py --gpu-batch 1024 --N 100 --points 4 --out $OUT/sensitivity_batch 2>&1 | tee $OUT/log4.txt ;;
 5) timeout 300 $T --paths random:16 --seed 0 --slots 4096 --ipopt 0 --out $OUT/thr_heldout_slots4096.json 2>&1 | tee $OUT/log5.txt ;;
 6) timeout 160 $T --slots 4096 --ipopt 8 --out $OUT/thr_mu_slots4096.json 2>&1 | tee $OUT/log6.txt ;;
-8) timeout ${T8:-250} $T --slots 2048 --ipopt 8 --cfg "${CFG8:-linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100,floor_drop=true;linear_solver=cyclic-unrolled}" --out $OUT/thr_mu_slots2048_variants.json 2>&1 | tee $OUT/log8.txt ;;
-9) timeout ${T9:-320} $T --paths random:16 --seed 0 --slots 2048 --ipopt 4 --cfg "${CFG9:-linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100,floor_drop=true;linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100}" --out $OUT/thr_heldout_slots2048_variants.json 2>&1 | tee $OUT/log9.txt ;;
+8) timeout ${T8:-250} $T --slots 2048 --ipopt 8 --cfg "${CFG8:-linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100;linear_solver=cyclic-unrolled,floor_drop=false}" --out $OUT/thr_mu_slots2048_variants.json 2>&1 | tee $OUT/log8.txt ;;
+9) timeout ${T9:-320} $T --paths random:16 --seed 0 --slots 2048 --ipopt 4 --cfg "${CFG9:-linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100;linear_solver=cyclic-unrolled,factor_attempts=1,factor_growth=100,floor_drop=false}" --out $OUT/thr_heldout_slots2048_variants.json 2>&1 | tee $OUT/log9.txt ;;
 7) timeout 130 python3 benchmarks/newton_step_profile.py --batch 4096 --N 100 --points 4 --out $OUT/newton_step_profile_4096.json 2>&1 | tee $OUT/log7.txt ;;
 esac; done
