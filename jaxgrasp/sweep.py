@@ -41,8 +41,8 @@ Examples::
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
-f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations),
-summary.md, and plots of t_e, f_p,max and f_p,med against each swept key. When mu is swept,
+f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations;
+results.json's ``solver``: the back end's settings in force), summary.md, and plots of t_e, f_p,max and f_p,med against each swept key. When mu is swept,
 the convex bound (:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no
 plan exists, whatever range is swept; where the swept range brackets the plans' own
 minimum, it is found by bisection on feasibility (to 1e-3, starting at the bound's value).
@@ -213,7 +213,7 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     spare.shutdown(wait=True)
     order = {name: i for i, name in enumerate(bases)}
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
-    write_results(out, cfg, rows, min_mu, min_mu_bound)
+    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe())
     return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
 
 

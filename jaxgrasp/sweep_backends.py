@@ -52,6 +52,13 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     return SolverConfig.from_overrides(cfg.solver_options, base), slots
 
 
+def _config_record(solver_cfg) -> dict:
+    """A SolverConfig's fields as plain values (for results.json)."""
+    import dataclasses
+
+    return {f.name: getattr(solver_cfg, f.name) for f in dataclasses.fields(solver_cfg)}
+
+
 def sweep_options(cfg: SweepConfig, variant: str):
     """The OCPOptions of the sweep's solves of ``variant``."""
     from jaxgrasp.problem import OCPOptions
@@ -67,6 +74,10 @@ class _CasadiBackend:
         from jaxgrasp import reference
 
         self.ref, self.cfg, self.built = reference, cfg, {}
+
+    def describe(self) -> dict:
+        """What solved the sweep's points (results.json's ``solver``)."""
+        return {"back_end": "casadi", "execution": "single", "ipopt_options": self.ref.ipopt_options()}
 
     def solve(self, scn, variant):
         opts = sweep_options(self.cfg, variant)
@@ -97,6 +108,10 @@ class _JaxSingleBackend:
     against ~4-5x for single solves)."""
 
     width = 1
+
+    def describe(self) -> dict:
+        """What solved the sweep's points (results.json's ``solver``)."""
+        return {"back_end": "jax", "execution": "single", "solver_config": _config_record(solver_settings(self.cfg)[0])}
 
     def __init__(self, cfg: SweepConfig):
         self.cfg = cfg
@@ -147,6 +162,12 @@ class _JaxBackend:
         want = max(1, min(chunk, n_points if n_points is not None else chunk))
         self.width = -(-want // nd) * nd            # want rounded up to a multiple of nd
         self.solver_cfg, self.slots = solver_settings(cfg, self.devices, self.width // nd)
+
+    def describe(self) -> dict:
+        """What solved the sweep's points (results.json's ``solver``): the settings, the batch
+        width, the queue's slots per device and the devices."""
+        return {"back_end": "jax", "execution": "batch", "solver_config": _config_record(self.solver_cfg),
+                "batch": self.width, "slots": self.slots, "devices": [str(d) for d in self.devices]}
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:
         from jaxgrasp import planner

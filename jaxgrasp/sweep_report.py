@@ -34,8 +34,10 @@ def check_output_folder(cfg: SweepConfig) -> None:
                          "choose another folder or pass --overwrite")
 
 
-def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_bound: dict | None = None):
-    """results.csv, results.json, summary.md and the plots of the sweep's rows into ``out``."""
+def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_bound: dict | None = None,
+                  solver: dict | None = None):
+    """results.csv, results.json, summary.md and the plots of the sweep's rows into ``out``;
+    ``solver``: what solved them (the back end's ``describe()``), recorded in results.json."""
     min_mu_bound = min_mu_bound or {}
     keys = list(cfg.values)
     cols = ["scenario", "variant", *keys, "solver", "status"] + list(ROW_METRICS)
@@ -49,7 +51,7 @@ def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, m
     from jaxgrasp.provenance import provenance
 
     (out / "results.json").write_text(json.dumps({"config": {**dataclasses.asdict(cfg), "out": str(out)},
-                                                  "jaxgrasp": provenance(),
+                                                  "jaxgrasp": provenance(), "solver": solver,
                                                   "rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound},
                                                  indent=1, default=str))
     lines = [f"# Sweep over {', '.join(keys)}", "", f"solver {cfg.solver}, formulation {cfg.formulation}, N = {cfg.N}, "

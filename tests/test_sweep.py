@@ -78,6 +78,10 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
     summary = (tmp_path / "summary.md").read_text()
     assert len(data["rows"]) == 2 and "minimal feasible mu" in summary and "convex bound" in summary
     assert data["min_mu_bound"]["3D1"] == pytest.approx(mb)
+    from jaxgrasp.reference import ipopt_options
+
+    assert data["solver"] == {"back_end": "casadi", "execution": "single",
+                              "ipopt_options": json.loads(json.dumps(ipopt_options()))}
 
 
 def test_sweep_bound_gap_of_every_plan(tmp_path):
@@ -176,7 +180,7 @@ class _Device:
 
 def test_solver_settings_per_device_kind():
     """On a GPU the batch back end runs the unrolled cyclic reduction through a queue of half
-    its problems, one factorisation try per Newton step and the penalty drop at the rounding floor; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
+    its problems and one factorisation try per Newton step; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
     solver_options= goes on top of either."""
     from jaxgrasp.solver import SolverConfig
     from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings
@@ -200,3 +204,13 @@ def test_solver_settings_per_device_kind():
     assert (gpu.width, gpu.slots, gpu.solver_cfg.linear_solver) == (GPU_CHUNK, GPU_CHUNK // 2, "cyclic-unrolled")
     cpu = _JaxBackend(plain, devices=[_Device("cpu")] * 2, n_points=10_000)
     assert (cpu.width, cpu.slots, cpu.solver_cfg) == (CPU_CHUNK, None, SolverConfig(model_passes=1))
+    # results.json records what solved the points: the settings in force, not only solver_options=
+    rec = gpu.describe()
+    assert (rec["back_end"], rec["execution"], rec["batch"], rec["slots"]) == ("jax", "batch", GPU_CHUNK, GPU_CHUNK // 2)
+    assert {k: rec["solver_config"][k] for k in ("linear_solver", "factor_attempts", "factor_growth", "floor_drop")} \
+        == {"linear_solver": "cyclic-unrolled", "factor_attempts": 1, "factor_growth": 100.0, "floor_drop": True}
+    from jaxgrasp.sweep_backends import _JaxSingleBackend
+
+    one = _JaxSingleBackend(tuned).describe()
+    assert one["execution"] == "single" and one["solver_config"]["linear_solver"] == "cyclic"
+    assert one["solver_config"]["model_passes"] == 1 and one["solver_config"]["tol_dual"] == SolverConfig().tol_dual
