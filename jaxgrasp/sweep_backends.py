@@ -109,12 +109,12 @@ class _JaxSingleBackend:
 
     width = 1
 
+    def __init__(self, cfg: SweepConfig):
+        self.cfg = cfg
+
     def describe(self) -> dict:
         """What solved the sweep's points (results.json's ``solver``)."""
         return {"back_end": "jax", "execution": "single", "solver_config": _config_record(solver_settings(self.cfg)[0])}
-
-    def __init__(self, cfg: SweepConfig):
-        self.cfg = cfg
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:
         from jaxgrasp import planner
