@@ -43,8 +43,9 @@ Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and r
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
 f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations;
 results.json's ``solver``: the back end's settings in force), summary.md, and plots of t_e,
-f_p,max and f_p,med against each swept key. When mu is swept, the convex bound (:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no
-plan exists, whatever range is swept; where the swept range brackets the plans' own
+f_p,max and f_p,med against each swept key. When mu is swept, the convex bound
+(:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no plan exists,
+whatever range is swept; where the swept range brackets the plans' own
 minimum, it is found by bisection on feasibility (to 1e-3, starting at the bound's value).
 Both are reported in summary.md; the plans' minimum is marked on the plots.
 Infeasible or non-converged points are recorded with their status; the sweep goes on.
