@@ -5,6 +5,7 @@ vmapped batches sharded over the devices), each turning scenarios into
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 
@@ -50,13 +51,6 @@ def solver_settings(cfg: SweepConfig, devices=(), per_device: int = 1):
     else:
         base, slots = SolverConfig(), None
     return SolverConfig.from_overrides(cfg.solver_options, base), slots
-
-
-def _config_record(solver_cfg) -> dict:
-    """A SolverConfig's fields as plain values (for results.json)."""
-    import dataclasses
-
-    return {f.name: getattr(solver_cfg, f.name) for f in dataclasses.fields(solver_cfg)}
 
 
 def sweep_options(cfg: SweepConfig, variant: str):
@@ -111,10 +105,11 @@ class _JaxSingleBackend:
 
     def __init__(self, cfg: SweepConfig):
         self.cfg = cfg
+        self.solver_cfg = solver_settings(cfg)[0]
 
     def describe(self) -> dict:
         """What solved the sweep's points (results.json's ``solver``)."""
-        return {"back_end": "jax", "execution": "single", "solver_config": _config_record(solver_settings(self.cfg)[0])}
+        return {"back_end": "jax", "execution": "single", "solver_config": dataclasses.asdict(self.solver_cfg)}
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:
         from jaxgrasp import planner
@@ -139,7 +134,7 @@ class _JaxSingleBackend:
                 on_result(plan.converged)
 
         # one solve per core at a time (planner.solve_each)
-        planner.solve_each([scns[i] for i in todo], opts, solver_settings(self.cfg)[0], on_result=row)
+        planner.solve_each([scns[i] for i in todo], opts, self.solver_cfg, on_result=row)
         return out
 
 
@@ -166,7 +161,7 @@ class _JaxBackend:
     def describe(self) -> dict:
         """What solved the sweep's points (results.json's ``solver``): the settings, the batch
         width, the queue's slots per device and the devices."""
-        return {"back_end": "jax", "execution": "batch", "solver_config": _config_record(self.solver_cfg),
+        return {"back_end": "jax", "execution": "batch", "solver_config": dataclasses.asdict(self.solver_cfg),
                 "batch": self.width, "slots": self.slots, "devices": [str(d) for d in self.devices]}
 
     def solve_many(self, scns, variant, on_result=None) -> list[Plan]:

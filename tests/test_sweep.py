@@ -180,8 +180,8 @@ class _Device:
 
 def test_solver_settings_per_device_kind():
     """On a GPU the batch back end runs the unrolled cyclic reduction through a queue of half
-    its problems and one factorisation try per Newton step; on CPUs lockstep with one active-set pass (the defaults for a call of one problem);
-    solver_options= goes on top of either."""
+    its problems and one factorisation try per Newton step; on CPUs lockstep with one active-set
+    pass (the defaults for a call of one problem); solver_options= goes on top of either."""
     from jaxgrasp.solver import SolverConfig
     from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings
 
