@@ -95,18 +95,16 @@ class SolverConfig:
     retry sequence of its lanes (up to nine after a shift that had shrunk to REG_MIN): a
     bound lets a lane spread its retries over its own steps, for more Newton steps. On a CPU,
     where a factorisation is cheap, no faster (slower in lockstep); on a GPU 1 try at growth
-    100 gave 1.30x the solves/s of a 4,096 batch (the sweep's GPU batches use it:
-    benchmarks/results/gpu_runs.md). Traced: a batch may set it without recompiling."""
+    100 is the faster, and the sweep's GPU batches use it (benchmarks/results/gpu_runs.md).
+    Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
     floor_drop: bool | jax.Array = True
     """Lower the penalty (by RHO_GROWTH, down to RHO_DROP_MIN) at the rounding floor: an outer
     iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
-    above rounding while its gradient is above tolerance. At rho = 1e7 the rounding of rho * c
-    holds the gradient at ~1e-4 on some low-mu problems, which then ran both phases to max_outer
-    (benchmarks/results/gpu_runs.md); with it every problem of the held-out 4,096
-    converged in PBM, and 6D2 const at tight tolerances reaches IPOPT's optimum instead of a worse
-    one through PHR (benchmarks/results/floor_drop_default.md). Traced."""
+    above rounding while its gradient is above tolerance: there the rounding of rho * c, not the
+    multipliers, holds stationarity up, and without the drop such problems ran both phases to
+    max_outer (benchmarks/results/floor_drop_default.md). Traced."""
     pbm_retry_rho0: float | jax.Array = 100.0
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting

@@ -209,7 +209,7 @@ def finish(pr: OuterProblem, st: OuterState, inner: InnerState) -> OuterState:
     # SolverConfig.floor_drop: at the rounding floor (the inner solve found no decrease above
     # rounding while its gradient was above tolerance) at a feasible, complementary point, a large
     # penalty holds stationarity above tol_dual; with accurate multipliers a smaller one has the
-    # same minimiser (23 of the held-out 4,096 stalled at rho = 1e7: benchmarks/results/gpu_runs.md)
+    # same minimiser (benchmarks/results/floor_drop_default.md)
     floor = inner.done & ~inner.failed & (inner.grad_norm > st.inner_tol)
     drop = (cfg.floor_drop & floor & (primal <= cfg.tol_primal) & (res.compl <= cfg.tol_compl) & ~converged
             & (st.rho > RHO_DROP_MIN))
