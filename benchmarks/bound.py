@@ -25,9 +25,9 @@ import statistics
 import time
 from pathlib import Path
 
-from jaxgrasp import bound, casadi_ref
-from jaxgrasp.provenance import provenance
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp import bound, reference as casadi_ref
+from jaxgrasp.runtime.provenance import provenance
+from jaxgrasp.model.scenario import load_scenario
 
 
 def machine() -> dict:
@@ -64,8 +64,8 @@ def case_row(scn, variant: str, res: bound.BoundResult, N: int, points: int, wit
            "gap_t_e": (cs.t_e - res.t_e) / res.t_e, "gap_J": (cs.objective - res.objective) / res.objective,
            "binding": {k: round(sum(hi - lo for lo, hi in v), 4) for k, v in res.binding.items()}}
     if with_jax:
-        from jaxgrasp import planner
-        from jaxgrasp.problem import OCPOptions
+        from jaxgrasp.planning import planner
+        from jaxgrasp.ocp.problem import OCPOptions
 
         opts = OCPOptions(variant=variant, N=N, constraint_points=points)
         sol, t_compile, _ = planner.timed_solve(scn, opts, repeats=1)

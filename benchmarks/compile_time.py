@@ -29,8 +29,11 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxgrasp import arms, planner, problem  # noqa: E402
-from jaxgrasp.scenario import load_scenario  # noqa: E402
+from jaxgrasp.model import arms# noqa: E402
+from jaxgrasp.planning import planner
+from jaxgrasp.planning import compiled
+from jaxgrasp.ocp import problem
+from jaxgrasp.model.scenario import load_scenario  # noqa: E402
 
 
 def _timed(fn, args, opt_level: int | None = None) -> tuple[object, dict]:
@@ -65,13 +68,13 @@ def main(argv=None) -> None:
     core_done = False
     for name in a.scenarios.split(","):
         scn = arms.resolve_ik(load_scenario(name)).unlabelled()
-        setup, t = _timed(planner._setup_fn(planner._setup_options(opts), False), (scn,), a.xla_opt_level)
+        setup, t = _timed(compiled.setup_fn(compiled.setup_options(opts), False), (scn,), a.xla_opt_level)
         rows.append(dict(scenario=name, control_points=scn.n_ctrl, program="setup", **t))
         print(json.dumps(rows[-1]), flush=True)
         if not core_done:
             w0, p0, prm, cert = setup(scn)
             args = (w0, p0, problem.solver_params(prm, opts), cert, cfg)
-            _, t = _timed(planner._core_fn(opts, planner._cfg_key(cfg), False), args, a.xla_opt_level)
+            _, t = _timed(compiled.core_fn(opts, compiled.cfg_key(cfg), False), args, a.xla_opt_level)
             rows.append(dict(scenario=name, control_points=scn.n_ctrl, program="solver", **t))
             print(json.dumps(rows[-1]), flush=True)
             core_done = True

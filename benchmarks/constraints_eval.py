@@ -7,7 +7,7 @@ f_p. Timed functions (the scenario is a traced argument, as in a solver or a swe
 * ``no_slip``        friction.no_slip_constraints -> (N, 10)
 * ``required_fp``    friction.required_fp -> (N,)
 * ``no_slip_jac``    per-sample Jacobian of the 10 rows wrt (s, s_dot, s_ddot, f_p) -> (N, 10, 4)
-* ``joint_speeds``   arms.joint_speeds_path -> (N, 12)   (if jaxgrasp.arms exists)
+* ``joint_speeds``   arms.joint_speeds_path -> (N, 12)   (if jaxgrasp.model.arms exists)
 * ``all``            no-slip rows and |q_dot| - qdot_max rows, concatenated -> (N, 22)
 
 Compilation (``jax.jit(f).lower(...).compile()``) and execution (median of repeated calls,
@@ -31,11 +31,11 @@ import jax
 import jax.numpy as jnp
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import friction
-from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
+from jaxgrasp.model import friction
+from jaxgrasp.model.scenario import BUNDLED, bundled_path, load_scenario
 
 try:
-    from jaxgrasp import arms
+    from jaxgrasp.model import arms
 except ImportError:  # the arm model is optional for this benchmark
     arms = None
 

@@ -11,8 +11,11 @@ split between the pieces is the point. ``node_all`` and ``link_all`` are the two
 import argparse, json, platform, subprocess, time
 from pathlib import Path
 import jax, jax.numpy as jnp
-from jaxgrasp import planner, arms, load_scenario
-from jaxgrasp.problem import OCPOptions
+from jaxgrasp import load_scenario
+from jaxgrasp.planning import planner
+from jaxgrasp.planning import compiled
+from jaxgrasp.model import arms
+from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.nlp import newton, stages, outer
 from jaxgrasp.nlp.newton import Subproblem
 
@@ -24,8 +27,8 @@ opts = OCPOptions(variant=args.variant, N=100, constraint_points=1, formulation=
 rows = {}
 cfg0 = planner.SolverConfig()
 scn = arms.ensure_ik(load_scenario(args.scenario)).unlabelled()
-w0, p0, prm, cert, cfg = planner._core_args(scn, opts, cfg0, False)
-cfg, nlp, fixed, data = planner._solver_inputs(opts, cfg)
+w0, p0, prm, cert, cfg = compiled.core_args(scn, opts, cfg0, False)
+cfg, nlp, fixed, data = compiled.solver_inputs(opts, cfg)
 pr, st = outer.init(nlp, w0, p0, fixed, data, prm, cfg, None, None, False)
 print("second_order", cfg.second_order, "n", nlp.n, "m_in", nlp.m_in, "l_eq", nlp.l_eq, flush=True)
 so = cfg.second_order is not False

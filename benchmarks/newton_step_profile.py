@@ -40,10 +40,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms, planner
+from jaxgrasp.model import arms
+from jaxgrasp.planning import batch, planner
+from jaxgrasp.planning import compiled
 from jaxgrasp.nlp import newton, outer
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 from constraints_eval import time_fn
 from solver_throughput import machine
@@ -55,7 +57,7 @@ _SP_FIELDS = ("data", "params", "mult", "rho", "pbm", "w_ref", "p_ref", "prox", 
 def pieces(opts: OCPOptions, cfg: planner.SolverConfig):
     """``start`` (set-up outputs -> the first inner problem's arrays and state) and the
     jitted, vmapped pieces over its output."""
-    cfg, nlp, fixed, data = planner._solver_inputs(opts, cfg)
+    cfg, nlp, fixed, data = compiled.solver_inputs(opts, cfg)
 
     def start(w0, p0, prm):
         pr, st = outer.init(nlp, w0, p0, fixed, data, prm, cfg, None, None, False)
@@ -122,8 +124,8 @@ def main(argv=None):
     opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
     cfg = planner.SolverConfig(linear_solver=a.linear_solver)
     scn = arms.resolve_ik(load_scenario(bundled_path(a.scenario)))
-    scns = planner.broadcast_scenario(scn, a.batch, mu=np.linspace(lo, hi, a.batch))
-    w0, p0, prm, _, _ = planner._core_args(scns.unlabelled(), opts, cfg, True)
+    scns = batch.broadcast_scenario(scn, a.batch, mu=np.linspace(lo, hi, a.batch))
+    w0, p0, prm, _, _ = compiled.core_args(scns.unlabelled(), opts, cfg, True)
     start, fns = pieces(opts, cfg)
     args = jax.block_until_ready(start(w0, p0, prm))
     rows = {}

@@ -8,9 +8,9 @@ For each scenario:
 
 1. "optimiser": L-BFGS (capped steps, Armijo backtracking) against Adam at lr = 5 mm and 1 mm for
    ``--compare-steps`` accepted steps at N = ``--compare-N``: t_e* reached and solves spent;
-2. the path optimisation itself (:func:`jaxgrasp.pathopt.optimise`, L-BFGS) at N, points;
+2. the path optimisation itself (:func:`jaxgrasp.studies.pathopt.optimise`, L-BFGS) at N, points;
 3. the start and the optimised scenario planned from scratch by the JAX solver and by IPOPT
-   (``plan_record.plan_jax`` / ``plan_casadi``, N, points; fine-grid check): their t_e* must agree
+   (``backends.plan_jax`` / ``plan_casadi``, N, points; fine-grid check): their t_e* must agree
    within 0.1 %;
 4. the JAX plans of both rolled out in the C MuJoCo cell at the scenario's mu (the campaign's
    rollout: 3 s squeeze-up, 0.5 s hold after): held = not dropped and no slip start.
@@ -33,14 +33,16 @@ from pathlib import Path
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (x64)
-from jaxgrasp import arms, pathopt, provenance
-from jaxgrasp.generate import write_scenario
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model import arms
+from jaxgrasp.studies import pathopt
+from jaxgrasp.runtime import provenance
+from jaxgrasp.model.generate import write_scenario
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 
 def _plan_both(scn, opts):
-    from jaxgrasp.plan_record import plan_casadi, plan_jax
+    from jaxgrasp.planning.backends import plan_casadi, plan_jax
 
     out = {}
     for name, fn in (("jax", plan_jax), ("ipopt", plan_casadi)):
@@ -141,7 +143,7 @@ def report(rec: dict, out: Path) -> None:
           f"{pathopt.PathOptConfig.max_step} m/rad, Armijo backtracking) for {a.steps} steps at most; the interior "
           "control points of r(s) and theta(s) move, the end poses and end tangents stay. Each path is solved from the "
           "previous plan and from the set-up's guess (the lower objective kept). \"From scratch\": the start and the "
-          "optimised scenario files planned anew by `plan_record.plan_jax` and `plan_casadi` (IPOPT, its own initial "
+          "optimised scenario files planned anew by `backends.plan_jax` and `plan_casadi` (IPOPT, its own initial "
           "guess), fine-grid checked. Rollouts: C MuJoCo cell at the scenario's mu, 3 s squeeze-up, 0.5 s hold after; "
           "held = not dropped and no slip start (the campaign's rule). Plots: `pathopt-NAME.png`; optimised scenarios: "
           "`pathopt-NAME-opt.toml`.", "",

@@ -3,7 +3,7 @@
     PYTHONPATH=TREE python benchmarks/reference_split.py OUT.json
 
 Solves the eight campaign cases (3D1 3D2 6D1 6D2 x const/vary, reduced, N = 100, 4
-constraint points) with whatever ``jaxgrasp.casadi_ref`` the tree on PYTHONPATH holds and
+constraint points) with whatever ``jaxgrasp.reference`` the tree on PYTHONPATH holds and
 writes IPOPT's iteration count, the objective and t_e (as ``repr`` floats, all digits), the
 NLP's sizes and the wall times: run once on the tree before the change and once after, then
 compare (``--compare BEFORE.json AFTER.json`` prints the table of
@@ -22,8 +22,9 @@ CASES = [(n, v) for n in ("3D1", "3D2", "6D1", "6D2") for v in ("const", "vary")
 def run(out: str) -> None:
     """Solve the eight cases and write their numbers to ``out``."""
     import jaxgrasp  # noqa: F401  (float64)
-    from jaxgrasp import arms, casadi_ref
-    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp import reference as casadi_ref
+    from jaxgrasp.model import arms
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
 
     rows = []
     for name, variant in CASES:

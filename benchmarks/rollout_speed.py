@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import arms
+from jaxgrasp.model import arms
 from jaxgrasp import sim as ro
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 HERE = Path(__file__).resolve().parent
 

@@ -2,7 +2,7 @@
 
     python benchmarks/same_iterates.py --out base.json          # run (one process, 8 solves)
     python benchmarks/same_iterates.py --compare base.json new.json
-    python -m jaxgrasp.generate --kind perturbed --n 12 --out /tmp/pert   # H-style perturbed set
+    python -m jaxgrasp.model.generate --kind perturbed --n 12 --out /tmp/pert   # H-style perturbed set
     python benchmarks/same_iterates.py --scenarios /tmp/pert --repeat 3 --out new_pert.json
     PYTHONPATH=/tmp/old python benchmarks/same_iterates.py ... --out old_pert.json  # tree before
 
@@ -37,9 +37,9 @@ def record(out: Path, scenarios: Path | None = None, repeat: int = 0, commit: st
 
     jax.config.update("jax_enable_x64", True)
     import jaxgrasp
-    from jaxgrasp.planner import solve_ocp
-    from jaxgrasp.problem import OCPOptions
-    from jaxgrasp.scenario import load_scenario
+    from jaxgrasp.planning.planner import solve_ocp
+    from jaxgrasp.ocp.problem import OCPOptions
+    from jaxgrasp.model.scenario import load_scenario
 
     src = Path(jaxgrasp.__file__).resolve().parent
     if commit is None:
@@ -50,7 +50,7 @@ def record(out: Path, scenarios: Path | None = None, repeat: int = 0, commit: st
     if not cases:
         raise SystemExit(f"{scenarios}: no .toml scenario files")
     try:   # trees since the layering change load without choosing the IK branches: choose them once,
-        from jaxgrasp.arms import ensure_ik   # outside the timed solves (older trees did it on loading)
+        from jaxgrasp.model.arms import ensure_ik   # outside the timed solves (older trees did it on loading)
     except ImportError:
         ensure_ik = lambda s: s   # noqa: E731
     rows = []

@@ -39,10 +39,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (x64)
-from jaxgrasp import arms, sensitivity
-from jaxgrasp.planner import timed_solve
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model import arms
+from jaxgrasp.planning import sensitivity
+from jaxgrasp.planning.planner import timed_solve
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 
 def _time(fn, args, repeats):
@@ -144,7 +145,7 @@ def main(argv=None):
 
 def batch_main(args, argv) -> None:
     """``--gpu-batch B``: one vmapped program of B dt_e*/dmu, compile and run timed apart."""
-    from jaxgrasp.solver import SolverConfig, Status
+    from jaxgrasp.nlp import SolverConfig, Status
 
     B = args.gpu_batch
     lo, hi = (float(x) for x in args.mu.split(":"))

@@ -5,11 +5,11 @@
         [--formulation reduced|full] [--bundled] [--no-ipopt] [--cfg reg_update=nielsen]
         [--out benchmarks/results/solver_suite.json]
 
-Problems: scenarios 0..n-1 of :func:`jaxgrasp.generate.random_scenarios` (seed ``--seed``;
+Problems: scenarios 0..n-1 of :func:`jaxgrasp.model.generate.random_scenarios` (seed ``--seed``;
 kinds perturbed / new3d / new6d in turn), each in both variants, the reduced form (or
 ``--formulation full``), N nodes,
 ``--points`` constraint points per interval. The split is fixed by the scenario index:
-even = tuning half, odd = report half (:func:`jaxgrasp.generate.split_half`), both
+even = tuning half, odd = report half (:func:`jaxgrasp.model.generate.split_half`), both
 variants of a scenario in the same half. ``--bundled`` runs the four bundled scenarios
 instead (the campaign cases).
 
@@ -36,10 +36,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxgrasp import arms, casadi_ref, generate, planner
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
-from jaxgrasp.solver import SolverConfig
+from jaxgrasp import reference as casadi_ref
+from jaxgrasp.model import arms, generate
+from jaxgrasp.planning import planner
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import BUNDLED, bundled_path, load_scenario
+from jaxgrasp.nlp import SolverConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -5,20 +5,20 @@
         [--cfg "model_passes=1;linear_solver=cyclic-unrolled"] [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
-jit-compiled call (:func:`jaxgrasp.planner.solve_ocp_batch`); ``compile_s`` (a first call
+jit-compiled call (:func:`jaxgrasp.planning.batch.solve_ocp_batch`); ``compile_s`` (a first call
 with the limits at one step, :func:`warm_up_config`: the compile, the set-up and one step)
 and the run time of the second, full call are reported with solves/s and the count of each
 status. ``--devices D`` (D >= 1) splits each batch over the first D local
-devices instead (:func:`jaxgrasp.planner.solve_ocp_sharded`, ``shard_map``), and reports
+devices instead (:func:`jaxgrasp.planning.batch.solve_ocp_sharded`, ``shard_map``), and reports
 the allocator's peak memory of each of them: run it with D = 1, 2, 4, 8 for a scaling study
 on a multi-GPU host.
 
 ``--paths random:K [--seed S] [--half report|tuning]``: instead of one path, a held-out batch
-from the scenario generator (:mod:`jaxgrasp.generate`, its report half: odd indices; the
+from the scenario generator (:mod:`jaxgrasp.model.generate`, its report half: odd indices; the
 tuning half, even indices, for choosing settings): K random 3D/6D paths
 with random mass, mu, COM and pad offsets; a batch of B problems takes path i mod K with mu
 drawn uniformly in the --mu range (seeded). Paths of different shapes are solved together
-(:func:`jaxgrasp.planner.solve_ocp_many`: a set-up program per shape, one batch of the
+(:func:`jaxgrasp.planning.batch.solve_ocp_many`: a set-up program per shape, one batch of the
 solver program). With ``--ipopt K2`` IPOPT solves the first K2 problems of the batch
 one after another (a new NLP per path; solve time only, as for the mu batch).
 
@@ -26,7 +26,7 @@ one after another (a new NLP per path; solve time only, as for the mu batch).
 with mu evenly spaced in the same range, same scenario, variant, N and constraint points
 (the reduced formulation, as the JAX batch), are solved by IPOPT looped on this machine's
 CPU exactly as ``benchmarks/solver_vs_casadi.py``'s batch comparison does
-(:func:`jaxgrasp.casadi_ref.mu_sweep`: one NLP built, then re-solved for each mu; wall time
+(:func:`jaxgrasp.reference.mu_sweep`: one NLP built, then re-solved for each mu; wall time
 of the loop, build excluded). The
 result goes to the JSON's ``"ipopt"`` entry and every JAX row gets ``ipopt_solves_per_s``
 and ``ratio_vs_ipopt`` = JAX-batch solves/s / IPOPT-looped solves/s, both measured on the
@@ -48,10 +48,11 @@ import jaxgrasp  # noqa: F401  (float64)
 import jax
 import numpy as np
 
-from jaxgrasp import arms, batch, planner
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
-from jaxgrasp.solver import Status
+from jaxgrasp.model import arms
+from jaxgrasp.planning import batch, planner
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
+from jaxgrasp.nlp import Status
 
 
 def cpu_model() -> str:
@@ -67,9 +68,9 @@ def machine() -> dict:
 
 
 def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
-    """IPOPT looped over the problems of ``mus`` on this CPU (:func:`jaxgrasp.casadi_ref.mu_sweep`:
+    """IPOPT looped over the problems of ``mus`` on this CPU (:func:`jaxgrasp.reference.mu_sweep`:
     one NLP built, cold starts; build time excluded from the loop's)."""
-    from jaxgrasp import casadi_ref  # needs casadi; imported only when asked for
+    from jaxgrasp import reference as casadi_ref# needs casadi; imported only when asked for
 
     sw = casadi_ref.mu_sweep(scn, mus, opts.variant, opts.formulation, opts.N, opts.constraint_points)
     rows = sw["rows"]
@@ -115,7 +116,7 @@ def warm_up_config(cfg: planner.SolverConfig) -> planner.SolverConfig:
 def held_out(K: int, seed: int, half: str = "report") -> list:
     """K scenarios of the generator's report half (odd indices) of stream ``seed``, or of its
     tuning half (even indices) for choosing settings."""
-    from jaxgrasp import generate
+    from jaxgrasp.model import generate
 
     first = {"report": 1, "tuning": 0}[half]
     return [generate.random_scenario(seed, 2 * i + first) for i in range(K)]
@@ -129,7 +130,7 @@ def held_out_batch(paths: list, B: int, mu_lo: float, mu_hi: float, seed: int) -
 
 def ipopt_each(scns: list, opts: OCPOptions) -> dict:
     """IPOPT on each problem of ``scns`` (a new NLP each; solve time only)."""
-    from jaxgrasp import casadi_ref
+    from jaxgrasp import reference as casadi_ref
 
     rows = [casadi_ref.solve_casadi(s, opts.variant, opts.formulation, opts.N, opts.constraint_points) for s in scns]
     t = sum(r.solve_time_s for r in rows)
@@ -153,7 +154,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
             first = list({s.unlabelled().shape_key(): s for s in scns}.values())
             batch.solve_each(first, opts, warm_up_config(cfg))
         else:
-            planner.solve_ocp_many(scns, opts, warm_up_config(cfg), devices=devs, slots=slots)
+            batch.solve_ocp_many(scns, opts, warm_up_config(cfg), devices=devs, slots=slots)
         t_first = time.perf_counter() - t0
         t0 = time.perf_counter()
         if each:
@@ -161,7 +162,7 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
                 json.dumps({"solved": i + 1, "of": B, "elapsed_s": round(time.perf_counter() - t0, 1)}), flush=True)
             sols = batch.solve_each(scns, opts, cfg, on_result=progress)
         else:
-            sols = planner.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
+            sols = batch.solve_ocp_many(scns, opts, cfg, devices=devs, slots=slots)
         t_run = time.perf_counter() - t0
         status = np.array([int(x.status) for x in sols])
         st = collections.Counter(Status(int(c)).label for c in status)
@@ -193,13 +194,13 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
         raise SystemExit(f"--devices {devices}: only {len(jax.devices())} local devices")
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
     if devices > 0:
-        solve = lambda scns, c=cfg: planner.solve_ocp_sharded(scns, opts, c, devices=devs, slots=slots)  # noqa: E731
+        solve = lambda scns, c=cfg: batch.solve_ocp_sharded(scns, opts, c, devices=devs, slots=slots)  # noqa: E731
     else:
-        solve = lambda scns, c=cfg: planner.solve_ocp_batch(scns, opts, c, slots=slots)  # noqa: E731
+        solve = lambda scns, c=cfg: batch.solve_ocp_batch(scns, opts, c, slots=slots)  # noqa: E731
     rows = []
     for B in batches:
         mus = np.linspace(mu_lo, mu_hi, B)
-        scns = planner.broadcast_scenario(scn, B, mu=mus)
+        scns = batch.broadcast_scenario(scn, B, mu=mus)
         t0 = time.perf_counter()
         jax.block_until_ready(solve(scns, warm_up_config(cfg)))
         t_first = time.perf_counter() - t0
@@ -244,7 +245,7 @@ def main(argv=None):
                     help="solve S problems at a time, finished ones making way for waiting ones "
                          "(jaxgrasp.nlp.compact); 0: the whole batch in lockstep")
     ap.add_argument("--each", action="store_true",
-                    help="with --paths: solve the problems one by one, a thread per core (jaxgrasp.batch.solve_each), "
+                    help="with --paths: solve the problems one by one, a thread per core (jaxgrasp.planning.batch.solve_each), "
                          "instead of as one batch")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)

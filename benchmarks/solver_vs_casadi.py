@@ -28,10 +28,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxgrasp import arms, casadi_ref, planner
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
-from jaxgrasp.verify import verify_plan
+from jaxgrasp import reference as casadi_ref
+from jaxgrasp.model import arms
+from jaxgrasp.planning import batch, planner
+from jaxgrasp.planning import compiled
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
+from jaxgrasp.ocp.verify import verify_plan
 
 
 def machine() -> dict:
@@ -77,17 +80,17 @@ def one_case(scn, opts: OCPOptions, repeats: int) -> dict:
 
 def batch_case(scn, opts: OCPOptions, B: int) -> dict:
     mus = np.linspace(0.4, 0.7, B)
-    batch = planner.broadcast_scenario(scn, B, mu=mus)
+    batch = batch.broadcast_scenario(scn, B, mu=mus)
     cfg = planner.SolverConfig()
     t0 = time.perf_counter()
-    args = jax.block_until_ready(planner._core_args(batch.unlabelled(), opts, cfg, True))   # set-up, compiled
+    args = jax.block_until_ready(compiled.core_args(batch.unlabelled(), opts, cfg, True))   # set-up, compiled
     t_setup = time.perf_counter() - t0
-    fn = planner._core_fn(opts, planner._cfg_key(cfg), True)
+    fn = compiled.core_fn(opts, compiled.cfg_key(cfg), True)
     t0 = time.perf_counter()
     compiled = fn.lower(*args).compile()
     t_compile = time.perf_counter() - t0 + t_setup
     t0 = time.perf_counter()
-    args = planner._core_args(batch.unlabelled(), opts, cfg, True)
+    args = compiled.core_args(batch.unlabelled(), opts, cfg, True)
     sol = jax.block_until_ready(compiled(*args))
     t_jax = time.perf_counter() - t0
     sw = casadi_ref.mu_sweep(scn, mus, opts.variant, opts.formulation, opts.N, opts.constraint_points)

@@ -1,4 +1,4 @@
-"""The warm start from the bound's profile (jaxgrasp.warm_start) against the septic guess.
+"""The warm start from the bound's profile (jaxgrasp.planning.warm_start) against the septic guess.
 
     python benchmarks/warm_start.py [--scenarios 3D1,3D2,6D1,6D2] [--variants const,vary]
         [--N 100] [--points 4] [--repeats 5] [--grid 200] [--duals] [--out benchmarks/results/warm_start.json]
@@ -35,11 +35,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms, planner, problem, warm_start
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.solver import SolverConfig, solve_nlp
-from jaxgrasp.provenance import provenance
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.model import arms
+from jaxgrasp.planning import planner, warm_start
+from jaxgrasp.planning import compiled
+from jaxgrasp.ocp import problem
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.nlp import SolverConfig, solve_nlp
+from jaxgrasp.runtime.provenance import provenance
+from jaxgrasp.model.scenario import load_scenario
 
 
 def machine() -> dict:
@@ -61,7 +64,7 @@ def from_optimum_with_duals(scn, opts: OCPOptions, sol) -> int:
     inequality multipliers lowered to 1e-6 (else it resets the inactive rows' duals): the
     limit of a primal-dual warm start."""
     cfg = dataclasses.replace(SolverConfig(), second_order=False, pbm_z0=1e-6)
-    w0, p0, prm, _, _ = planner._core_args(scn.unlabelled(), opts, cfg, False)
+    w0, p0, prm, _, _ = compiled.core_args(scn.unlabelled(), opts, cfg, False)
     w, p = problem.scaled_guess(scn, opts, prm.scales, sol.t_e, sol.x, sol.u)
     res = _dual_program(opts)(w, p, problem.solver_params(prm, opts), sol.multipliers, cfg)
     return int(res.inner_iterations)
@@ -141,7 +144,7 @@ def markdown(out: dict) -> str:
                   f"septic's time; {tb / ts:.2f} without the build, {nb / ns:.2f} of its Newton steps). The default "
                   f"therefore {'becomes the bound guess' if faster and conv and same < 1e-6 else 'stays the septic guess'}; "
                   "the bound guess is an option: `planner.solve_ocp(scn, opts, guess=\"bound\")` (or an "
-                  "`InitialGuess` of `jaxgrasp.warm_start.bound_guess`).", "",
+                  "`InitialGuess` of `jaxgrasp.planning.warm_start.bound_guess`).", "",
                   (f"Why it saves so little: started from the plan's own optimum the solver takes {no} Newton steps "
                   f"({no / ns:.2f} of the septic's), so at N = {rows[0]['N']} no primal guess can save more; the step "
                   "count is set by the multiplier and penalty schedule (the PBM phase starts every inequality "

@@ -1,4 +1,4 @@
-"""Path optimisation through the differentiable solve: a thin driver of :mod:`jaxgrasp.pathopt`.
+"""Path optimisation through the differentiable solve: a thin driver of :mod:`jaxgrasp.studies.pathopt`.
 
     python experiments/pathopt.py SCENARIO [--steps K] [--out DIR] ...   (the same arguments)
 
@@ -8,7 +8,7 @@ The function and the command line live in the package (``python -m jaxgrasp.path
 
 import sys
 
-from jaxgrasp.pathopt import main
+from jaxgrasp.studies.pathopt import main
 
 if __name__ == "__main__":
     sys.exit(main())

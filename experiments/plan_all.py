@@ -20,11 +20,11 @@ import logging
 import sys
 from pathlib import Path
 
-from jaxgrasp import arms
-from jaxgrasp.plots import plot_plan
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
-from jaxgrasp.plan_record import run_casadi, run_jax
+from jaxgrasp.model import arms
+from jaxgrasp.ocp.plots import plot_plan
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import BUNDLED, bundled_path, load_scenario
+from jaxgrasp.planning.backends import run_casadi, run_jax
 
 
 def main(argv=None) -> int:

@@ -7,9 +7,9 @@ uncertainty interval, with the nominal plan's t_e as the origin.
 
 For each scenario (mu set to ``--mu0``): the nominal plan; the robust plans for the mu
 intervals [mu0 - w/2, mu0 + w/2] (one batch, R = 1 realisation each: mu_lo bounds the set,
-jaxgrasp.robust); for the mass intervals m (1 +- delta) at mu0 (one batch, R = 2); and for the
+jaxgrasp.model.uncertainty); for the mass intervals m (1 +- delta) at mu0 (one batch, R = 2); and for the
 combined sets mu0 +- w/2, m (1 +- w), e_x +- 0.01 m (one batch, R = 4). Each robust batch is
-one vmapped solve through one compiled program (planner.solve_ocp_batch). Every robust plan is
+one vmapped solve through one compiled program (batch.solve_ocp_batch). Every robust plan is
 re-checked on the fine grid at the set's corners and 1000 seeded draws; beside it, the nominal
 plan at the set's worst corner (mu_lo, m_hi) shows how much of the price that corner explains.
 Writes price_of_robustness.{json,md,png} in ``--out-dir``.
@@ -27,10 +27,12 @@ import jax
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import arms, planner, robust, robust_plan
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.provenance import provenance
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.model import arms, uncertainty as robust
+from jaxgrasp.planning import planner, robust as robust_plan
+from jaxgrasp.planning import batch
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.runtime.provenance import provenance
+from jaxgrasp.model.scenario import load_scenario
 
 HERE = Path(__file__).resolve().parent
 
@@ -57,10 +59,10 @@ def solve_family(scn, opts: OCPOptions, specs: list[robust.RobustSpec]):
     imposed = [robust.worst_vertices(s, scn) for s in specs]
     R = len(imposed[0])
     assert all(len(i) == R for i in imposed), "one batch needs one realisation count"
-    anchors = planner.stack_scenarios([robust.anchor(s, scn).unlabelled() for s in specs])
+    anchors = batch.stack_scenarios([robust.anchor(s, scn).unlabelled() for s in specs])
     sets = jax.tree_util.tree_map(lambda *a: np.stack(a), *[robust.as_set(i, scn) for i in imposed])
     t0 = time.perf_counter()
-    sol = jax.block_until_ready(planner.solve_ocp_batch(anchors, dataclasses.replace(opts, robust=R),
+    sol = jax.block_until_ready(batch.solve_ocp_batch(anchors, dataclasses.replace(opts, robust=R),
                                                         robust=sets))
     wall = time.perf_counter() - t0
     sol = jax.device_get(sol)
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     (stem.with_suffix(".json")).write_text(json.dumps({"provenance": provenance(), "N": a.N, "mu0": a.mu0,
                                                         "draws": a.draws, "rows": rows}, indent=1))
     md = [f"# Price of robustness ({a.variant}, N = {a.N}, mu0 = {a.mu0})", "",
-          "`python experiments/price_of_robustness.py` (jaxgrasp.robust_plan). t_e* of the robust plan, its "
+          "`python experiments/price_of_robustness.py` (jaxgrasp.planning.robust). t_e* of the robust plan, its "
           "increase over the nominal plan at mu0 (the scenario's mass and COM), f_p(0), the worst fine-grid "
           f"violation over the set's corners and {a.draws} seeded draws, and t_e* of the nominal plan at the "
           "set's worst corner (mu_lo, m_hi).", "",

@@ -6,7 +6,7 @@ the simulated cell (C MuJoCo) at every corner of the uncertainty set, and slip a
         [--out-dir experiments/results]
 
 The nominal plan is planned for the set's centre (mu, mass, COM at the midpoints); the robust
-plan for the whole set (jaxgrasp.robust_plan). Both run in the same cell and controller (the
+plan for the whole set (jaxgrasp.planning.robust). Both run in the same cell and controller (the
 scenario at the centre), the box's true friction, mass and COM set to each corner in turn; a
 plan holds at a corner when the box neither slips past the threshold (RolloutConfig:
 slip_threshold_mm, rot_threshold_deg) nor drops. Then both at mu_true on a grid with the
@@ -23,11 +23,12 @@ from pathlib import Path
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import arms, planner, robust, robust_plan
+from jaxgrasp.model import arms, uncertainty as robust
+from jaxgrasp.planning import planner, robust as robust_plan
 from jaxgrasp import sim as ro
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.provenance import provenance
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.runtime.provenance import provenance
+from jaxgrasp.model.scenario import load_scenario
 
 HERE = Path(__file__).resolve().parent
 

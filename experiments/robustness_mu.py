@@ -36,9 +36,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import arms
+from jaxgrasp.model import arms
 from jaxgrasp import sim as ro
-from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
+from jaxgrasp.model.scenario import GRAVITY, bundled_path, load_scenario
 
 HERE = Path(__file__).resolve().parent
 KEYS = ("slip_max_mm", "rot_slip_max_deg", "track_err_max_mm", "eps_l_max", "eps_l_med",
@@ -60,7 +60,7 @@ def campaign_plan(scn, variant: str, plan_path: str | None = None) -> ro.Plan:
     stored = HERE / "results" / "plans" / f"{scn.name}_{variant}_reduced_casadi.json"
     if stored.exists():
         return ro.as_plan(stored)
-    from jaxgrasp.casadi_ref import solve_casadi
+    from jaxgrasp.reference import solve_casadi
 
     cs = solve_casadi(scn, variant=variant, formulation="reduced", N=100)
     if cs.status != "converged":

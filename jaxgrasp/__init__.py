@@ -18,15 +18,15 @@ import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
-from jaxgrasp.provenance import package_version as _package_version  # noqa: E402
-from jaxgrasp.provenance import provenance  # noqa: E402
-from jaxgrasp.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
+from jaxgrasp.runtime.provenance import package_version as _package_version  # noqa: E402
+from jaxgrasp.runtime.provenance import provenance  # noqa: E402
+from jaxgrasp.model.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 
 
 def plan(scenario, variant: str = "const", **options):
     """Plan one motion with the JAX solver and re-check it on the fine grid:
-    :func:`jaxgrasp.planner.plan` (imported on first use)."""
-    from jaxgrasp.planner import plan as _plan
+    :func:`jaxgrasp.planning.planner.plan` (imported on first use)."""
+    from jaxgrasp.planning.planner import plan as _plan
 
     return _plan(scenario, variant, **options)
 

@@ -96,7 +96,7 @@ jaxtyping.install_import_hook("jaxgrasp", "beartype.beartype")
 # CPython 3.11 keeps one AST-conversion depth counter per interpreter (python/cpython#106905):
 # two threads building code from an AST at once fail with "AST constructor recursion depth
 # mismatch". The hooked imports compile from an AST, and the sweep imports on a spare thread
-# (the convex bound) while the main thread imports jaxgrasp.verify: one at a time.
+# (the convex bound) while the main thread imports jaxgrasp.ocp.verify: one at a time.
 _AST_LOCK = threading.Lock()
 _hook_source_to_code = jaxtyping._import_hook._JaxtypingLoader.source_to_code
 
@@ -124,16 +124,16 @@ def scenario_dir() -> Path:
 def _release_compiled_programs():
     """After each test file, the worker drops its compiled programs: a worker that keeps the
     whole suite's (~15,000 executables, ~3 memory mappings each) reaches vm.max_map_count
-    and dies in LLVM with "Cannot allocate memory" (:func:`jaxgrasp.programs.release_compiled`)."""
+    and dies in LLVM with "Cannot allocate memory" (:func:`jaxgrasp.runtime.programs.release_compiled`)."""
     yield
-    from jaxgrasp import programs
+    from jaxgrasp.runtime import programs
 
     programs.release_compiled()
 
 
 def pytest_configure(config):
     assert jax.config.jax_enable_x64
-    from jaxgrasp import problem
+    from jaxgrasp.ocp import problem
 
     # the import hook wrapped the package's functions (jaxtyping's checker around each)
     assert getattr(problem.propagate, "__wrapped__", None) is not None, "jaxtyping checks are not active"
@@ -142,8 +142,8 @@ def pytest_configure(config):
 @functools.lru_cache(maxsize=None)
 def resolved(name: str):
     """The bundled scenario ``name`` with its IK branches chosen (loaded once per session)."""
-    from jaxgrasp import arms
-    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.model import arms
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
 
     return arms.resolve_ik(load_scenario(bundled_path(name)))
 
@@ -176,7 +176,7 @@ def run_without(modules: tuple[str, ...], code: str) -> subprocess.CompletedProc
 
 
 # ---------------------------------------------------------------------------------------
-# Hand-built plans (numpy, independent of jaxgrasp.problem.propagate)
+# Hand-built plans (numpy, independent of jaxgrasp.ocp.problem.propagate)
 # ---------------------------------------------------------------------------------------
 
 
@@ -225,12 +225,12 @@ def ik_speeds_fd(scn, x, u, t_e: float, t, dt: float = 1e-5) -> np.ndarray:
 
 
 def joint_path(scn, s):
-    """:func:`jaxgrasp.arms.joint_path`, jitted (one trace per scenario shape and batch)."""
+    """:func:`jaxgrasp.model.arms.joint_path`, jitted (one trace per scenario shape and batch)."""
     return _jitted("joint_path")(scn, s)
 
 
 @functools.lru_cache(maxsize=None)
 def _jitted(name: str):
-    from jaxgrasp import arms
+    from jaxgrasp.model import arms
 
     return jax.jit(getattr(arms, name))

@@ -11,12 +11,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import problem, sensitivity
+from jaxgrasp.ocp import problem
+from jaxgrasp.planning import sensitivity
 from jaxgrasp.nlp import implicit
 from jaxgrasp.nlp.stages import evaluate
-from jaxgrasp.planner import timed_solve
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.solver import SolverConfig, Status
+from jaxgrasp.planning.planner import timed_solve
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.nlp import SolverConfig, Status
 
 OPTS = OCPOptions(variant="const", N=20, constraint_points=1)
 OPTS_VARY = dataclasses.replace(OPTS, variant="vary")

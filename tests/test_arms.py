@@ -12,9 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, frames, path
-from jaxgrasp import kinematics as K
-from jaxgrasp.scenario import BUNDLED, ScenarioError, bundled_path, load_scenario, scenario_from_dict
+from jaxgrasp.model import arms, frames, path
+from jaxgrasp.model import kinematics as K
+from jaxgrasp.model.scenario import BUNDLED, ScenarioError, bundled_path, load_scenario, scenario_from_dict
 
 S = np.linspace(0.01, 0.99, 48)
 """Path parameters used by the jitted checks (one shape, one compilation each)."""
@@ -337,7 +337,7 @@ def test_solve_small_matches_lapack_with_pivoting():
     import jax
     import jax.numpy as jnp
 
-    from jaxgrasp.frames import solve_small
+    from jaxgrasp.model.frames import solve_small
 
     rng = np.random.default_rng(1)
     A = rng.normal(size=(40, 6, 6))
@@ -358,7 +358,7 @@ def test_solve_small_second_derivatives_match_lapack_solve():
     import jax
     import jax.numpy as jnp
 
-    from jaxgrasp.frames import solve_small
+    from jaxgrasp.model.frames import solve_small
 
     rng = np.random.default_rng(7)
     A = jnp.asarray(rng.normal(size=(6, 6)))

@@ -20,10 +20,14 @@ import numpy as np
 import pytest
 
 from conftest import resolved
-from jaxgrasp import arms, bound, casadi_ref, planner, problem, sweep, warm_start
-from jaxgrasp.certificate import static_certificate
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
+from jaxgrasp import bound, reference as casadi_ref
+from jaxgrasp.model import arms
+from jaxgrasp.planning import planner, warm_start
+from jaxgrasp.ocp import problem
+from jaxgrasp.studies.sweep import run as sweep
+from jaxgrasp.model.certificate import static_certificate
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
 
 SCENARIOS = ("3D1", "3D2", "6D1", "6D2")
 GRID = 200
@@ -264,7 +268,7 @@ def test_cli_unreachable_file(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------------------
-# Warm start from the bound's profile (jaxgrasp.warm_start)
+# Warm start from the bound's profile (jaxgrasp.planning.warm_start)
 # ---------------------------------------------------------------------------------------
 
 WARM_OPTS = {v: OCPOptions(variant=v, N=20, constraint_points=4) for v in ("const", "vary")}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import BSpline
 
-from jaxgrasp import bspline
+from jaxgrasp.model import bspline
 
 # jitted once per (shape, degree): much faster than op-by-op dispatch on this CPU
 evaluate = jax.jit(bspline.evaluate, static_argnums=(2, 3))

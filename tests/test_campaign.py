@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import SHARED
-from jaxgrasp import campaign
+from jaxgrasp.studies.campaign import run as campaign
 
 PAPER_TXT = SHARED / "paper" / "dual-arm-unilateral-grasping.txt"
 

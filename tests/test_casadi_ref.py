@@ -1,4 +1,4 @@
-"""CasADi + IPOPT reference (jaxgrasp.reference, also importable as jaxgrasp.casadi_ref): its
+"""CasADi + IPOPT reference (jaxgrasp.reference, also importable as jaxgrasp.reference): its
 own consistency, its layout against the built NLP, agreement with the JAX model functions at
 random states, and solves of the OCP (converged, full = reduced, infeasible detected,
 parameters reused by one built solver, the plan it hands on)."""
@@ -10,9 +10,9 @@ import pytest
 from scipy.interpolate import BSpline
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import arms
-from jaxgrasp import casadi_ref as cr
-from jaxgrasp.scenario import BUNDLED, GRAVITY, bundled_path, load_scenario
+from jaxgrasp.model import arms
+from jaxgrasp import reference as cr
+from jaxgrasp.model.scenario import BUNDLED, GRAVITY, bundled_path, load_scenario
 
 TOL = 1e-9
 
@@ -176,7 +176,7 @@ def test_joint_velocities_jinv_equal_ik_derivative(fns, name):
 
 @pytest.mark.parametrize("name", ("3D1", "6D2"))
 def test_jax_contact_forces_and_no_slip(fns, name):
-    from jaxgrasp import friction, grasp, path
+    from jaxgrasp.model import friction, grasp, path
     scn = _load(name)
     f = fns[name]
     s, sd, sdd, fp = _random_states(64, 4)
@@ -193,7 +193,7 @@ def test_jax_contact_forces_and_no_slip(fns, name):
 
 @pytest.mark.parametrize("name", ("3D1", "6D2"))
 def test_jax_joint_velocities_fk_and_joint_path(fns, name):
-    from jaxgrasp import arms, kinematics
+    from jaxgrasp.model import arms, kinematics
     scn = _load(name, resolve=True)
     f = fns[name]
     rng = np.random.default_rng(5)
@@ -350,7 +350,7 @@ def test_certified_infeasible_returns_before_any_nlp(s3d1, monkeypatch):
 
 
 def test_iteration_limit_returns_max_iterations_with_its_best_point(s3d1):
-    from jaxgrasp.limits import SolveLimits
+    from jaxgrasp.ocp.limits import SolveLimits
 
     built = cr.build_casadi_ocp(s3d1, "const", "reduced", 20, 1)
     full = cr.solve_casadi(s3d1, "const", "reduced", 20, 1, built=built)
@@ -420,7 +420,7 @@ def test_layout_matches_the_built_nlp(s3d1, variant, formulation, M):
 
 def test_the_plan_of_a_solve(s3d1, sol_const):
     """CasadiSolution.to_plan: the same motion and numbers, checked on the fine grid."""
-    from jaxgrasp.plan_record import Plan
+    from jaxgrasp.ocp.plan import Plan
 
     plan = sol_const.to_plan(_load("3D1", resolve=True))      # the fine-grid check follows the IK branch
     assert isinstance(plan, Plan) and plan.solver == "casadi" and plan.status == sol_const.status

@@ -1,4 +1,4 @@
-"""Static certificate (jaxgrasp.certificate) and solve limits (jaxgrasp.limits): the
+"""Static certificate (jaxgrasp.model.certificate) and solve limits (jaxgrasp.ocp.limits): the
 certificate against the CasADi model's own rows and the closed form m g / (2 mu*), its mu
 threshold exact, and the same answer as the planner's traced check."""
 
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import casadi_ref as cr
-from jaxgrasp import problem
-from jaxgrasp.certificate import static_certificate
-from jaxgrasp.limits import DEFAULT_LIMITS, SolveLimits
-from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
-from jaxgrasp.solver import SolverConfig
+from jaxgrasp import reference as cr
+from jaxgrasp.ocp import problem
+from jaxgrasp.model.certificate import static_certificate
+from jaxgrasp.ocp.limits import DEFAULT_LIMITS, SolveLimits
+from jaxgrasp.model.scenario import GRAVITY, bundled_path, load_scenario
+from jaxgrasp.nlp import SolverConfig
 
 
 @pytest.fixture(scope="module")

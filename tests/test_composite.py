@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, problem
+from jaxgrasp.model import arms
+from jaxgrasp.ocp import problem
 from jaxgrasp.nlp import Multipliers, stages
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 
 @pytest.mark.parametrize("M", [2])

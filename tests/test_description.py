@@ -11,8 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import kinematics as K
-from jaxgrasp.description import generate as G
+from jaxgrasp.model import kinematics as K
+from jaxgrasp.model.description import generate as G
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 MENAGERIE = SHARED / "menagerie" / "universal_robots_ur10e" / "ur10e.xml"
@@ -161,7 +161,7 @@ def test_mjcf_pytorch_kinematics():
 
 
 def test_two_prefixed_arms_in_one_scene():
-    from jaxgrasp.frames import base_transform
+    from jaxgrasp.model.frames import base_transform
 
     xyz_l, rpy_l = np.array([-0.75, 0.0, 0.0]), np.zeros(3)
     xyz_r, rpy_r = np.array([0.75, 0.1, 0.05]), np.array([0.0, 0.0, np.pi])

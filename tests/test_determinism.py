@@ -9,9 +9,9 @@ test_casadi_ref.py.)
 import jax
 import numpy as np
 
-from jaxgrasp import planner
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.planning import planner
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 OPTS = OCPOptions(variant="const", formulation="reduced", N=20, constraint_points=1)
 

@@ -9,14 +9,14 @@ from conftest import run_without
 
 
 def test_the_core_imports_without_mujoco_and_casadi():
-    code = ("import jaxgrasp.planner, jaxgrasp.solve, jaxgrasp.sweep, jaxgrasp.campaign, "
-            "jaxgrasp.rollout, jaxgrasp.verify, jaxgrasp.plan_record\nprint('OK')\n")
+    code = ("import jaxgrasp.planning.planner, jaxgrasp.cli.solve, jaxgrasp.studies.sweep.run, jaxgrasp.studies.campaign.run, "
+            "jaxgrasp.sim, jaxgrasp.ocp.verify, jaxgrasp.ocp.plan\nprint('OK')\n")
     p = run_without(("mujoco", "casadi"), code)
     assert p.returncode == 0 and p.stdout.strip() == "OK", p.stderr
 
 
 def test_solve_with_casadi_missing_names_the_extra():
-    code = "from jaxgrasp.solve import main\nraise SystemExit(main(['3D1', '--solver', 'casadi']))\n"
+    code = "from jaxgrasp.cli.solve import main\nraise SystemExit(main(['3D1', '--solver', 'casadi']))\n"
     p = run_without(("casadi",), code)
     err = [ln for ln in p.stderr.splitlines() if ln.startswith("error")]
     assert p.returncode == 2, p.stderr
@@ -24,7 +24,7 @@ def test_solve_with_casadi_missing_names_the_extra():
 
 
 def test_campaign_with_mujoco_missing_names_the_extra(tmp_path):
-    code = ("from jaxgrasp.campaign import main\n"
+    code = ("from jaxgrasp.studies.campaign.run import main\n"
             f"raise SystemExit(main(['--scenarios', '3D1', '--no-crosscheck', '--out', {str(tmp_path / 'c')!r}]))\n")
     p = run_without(("mujoco",), code)
     err = p.stderr.strip().splitlines()
@@ -33,9 +33,9 @@ def test_campaign_with_mujoco_missing_names_the_extra(tmp_path):
 
 
 def test_casadi_sweep_with_casadi_missing_names_the_extra(tmp_path):
-    code = ("from jaxgrasp.sweep import main\n"
+    code = ("from jaxgrasp.studies.sweep.run import main\n"
             f"raise SystemExit(main(['scenario=3D1', 'mu=0.5', 'N=10', 'solver=casadi', '--out', {str(tmp_path / 's')!r}]))\n")
     p = run_without(("casadi",), code)
-    err = [ln for ln in p.stderr.splitlines() if ln.startswith("jaxgrasp.sweep")]
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("jaxgrasp.studies.sweep.run")]
     assert p.returncode == 2, p.stderr
     assert len(err) == 1 and "pip install 'jaxgrasp[reference]'" in err[0], p.stderr

@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import friction, grasp
-from jaxgrasp.path import object_motion
-from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
+from jaxgrasp.model import friction, grasp
+from jaxgrasp.model.path import object_motion
+from jaxgrasp.model.scenario import GRAVITY, bundled_path, load_scenario
 
 EPS = 1e-3
 IDX = {n: i for i, n in enumerate(friction.NO_SLIP_NAMES)}

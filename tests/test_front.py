@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from jaxgrasp import front
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.studies import front
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import load_scenario
 
 OPTS = OCPOptions(N=12, constraint_points=1)
 

@@ -3,7 +3,7 @@
 Random well-formed and malformed scenario files (missing and unknown keys and tables, wrong
 types, NaN/inf, zero and negative masses and sizes, reversed limits, degenerate paths:
 all control points equal, out of reach, through a singularity; corrupted TOML text) go
-through :func:`jaxgrasp.scenario.load_scenario`: each either loads (every array finite) or
+through :func:`jaxgrasp.model.scenario.load_scenario`: each either loads (every array finite) or
 raises ScenarioError with a one-line message naming the file, the key and the value, and
 never another exception. Random argument lists of ``python -m jaxgrasp.solve``, ``sweep``
 and ``rollout`` run their real ``main(argv)`` in-process, chosen to end before any NLP or
@@ -184,8 +184,8 @@ def mutate_scenario(rnd: random.Random) -> tuple[str, str]:
 
 def check_load(path: Path) -> str:
     """'loaded' or 'rejected' (a clear ScenarioError); raises AssertionError otherwise."""
-    from jaxgrasp import arms
-    from jaxgrasp.scenario import ScenarioError, load_scenario
+    from jaxgrasp.model import arms
+    from jaxgrasp.model.scenario import ScenarioError, load_scenario
 
     try:
         scn = arms.resolve_ik(load_scenario(path))      # what a planning command does
@@ -264,7 +264,7 @@ def _num_token(rnd: random.Random) -> str:
 
 
 def solve_args(rnd: random.Random, f: Files) -> list[str]:
-    """An argument list of jaxgrasp.solve that fails before any NLP (or certifies it away)."""
+    """An argument list of jaxgrasp.cli.solve that fails before any NLP (or certifies it away)."""
     scen = rnd.choice([str(f.low_mu), str(f.not_toml), str(f.bad_key), str(f.missing),
                        str(f.a_dir), "3D9", "", "-x", "6d1"])
     args = [scen]
@@ -287,8 +287,8 @@ def solve_args(rnd: random.Random, f: Files) -> list[str]:
 
 
 def sweep_args(rnd: random.Random, f: Files) -> list[str]:
-    """An argument list of jaxgrasp.sweep that fails in parsing or validation."""
-    from jaxgrasp.sweep import valid_keys
+    """An argument list of jaxgrasp.studies.sweep.run that fails in parsing or validation."""
+    from jaxgrasp.studies.sweep.run import valid_keys
 
     keys = valid_keys() + ["mu.0", "size.3", "bogus", "", "MU"]
     args = []
@@ -318,7 +318,7 @@ def sweep_args(rnd: random.Random, f: Files) -> list[str]:
 
 
 def rollout_args(rnd: random.Random, f: Files) -> list[str]:
-    """An argument list of jaxgrasp.rollout that fails before any simulation."""
+    """An argument list of jaxgrasp.sim that fails before any simulation."""
     scen = rnd.choice(["3D1", "6D2", str(f.missing), str(f.not_toml), "nope"])
     plan = rnd.choice(list(f.plans) + ["missing", "dir"])
     plan_path = {"missing": str(f.missing_plan), "dir": str(f.a_dir)}.get(plan) or str(f.plans.get(plan))
@@ -432,14 +432,14 @@ PLANNING_CASES = [
 
 @pytest.mark.parametrize("argv,codes", PLANNING_CASES, ids=["solve-3D1", "sweep-certified"])
 def test_planning_cases_in_a_subprocess(argv, codes, tmp_path):
-    if argv[1] == "jaxgrasp.sweep":
+    if argv[1] == "jaxgrasp.studies.sweep.run":
         argv = argv + ["--out", str(tmp_path / "sw")]
     else:
         argv = argv + ["--json", str(tmp_path / "plan.json")]
     res = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert "Traceback" not in res.stderr, res.stderr
     assert res.returncode in codes, res.stderr
-    if argv[1] == "jaxgrasp.solve":
+    if argv[1] == "jaxgrasp.cli.solve":
         rec = json.loads((tmp_path / "plan.json").read_text())
         assert (res.returncode == 0) == (rec["status"] == "converged")
         nums = [rec["t_e"], rec["objective"], *rec["f_p"], *rec["s"]]

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, generate
-from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
+from jaxgrasp.model import arms, generate
+from jaxgrasp.model.scenario import BUNDLED, bundled_path, load_scenario
 
 SEED = 7
 INDICES = range(6)   # two of each kind

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import grasp
-from jaxgrasp.frames import R_BL
-from jaxgrasp.path import object_motion
-from jaxgrasp.scenario import GRAVITY, bundled_path, load_scenario
+from jaxgrasp.model import grasp
+from jaxgrasp.model.frames import R_BL
+from jaxgrasp.model.path import object_motion
+from jaxgrasp.model.scenario import GRAVITY, bundled_path, load_scenario
 
 
 @pytest.fixture(scope="module")

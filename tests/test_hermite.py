@@ -1,12 +1,13 @@
-"""The quintic Hermite tables (jaxgrasp.hermite) and the planner's tabulated point features."""
+"""The quintic Hermite tables (jaxgrasp.model.hermite) and the planner's tabulated point features."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, friction, hermite, problem
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model import arms, friction, hermite
+from jaxgrasp.ocp import problem
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 
 def _f(s):

@@ -11,9 +11,12 @@ import tomllib
 import pytest
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp import outcome, planner, solve, sweep
-from jaxgrasp import casadi_ref as cr
-from jaxgrasp.scenario import ScenarioError, bundled_path, scenario_from_dict
+from jaxgrasp.ocp import outcome
+from jaxgrasp.planning import planner
+from jaxgrasp.cli import solve
+from jaxgrasp.studies.sweep import run as sweep
+from jaxgrasp import reference as cr
+from jaxgrasp.model.scenario import ScenarioError, bundled_path, scenario_from_dict
 
 
 def _data(name="3D1"):
@@ -94,7 +97,7 @@ def test_coarse_grid_that_fails_its_fine_grid_check_is_unverified(tmp_path, caps
 
 
 def test_verified_status_keeps_a_plan_that_passes():
-    from jaxgrasp.verify import Verification
+    from jaxgrasp.ocp.verify import Verification
 
     class V(Verification):       # a stand-in whose check passes or fails as told
         n_samples = 4001
@@ -129,7 +132,7 @@ def test_solve_certified_infeasible_never_builds_the_nlp(backend, tmp_path, caps
     rc = solve.main([str(_mu_file(tmp_path)), "--solver", backend, "--json", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == 1 and len(err.splitlines()) == 1
-    assert err.startswith("jaxgrasp.solve: infeasible by the static certificate")
+    assert err.startswith("jaxgrasp.cli.solve: infeasible by the static certificate")
     assert "infeasible: infeasible" not in err
     rec = json.loads(out.read_text())
     assert rec["status"] == "infeasible" and rec["certificate"]["pad"] == "left"

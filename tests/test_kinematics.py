@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxgrasp import kinematics as K
+from jaxgrasp.model import kinematics as K
 
 A = np.array([0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0])
 D = np.array([0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655])

@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from jaxgrasp import orientation as ori
-from jaxgrasp.path import path_point
-from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.model import orientation as ori
+from jaxgrasp.model.path import path_point
+from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 rotation_xyz = jax.jit(ori.rotation_xyz)
 A_fn = jax.jit(ori.euler_rate_matrix)

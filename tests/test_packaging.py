@@ -94,7 +94,7 @@ def test_installed_copy_is_imported_with_its_data(installed):
     python, site_dir, work, env = installed
     probe = (
         "import json, jaxgrasp\n"
-        "from jaxgrasp.scenario import BUNDLED_DIR\n"
+        "from jaxgrasp.model.scenario import BUNDLED_DIR\n"
         "print(json.dumps({'file': jaxgrasp.__file__, 'version': jaxgrasp.__version__,\n"
         "    'provenance': jaxgrasp.provenance(), 'bundled_dir': str(BUNDLED_DIR),\n"
         "    'name': jaxgrasp.load_scenario('6D2').name}))\n"
@@ -149,8 +149,8 @@ def _git_here(*args: str) -> str | None:
 
 def test_provenance_of_the_checkout():
     import jaxgrasp
-    # the module (the attribute jaxgrasp.provenance is the function of that name)
-    prov = importlib.import_module("jaxgrasp.provenance")
+    # the module (the attribute jaxgrasp.runtime.provenance is the function of that name)
+    prov = importlib.import_module("jaxgrasp.runtime.provenance")
 
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert jaxgrasp.__version__ == version
@@ -167,7 +167,7 @@ def test_provenance_of_the_checkout():
 
 
 def test_provenance_never_fails_without_git(monkeypatch):
-    prov = importlib.import_module("jaxgrasp.provenance")
+    prov = importlib.import_module("jaxgrasp.runtime.provenance")
 
     def no_git(*args, **kwargs):
         raise FileNotFoundError("git")

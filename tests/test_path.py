@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import path
-from jaxgrasp.orientation import rotation_xyz
-from jaxgrasp.scenario import BUNDLED, bundled_path, load_scenario
+from jaxgrasp.model import path
+from jaxgrasp.model.orientation import rotation_xyz
+from jaxgrasp.model.scenario import BUNDLED, bundled_path, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,7 @@ def test_motion_from_geometry_equals_the_chain_rule(scenarios):
     built from) rebuilds the motion of eqs. 19-21 written out directly with the time
     derivatives theta_dot = theta' s_dot, theta_ddot = theta'' s_dot^2 + theta' s_ddot,
     inside and slightly outside [0, 1]."""
-    from jaxgrasp.orientation import angular_acceleration, angular_velocity
+    from jaxgrasp.model.orientation import angular_acceleration, angular_velocity
 
     s = jnp.linspace(-0.01, 1.01, 41)
     sd = jnp.linspace(0.1, 0.9, 41)

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jaxgrasp import bspline, path_fit
-from jaxgrasp.scenario import ScenarioError, bundled_path, load_scenario
+from jaxgrasp.model import bspline, path_fit
+from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
 
 
 def _sample(scn, s):

@@ -12,9 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import pathopt
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.studies import pathopt
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import load_scenario
 
 from conftest import resolved
 

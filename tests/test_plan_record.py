@@ -1,4 +1,4 @@
-"""The one plan type (jaxgrasp.plan_record.Plan, issue 19): its status vocabulary, its JSON
+"""The one plan type (jaxgrasp.ocp.plan.Plan, issue 19): its status vocabulary, its JSON
 (the keys of the files written before it, which still load), the round trip, the record of a
 problem without motion, what the rollout takes from it, and the JAX pytree it is."""
 
@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 import jaxgrasp  # noqa: F401  (float64)
-from jaxgrasp.limits import IPOPT_STATUS
+from jaxgrasp.ocp.limits import IPOPT_STATUS
 from jaxgrasp.nlp import Status
-from jaxgrasp.plan_record import METRIC_KEYS, STATUSES, Plan, PlanStatus
-from jaxgrasp.problem import OCPOptions
+from jaxgrasp.ocp.plan import METRIC_KEYS, STATUSES, Plan, PlanStatus
+from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.sim.plan import as_plan
 
 from conftest import plan_json
 
 # The keys of a plan JSON as python -m jaxgrasp.solve --json wrote it before the Plan type
-# (jaxgrasp.plan_record.plan_record of commit 6862a6a), for the JAX solver.
+# (jaxgrasp.ocp.plan.plan_record of commit 6862a6a), for the JAX solver.
 LEGACY_KEYS = ["scenario", "source", "solver", "jaxgrasp", "variant", "formulation", "N", "constraint_points",
                "status", "message", *METRIC_KEYS, "violations", "iterations", "solve_time_s", "compile_time_s",
                "t", "s", "s_dot", "s_ddot", "f_p", "fp_dot", "fp_ddot", "q_left", "q_right", "u",
@@ -116,7 +116,7 @@ def test_from_solution_maps_the_fields():
     """Solution.to_plan's mapping, on a stand-in with the fields it reads."""
     from types import SimpleNamespace
 
-    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
 
     scn = load_scenario(bundled_path("3D1"))
     opts = OCPOptions(N=3)
@@ -136,7 +136,7 @@ def test_a_plan_file_written_before_the_plan_type_loads_and_rewrites_the_same():
     --N 20 --json`` run on commit 6862a6a (the JSON of the old plan_record)."""
     from pathlib import Path
 
-    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
     from jaxgrasp.sim.plan import plan_mismatches, read_plan_json
 
     rec = read_plan_json(Path(__file__).parent / "data" / "plan_3D1_vary_N20_6862a6a.json")

@@ -11,12 +11,16 @@ import jax
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, planner, problem, programs
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import bundled_path, load_scenario
-from jaxgrasp.solver import Status
+from jaxgrasp.model import arms
+from jaxgrasp.planning import batch, planner
+from jaxgrasp.planning import compiled
+from jaxgrasp.ocp import problem
+from jaxgrasp.runtime import programs
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import bundled_path, load_scenario
+from jaxgrasp.nlp import Status
 
-# Produced by jaxgrasp.casadi_ref.solve_casadi(load_scenario(bundled_path("3D1")), "const",
+# Produced by jaxgrasp.reference.solve_casadi(load_scenario(bundled_path("3D1")), "const",
 # "reduced", N=20, substeps=1) (IPOPT 3.14 / MUMPS through CasADi 3.8.2, tol 1e-8):
 # status converged after 24 iterations.
 IPOPT_3D1_CONST_N20 = dict(t_e=4.835720, objective=1187.945791)
@@ -79,12 +83,12 @@ def test_small_mu_is_infeasible(scn, sol):
     # the program of the fixture's solve, traced once (through the store of exported
     # programs when the compile cache is on, else a plain jit)
     assert programs.STATS == stored
-    args = planner._core_args(bad.unlabelled(), OPTS, cfg, False)
-    # compiled once: ahead of the first call (planner._compile_ahead, the executable reused
+    args = compiled.core_args(bad.unlabelled(), OPTS, cfg, False)
+    # compiled once: ahead of the first call (compiled.compile_ahead, the executable reused
     # by every later call) or else by the program's own jit at its first call
-    ahead = [k for k in planner._AHEAD if k[0] == OPTS]
-    assert len(ahead) + planner._program(OPTS, cfg, False, args)._cache_size() == 1
-    assert planner._setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
+    ahead = [k for k in compiled.AHEAD if k[0] == OPTS]
+    assert len(ahead) + compiled.solver_program(OPTS, cfg, False, args)._cache_size() == 1
+    assert compiled.setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
 
 
 def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
@@ -122,7 +126,7 @@ def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     program give the single solves' statuses, iterations and optima."""
     other = arms.resolve_ik(load_scenario(bundled_path("6D2")))
     softer = dataclasses.replace(scn, mu=np.float64(0.5) + 0.0 * scn.mu)
-    many = planner.solve_ocp_many([scn, other, softer], OPTS)
+    many = batch.solve_ocp_many([scn, other, softer], OPTS)
     singles = [sol, planner.solve_ocp(other, OPTS), planner.solve_ocp(softer, OPTS)]
     for got, want, src in zip(many, singles, [scn, other, softer]):
         assert got.scenario is src and got.status_enum == want.status_enum == Status.CONVERGED
@@ -140,7 +144,7 @@ def test_queue_batch_takes_each_problems_own_steps(scn, sol):
     masses = [2.0, 1.7, 2.0, 2.3, float(scn.mass)]
     scns = [dataclasses.replace(scn, mu=np.float64(m) + 0.0 * scn.mu, mass=np.float64(k) + 0.0 * scn.mass)
             for m, k in zip(mus, masses)]
-    queued = jax.device_get(planner.solve_ocp_batch(planner.stack_scenarios(scns), OPTS, slots=2))
+    queued = jax.device_get(batch.solve_ocp_batch(batch.stack_scenarios(scns), OPTS, slots=2))
     singles = [planner.solve_ocp(s, OPTS) for s in scns]
     assert len({int(s.inner_iterations) for s in singles if s.converged}) >= 3
     for j, want in enumerate(singles):
@@ -176,7 +180,7 @@ def test_stack_scenarios_on_the_host_and_under_jit():
     scenarios still stack inside a transformation."""
     import jax.numpy as jnp
 
-    from jaxgrasp import batch
+    from jaxgrasp.planning import batch
 
     scn = arms.resolve_ik(load_scenario(bundled_path("3D1"))).unlabelled()
     scns = [scn.replace(mu=0.3 + 0.01 * i, mass=2.0 + 0.1 * i) for i in range(5)]

@@ -1,4 +1,4 @@
-"""The transcription (:mod:`jaxgrasp.problem`) against independent references.
+"""The transcription (:mod:`jaxgrasp.ocp.problem`) against independent references.
 
 The exact triple integrator against the matrix exponential; the time scaling against the
 derivatives of s(t/T); the NLP's defects on hand-built exact cubics (zero) and perturbed ones
@@ -18,10 +18,11 @@ import pytest
 import scipy.linalg
 
 from conftest import cubic_sample, ik_speeds_fd, joint_path, rest_to_rest
-from jaxgrasp import arms, friction, hermite, problem
+from jaxgrasp.model import arms, friction, hermite
+from jaxgrasp.ocp import problem
 from jaxgrasp.nlp import Multipliers, stages
-from jaxgrasp.problem import N_JOINT, N_NOSLIP, T_MIN, OCPOptions
-from jaxgrasp.scenario import GRAVITY
+from jaxgrasp.ocp.problem import N_JOINT, N_NOSLIP, T_MIN, OCPOptions
+from jaxgrasp.model.scenario import GRAVITY
 
 STATE_NAMES = ["s", "f_p", "s'", "f_p'", "s''", "f_p''"]
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from jaxgrasp import programs
+from jaxgrasp.runtime import programs
 
 SCRIPT = textwrap.dedent("""
     import json, sys
@@ -22,8 +22,10 @@ SCRIPT = textwrap.dedent("""
     monitoring.register_event_listener(
         lambda name, **kw: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None)
     import jax, jaxgrasp
-    from jaxgrasp import planner, programs
-    from jaxgrasp.problem import OCPOptions
+    from jaxgrasp.planning import planner
+    from jaxgrasp.planning import compiled
+    from jaxgrasp.runtime import programs
+    from jaxgrasp.ocp.problem import OCPOptions
     sol = planner.solve_ocp(jaxgrasp.load_scenario(sys.argv[1]), OCPOptions(N=10, constraint_points=1))
     print("RESULT" + json.dumps({"stats": programs.STATS, "history": programs.HISTORY, "hits": len(hits), "status": sol.status_enum.label,
                                  "t_e": float(sol.t_e), "name": sol.scenario.name}))
@@ -42,7 +44,7 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
 def test_second_process_loads_the_stored_program(tmp_path):
     first = _solve_in_new_process("3D2", tmp_path)
     # the solver program is compiled on a thread of its own beside the set-up program
-    # (planner._compile_ahead): either may be stored first
+    # (compiled.compile_ahead): either may be stored first
     assert sorted(first["history"]) == [["setup", "exported"], ["solve_ocp", "exported"]]
     assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
     # another scenario of the same shapes (6D2: 8 control points as 3D2; numeric values and
@@ -106,7 +108,7 @@ def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
     import jax
     import jax.numpy as jnp
 
-    from jaxgrasp import planner
+    from jaxgrasp.planning import planner
 
     def mappings() -> int:
         with open("/proc/self/maps") as fh:
@@ -117,12 +119,12 @@ def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
     f = jax.jit(lambda x: jnp.sin(x) * 3.0 + jnp.cos(x) ** 2)
     for n in range(1, 121):     # 120 programs: one per shape
         f(jnp.ones(n)).block_until_ready()
-    held, _ = planner._executable(jax.jit(lambda x: x * 2.0), ("release test",), (jnp.ones(3),))
+    held, _ = compiled.executable(jax.jit(lambda x: x * 2.0), ("release test",), (jnp.ones(3),))
     grown = mappings() - before
     assert grown > 120, grown          # at least one mapping each
-    assert planner._EXECUTABLES
+    assert compiled.EXECUTABLES
     programs.release_compiled()
-    assert not planner._EXECUTABLES
+    assert not compiled.EXECUTABLES
     del held
     import gc
 

@@ -10,9 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, friction, path, planner, robust, robust_plan, solve
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import load_scenario
+from jaxgrasp.model import arms, friction, path, uncertainty as robust
+from jaxgrasp.planning import planner, robust as robust_plan
+from jaxgrasp.cli import solve
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import load_scenario
 
 OPTS = OCPOptions(N=20)
 SET = ["mu=0.40:0.50", "mass=1.82:2.22", "com_offset.0=0.02:0.04"]

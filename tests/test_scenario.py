@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import arms
-from jaxgrasp.scenario import (
+from jaxgrasp.model import arms
+from jaxgrasp.model.scenario import (
     BUNDLED,
     BUNDLED_DIR,
     NUMERIC_FIELDS,
@@ -162,12 +162,12 @@ def test_a_path_is_never_taken_for_a_bundled_name(tmp_path, monkeypatch):
 
 def test_load_scenario_is_validation_only():
     """Loading neither imports the arm model nor compiles its IK grid (issue 19): a fresh
-    interpreter loads every bundled scenario and has no jaxgrasp.arms or kinematics, and
+    interpreter loads every bundled scenario and has no jaxgrasp.model.arms or kinematics, and
     the scenarios are marked unresolved."""
     code = ("import sys, jaxgrasp\n"
-            "from jaxgrasp.scenario import BUNDLED, load_scenario\n"
+            "from jaxgrasp.model.scenario import BUNDLED, load_scenario\n"
             "scns = [load_scenario(n) for n in BUNDLED]\n"
-            "mods = sorted(m for m in sys.modules if m in ('jaxgrasp.arms', 'jaxgrasp.kinematics'))\n"
+            "mods = sorted(m for m in sys.modules if m in ('jaxgrasp.model.arms', 'jaxgrasp.model.kinematics'))\n"
             "print(mods, [s.ik_resolved for s in scns])\n")
     p = run_without((), code)
     assert p.returncode == 0, p.stderr

@@ -13,9 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgrasp import problem, sensitivity
+from jaxgrasp.ocp import problem
+from jaxgrasp.planning import sensitivity
 from jaxgrasp.nlp import implicit
-from jaxgrasp.solver import SolverConfig, Status
+from jaxgrasp.nlp import SolverConfig, Status
 
 from conftest import resolved
 
@@ -157,7 +158,7 @@ def test_not_converged_gives_nan_and_status(base):
 
 def test_field_names(base):
     """Every numeric key the sweep accepts is accepted; static and unknown ones are one-line errors."""
-    from jaxgrasp import sweep
+    from jaxgrasp.studies.sweep import run as sweep
 
     scn = base[0]
     for key in sweep.valid_keys():
@@ -172,7 +173,7 @@ def test_field_names(base):
 
 
 def test_command_line(base, tmp_path, capsys):
-    from jaxgrasp import solve
+    from jaxgrasp.cli import solve
 
     out = tmp_path / "plan.json"
     rc = solve.main(["3D1", "--N", "20", "--node-only", "--sensitivity", "mu,mass,com_offset.0", "--json", str(out)])

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from jaxgrasp import sensitivity
+from jaxgrasp.planning import sensitivity
 
 from conftest import resolved
 from sens_fd import OPTS, OPTS_VARY, base_point, check_central, implicit_grad
@@ -37,7 +37,7 @@ def test_base_point_is_ipopts_optimum(bases, variant):
     """The tight solve the derivatives are taken at is IPOPT's optimum (6D2 const has another local
     one, 1.7e-4 worse, that the solver reached through PHR without the floor drop:
     benchmarks/results/floor_drop_default.md)."""
-    casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
+    casadi_ref = pytest.importorskip("jaxgrasp.reference")
     sol = bases[variant][1]
     ref = casadi_ref.solve_casadi(bases[variant][0], variant, "reduced", 20, 1)
     assert ref.status == "converged"

@@ -10,10 +10,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxgrasp import sensitivity
-from jaxgrasp.planner import timed_solve
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.solver import SolverConfig
+from jaxgrasp.planning import sensitivity
+from jaxgrasp.planning.planner import timed_solve
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.nlp import SolverConfig
 
 from conftest import resolved
 

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 
-from jaxgrasp import arms, frames, grasp, path
+from jaxgrasp.model import arms, frames, grasp, path
 from jaxgrasp.sim import admittance
 from jaxgrasp.sim.admittance import AdmittanceGains, AdmittanceState, ControlReference, Robots
 

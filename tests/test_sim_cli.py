@@ -1,4 +1,4 @@
-"""python -m jaxgrasp.rollout (jaxgrasp.sim.cli): the JSON it writes, the plans it refuses
+"""python -m jaxgrasp.rollout (jaxgrasp.cli.rollout): the JSON it writes, the plans it refuses
 before any simulation (issue 21), and the one-line error without the [sim] extra.
 """
 
@@ -9,7 +9,7 @@ import json
 import numpy as np
 
 from jaxgrasp import rollout as ro
-from jaxgrasp.scenario import bundled_path
+from jaxgrasp.model.scenario import bundled_path
 
 from conftest import plan_json, run_without
 
@@ -109,8 +109,8 @@ def test_cli_force_runs_another_scenarios_plan_with_a_warning(tmp_path, capsys):
 def test_cli_without_mujoco_names_the_extra(tmp_path):
     """python -m jaxgrasp.rollout without the [sim] extra: exit 2, one line naming it."""
     code = ("import runpy, sys\n"
-            f"sys.argv = ['jaxgrasp.rollout', '3D1', '--plan', {str(tmp_path / 'p.json')!r}]\n"
-            "runpy.run_module('jaxgrasp.rollout', run_name='__main__', alter_sys=True)\n")
+            f"sys.argv = ['jaxgrasp.sim', '3D1', '--plan', {str(tmp_path / 'p.json')!r}]\n"
+            "runpy.run_module('jaxgrasp.sim', run_name='__main__', alter_sys=True)\n")
     p = run_without(("mujoco",), code)
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2, p.stderr
@@ -118,9 +118,9 @@ def test_cli_without_mujoco_names_the_extra(tmp_path):
 
 
 def test_library_without_mujoco_names_the_extra():
-    """import jaxgrasp.rollout works without MuJoCo; using a name raises MissingExtra."""
-    code = ("import jaxgrasp.rollout as ro\n"
-            "from jaxgrasp.extras import MissingExtra\n"
+    """import jaxgrasp.sim works without MuJoCo; using a name raises MissingExtra."""
+    code = ("import jaxgrasp.sim as ro\n"
+            "from jaxgrasp.runtime.extras import MissingExtra\n"
             "try:\n    ro.rollout\nexcept MissingExtra as e:\n    print('MISSING', e)\n")
     p = run_without(("mujoco",), code)
     assert p.returncode == 0, p.stderr

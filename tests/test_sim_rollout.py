@@ -12,9 +12,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxgrasp import frames
+from jaxgrasp.model import frames
 from jaxgrasp import sim
-from jaxgrasp.scenario import GRAVITY
+from jaxgrasp.model.scenario import GRAVITY
 
 from conftest import plan_json
 

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxgrasp import arms, grasp, kinematics, path
+from jaxgrasp.model import arms, grasp, kinematics, path
 from jaxgrasp.sim import scene
 from jaxgrasp.sim.reference import start_joints
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from jaxgrasp.nlp.blocktri import bordered_solve
-from jaxgrasp.solver import SolverConfig, Status, StagewiseNLP, solve_nlp
+from jaxgrasp.nlp import SolverConfig, Status, StagewiseNLP, solve_nlp
 
 
 def test_bordered_solve_matches_dense():
@@ -259,10 +259,11 @@ def test_failed_pbm_phase_is_retried_once_then_phr():
 
 
 def test_held_out_suite_problem_converges_in_the_fast_phase():
-    # A new random 6D path of the held-out suite (jaxgrasp.generate, tuning half), node-only
+    # A new random 6D path of the held-out suite (jaxgrasp.model.generate, tuning half), node-only
     # N = 20: the planner converges in the PBM phase, its constraints met at the nodes.
-    from jaxgrasp import generate, planner
-    from jaxgrasp.problem import OCPOptions
+    from jaxgrasp.model import generate
+    from jaxgrasp.planning import planner
+    from jaxgrasp.ocp.problem import OCPOptions
 
     scn = generate.random_scenario(generate.DEFAULT_SEED, 2)
     assert "new6d" in scn.name and generate.split_half(2) == "tuning"
@@ -282,9 +283,10 @@ def test_penalty_drops_at_the_rounding_floor():
     # PBM phase reaches IPOPT's optimum at rho = 1e7, where the rounding of rho * c holds the
     # gradient at ~1e-4; without floor_drop both phases then run to max_outer (5,743 Newton
     # steps). Lowering the penalty there (the default) ends it in PBM, at IPOPT's optimum.
-    casadi_ref = pytest.importorskip("jaxgrasp.casadi_ref")
-    from jaxgrasp import generate, planner
-    from jaxgrasp.problem import OCPOptions
+    casadi_ref = pytest.importorskip("jaxgrasp.reference")
+    from jaxgrasp.model import generate
+    from jaxgrasp.planning import planner
+    from jaxgrasp.ocp.problem import OCPOptions
 
     scn = generate.random_scenario(0, 21).replace(mu=0.3141462259916775)
     assert generate.split_half(21) == "report"

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from jaxgrasp.scenario import GRAVITY
-from jaxgrasp.sweep import SweepError, load_bases, main, parse_args, parse_values, sweep, valid_keys
+from jaxgrasp.model.scenario import GRAVITY
+from jaxgrasp.studies.sweep.run import SweepError, load_bases, main, parse_args, parse_values, sweep, valid_keys
 
 
 def test_range_list_and_single_values():
@@ -89,7 +89,7 @@ def test_sweep_bound_gap_of_every_plan(tmp_path):
     bound module called directly gives the same numbers), the plan lies above it, and the
     summary and the plot show it."""
     from jaxgrasp import bound
-    from jaxgrasp.sweep import apply_point
+    from jaxgrasp.studies.sweep.run import apply_point
 
     cfg = parse_args(["scenario=3D1", "mu=0.3,0.5", "N=10", "solver=casadi", "bound=yes", "--out", str(tmp_path)])
     assert cfg.bound
@@ -113,15 +113,15 @@ def test_paths_and_control_point_keys(tmp_path):
     cfg = parse_args(["paths=random:3", "seed=7", "path.position.2.1=0.1,0.2", "variant=vary"])
     assert cfg.paths == "random:3" and cfg.seed == 7
     assert cfg.points == [{"path.position.2.1": 0.1}, {"path.position.2.1": 0.2}]
-    from jaxgrasp.scenario import bundled_path, load_scenario
-    from jaxgrasp.sweep import apply_point
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
+    from jaxgrasp.studies.sweep.run import apply_point
 
     base = load_scenario(bundled_path("3D1"))
     moved = apply_point(base, {"path.position.3.2": float(base.position[3, 2]) + 0.01})
     assert float(moved.position[3, 2]) == pytest.approx(float(base.position[3, 2]) + 0.01)
     assert np.array_equal(np.delete(np.asarray(moved.position).ravel(), 3 * 3 + 2),
                           np.delete(np.asarray(base.position).ravel(), 3 * 3 + 2))
-    from jaxgrasp.scenario import ScenarioError
+    from jaxgrasp.model.scenario import ScenarioError
 
     with pytest.raises(ScenarioError, match="out of range"):
         apply_point(base, {"path.position.40.0": 0.1})
@@ -131,7 +131,7 @@ def test_sweep_over_a_folder_of_paths_of_two_shapes(tmp_path):
     """paths=FOLDER: every scenario file in it (3D1: 10 control points, 6D2: 8), one row each."""
     import shutil
 
-    from jaxgrasp.scenario import bundled_path
+    from jaxgrasp.model.scenario import bundled_path
 
     folder = tmp_path / "paths"
     folder.mkdir()
@@ -158,8 +158,8 @@ class _FakeBackend:
 
 @pytest.mark.parametrize("width", [1, 4, 16])
 def test_minimal_mu_search_brackets_the_threshold(width):
-    from jaxgrasp.scenario import bundled_path, load_scenario
-    from jaxgrasp.sweep import min_feasible_mu
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
+    from jaxgrasp.studies.sweep.run import min_feasible_mu
 
     scn = load_scenario(bundled_path("3D1"))
     be = _FakeBackend(width)
@@ -182,8 +182,8 @@ def test_solver_settings_per_device_kind():
     """On a GPU the batch back end runs the unrolled cyclic reduction through a queue of half
     its problems and one factorisation try per Newton step; on CPUs lockstep with one active-set
     pass (the defaults for a call of one problem); solver_options= goes on top of either."""
-    from jaxgrasp.solver import SolverConfig
-    from jaxgrasp.sweep_backends import CPU_CHUNK, GPU_CHUNK, solver_settings
+    from jaxgrasp.nlp import SolverConfig
+    from jaxgrasp.studies.sweep.backends import CPU_CHUNK, GPU_CHUNK, solver_settings
 
     plain = parse_args(["mu=0.5"])
     assert solver_settings(plain, [_Device("cpu")], 256) == (SolverConfig(model_passes=1), None)
@@ -198,7 +198,7 @@ def test_solver_settings_per_device_kind():
     assert solver_settings(tuned, [_Device("cpu")])[0] == SolverConfig(model_passes=1, linear_solver="cyclic")
     assert GPU_CHUNK > CPU_CHUNK
     # the batch back end's call width and queue follow the devices (no device is touched here)
-    from jaxgrasp.sweep_backends import _JaxBackend
+    from jaxgrasp.studies.sweep.backends import _JaxBackend
 
     gpu = _JaxBackend(plain, devices=[_Device("gpu")], n_points=10_000)
     assert (gpu.width, gpu.slots, gpu.solver_cfg.linear_solver) == (GPU_CHUNK, GPU_CHUNK // 2, "cyclic-unrolled")
@@ -209,7 +209,7 @@ def test_solver_settings_per_device_kind():
     assert (rec["back_end"], rec["execution"], rec["batch"], rec["slots"]) == ("jax", "batch", GPU_CHUNK, GPU_CHUNK // 2)
     assert {k: rec["solver_config"][k] for k in ("linear_solver", "factor_attempts", "factor_growth", "floor_drop")} \
         == {"linear_solver": "cyclic-unrolled", "factor_attempts": 1, "factor_growth": 100.0, "floor_drop": True}
-    from jaxgrasp.sweep_backends import _JaxSingleBackend
+    from jaxgrasp.studies.sweep.backends import _JaxSingleBackend
 
     one = _JaxSingleBackend(tuned).describe()
     assert one["execution"] == "single" and one["solver_config"]["linear_solver"] == "cyclic"

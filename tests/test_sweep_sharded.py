@@ -19,7 +19,7 @@ import numpy as np
 SCRIPT = textwrap.dedent("""
     import json, sys
     import jaxgrasp, jax
-    from jaxgrasp.sweep import parse_args, sweep
+    from jaxgrasp.studies.sweep.run import parse_args, sweep
     assert len(jax.devices()) == 4, jax.devices()
     out = {}
     for tag, devs in (("four", jax.devices()), ("one", jax.devices()[:1])):

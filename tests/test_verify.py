@@ -1,4 +1,4 @@
-"""The fine-grid re-check (:mod:`jaxgrasp.verify`) on plans built by hand, against quantities
+"""The fine-grid re-check (:mod:`jaxgrasp.ocp.verify`) on plans built by hand, against quantities
 computed here without it: the statics of the held box from the path pose alone, joint speeds
 from finite differences of the IK path, jerks and f_p bounds in closed form."""
 
@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from conftest import cubic_nodes, cubic_sample, ik_speeds_fd, joint_path, rest_to_rest
-from jaxgrasp import frames, outcome, path, verify
-from jaxgrasp.friction import NO_SLIP_NAMES
-from jaxgrasp.problem import OCPOptions
-from jaxgrasp.scenario import GRAVITY
+from jaxgrasp.model import frames, path
+from jaxgrasp.ocp import outcome, verify
+from jaxgrasp.model.friction import NO_SLIP_NAMES
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.model.scenario import GRAVITY
 
 N = 8
 N_SAMPLES = 4001

@@ -1,7 +1,7 @@
 """Convex lower bound on t_e* and J* on the fixed path, with the jerk limits dropped (issue 16).
 
 Verscheure et al. (2009): in b(s) = s_dot^2 and a(s) = s_ddot = b'(s)/2 every pad wrench
-component is affine in (b, a, 1, f_p) (:func:`jaxgrasp.friction.local_coefficients`), so
+component is affine in (b, a, 1, f_p) (:func:`jaxgrasp.model.friction.local_coefficients`), so
 
 * the friction cones |f_T| <= mu* |f_N| are second-order cones,
 * the torsion rows |t_N| <= (2/3) mu* R |f_N| and the f_p bounds are linear,
@@ -9,7 +9,7 @@ component is affine in (b, a, 1, f_p) (:func:`jaxgrasp.friction.local_coefficien
 * the travel time t_e = int ds / sqrt(b) is SOCP-representable,
 
 and the problem is a second-order cone program, solved here by clarabel. Every plan of the
-NLP (:mod:`jaxgrasp.problem`) is feasible for it: the NLP has the same mu* = safety * mu,
+NLP (:mod:`jaxgrasp.ocp.problem`) is feasible for it: the NLP has the same mu* = safety * mu,
 its cone rows are the eps-smoothed ones, which lie inside the exact cones used here, and
 its jerk limits and the k2 u'u cost are dropped. Its optimum is therefore a lower bound on
 the NLP's t_e* and J*, and its primal infeasibility (with clarabel's Farkas certificate,
@@ -43,13 +43,12 @@ Modules: :mod:`~jaxgrasp.bound.grid` (the s-grid and its model data),
 the certificate), :mod:`~jaxgrasp.bound.objective` (the J relaxations),
 :mod:`~jaxgrasp.bound.result` (:func:`bound`), :mod:`~jaxgrasp.bound.mu` (the minimal mu),
 :mod:`~jaxgrasp.bound.pareto` (the bound's front), :mod:`~jaxgrasp.bound.report` (text and
-plots), :mod:`~jaxgrasp.bound.cli` (``python -m jaxgrasp.bound``). This file re-exports
+plots), :mod:`~jaxgrasp.cli.bound` (``python -m jaxgrasp.bound``). This file re-exports
 their public names.
 """
 
 from __future__ import annotations
 
-from jaxgrasp.bound.cli import main
 from jaxgrasp.bound.grid import DEFAULT_GRID, FEATURE_BATCH, REACH_TOL, Grid, grid_features, make_grid
 from jaxgrasp.bound.mu import min_mu, sweep_min_mu
 from jaxgrasp.bound.pareto import FrontPoint, front
@@ -71,7 +70,6 @@ __all__ = [
     "format_result",
     "front",
     "gap_record",
-    "main",
     "make_grid",
     "min_mu",
     "min_time",

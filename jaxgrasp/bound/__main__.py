@@ -2,6 +2,6 @@
 
 import sys
 
-from jaxgrasp.bound.cli import main
+from jaxgrasp.cli.bound import main
 
 sys.exit(main())

@@ -9,8 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import arms, kinematics, problem
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model import arms, kinematics
+from jaxgrasp.ocp import problem
+from jaxgrasp.model.scenario import Scenario
 
 DEFAULT_GRID = 500
 """Nodes of the s-grid; the t_e bound's discretisation error there is ~2e-4 relative (3D1)."""
@@ -47,7 +48,7 @@ def grid_features(scn: Scenario, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     one padded), so no grid size compiles another. Raises ValueError where a pose is out of
     reach or the model is not finite.
     """
-    from jaxgrasp import programs
+    from jaxgrasp.runtime import programs
 
     s = np.asarray(s, dtype=float)
     size = -(-len(s) // FEATURE_BATCH) * FEATURE_BATCH

@@ -7,7 +7,7 @@ from typing import Any
 
 from jaxgrasp.bound.grid import DEFAULT_GRID, Grid, _grid_for
 from jaxgrasp.bound.socp import feasible
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 
 def min_mu(scn: Scenario, grid: int | Grid = DEFAULT_GRID, *, lo: float = 1e-3, hi: float = 2.0,
@@ -33,7 +33,7 @@ def min_mu(scn: Scenario, grid: int | Grid = DEFAULT_GRID, *, lo: float = 1e-3, 
         return lo, spent
     # holding the box at rest at the ends usually decides it (3D1: both give 0.2204): a
     # bracket of +-0.1 % around the static certificate's mu saves most bisection steps
-    from jaxgrasp.certificate import static_certificate
+    from jaxgrasp.model.certificate import static_certificate
 
     mu_rest = float(static_certificate(scn).mu_needed)
     if math.isfinite(mu_rest) and lo < mu_rest * (1 - 1e-3) and mu_rest * (1 + 1e-3) < hi:

@@ -10,7 +10,7 @@ import numpy as np
 from jaxgrasp.bound.grid import DEFAULT_GRID, Grid, _grid_for
 from jaxgrasp.bound.program import _Layout
 from jaxgrasp.bound.socp import min_time
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)

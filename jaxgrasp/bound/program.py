@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from jaxgrasp.bound.grid import Grid
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 Variant = Literal["const", "vary"]
 

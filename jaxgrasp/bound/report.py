@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from jaxgrasp.bound.result import BoundResult
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 
 def plot_bound(scn: Scenario, res: BoundResult, out) -> None:

@@ -13,7 +13,7 @@ from jaxgrasp.bound.grid import _JOINTS, DEFAULT_GRID, Grid, _grid_for
 from jaxgrasp.bound.objective import _const_objective, _vary_objective
 from jaxgrasp.bound.program import Variant, _b_max, _check, _Program
 from jaxgrasp.bound.socp import Certificate, _certificate, _Solve, feasible, min_time
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)

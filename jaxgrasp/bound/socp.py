@@ -12,7 +12,7 @@ import numpy as np
 
 from jaxgrasp.bound.grid import Grid
 from jaxgrasp.bound.program import Variant, _build, _check, _Layout, _Program
-from jaxgrasp.scenario import Scenario
+from jaxgrasp.model.scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)

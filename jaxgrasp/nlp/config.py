@@ -1,6 +1,6 @@
 """The solver's status codes, its user configuration and its fixed tuning constants.
 
-Residuals and tolerances refer to the problem as scaled by its builder (jaxgrasp.problem:
+Residuals and tolerances refer to the problem as scaled by its builder (jaxgrasp.ocp.problem:
 constraints in units of their reference values, the objective divided by its reference).
 Timings and step counts behind the constants are in ``benchmarks/results/`` (the files
 named beside each one).

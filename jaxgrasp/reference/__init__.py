@@ -6,7 +6,7 @@ polynomials for evaluation), the XYZ Euler kinematics (eqs. 19-22, with omega_do
 CasADi's own derivative of A(theta) theta_dot, not a hand-written A_dot), the pad wrenches
 (eq. 10 in docs/model.md's form), the no-slip rows (eqs. 12, 15), the UR10e standard-DH forward
 kinematics, geometric Jacobian and closed-form inverse kinematics. Only the numbers of a
-:class:`~jaxgrasp.scenario.Scenario` and the constant matrices of :mod:`jaxgrasp.frames`
+:class:`~jaxgrasp.model.scenario.Scenario` and the constant matrices of :mod:`jaxgrasp.model.frames`
 are read (as numpy arrays). ``tests/test_casadi_ref.py`` compares it with the JAX model.
 
 Modules, one job each: :mod:`.params` (the NLP parameters by name), :mod:`.path` (spline and
@@ -17,7 +17,7 @@ rows, IK branch, the model's Functions), :mod:`.layout` (where the variables and
 back), :mod:`.solve` (IPOPT), :mod:`.benchmark` (``python -m jaxgrasp.reference``).
 
 Public API: :func:`build_casadi_ocp` (build once), :func:`solve_casadi` (solve, reusing a
-build) -> :class:`CasadiSolution` (``.to_plan(scn)``: the :class:`jaxgrasp.plan_record.Plan`),
+build) -> :class:`CasadiSolution` (``.to_plan(scn)``: the :class:`jaxgrasp.ocp.plan.Plan`),
 :func:`casadi_model_functions` (numeric model functions for cross-checks),
 :func:`initial_guess`, :func:`benchmark`.
 
@@ -63,7 +63,7 @@ branch maximising the smallest sigma_min(J) over the path is taken.
 Initial guess: deterministic, no per-scenario tuning (:mod:`.guess`).
 """
 
-from jaxgrasp.reference.benchmark import benchmark, main, mu_sweep
+from jaxgrasp.reference.benchmark import benchmark, mu_sweep
 from jaxgrasp.reference.bounds import BestIterate, bounds, violation
 from jaxgrasp.reference.build import IPOPT_TOL, CasadiOCP, build_casadi_ocp, ipopt_options
 from jaxgrasp.reference.guess import initial_guess, unpack_solution
@@ -83,7 +83,7 @@ __all__ = [
     "UR10E_A", "UR10E_ALPHA", "UR10E_D", "VARIANTS", "Wrenches", "benchmark", "bounds",
     "bspline_basis_expr", "build_casadi_ocp", "build_model", "casadi_model_functions",
     "clamped_knots_np", "euler_rate_expr", "fk_expr", "ik_expr", "initial_guess", "ipopt_options",
-    "jacobian_expr", "main", "make_layout", "motion_function", "mu_sweep", "no_slip_expr",
+    "jacobian_expr", "make_layout", "motion_function", "mu_sweep", "no_slip_expr",
     "path_function", "rotation_xyz_expr", "scenario_params", "solve_casadi", "span_polynomials",
     "unpack_solution", "violation", "wrenches_expr",
 ]

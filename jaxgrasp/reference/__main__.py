@@ -1,7 +1,7 @@
-"""``python -m jaxgrasp.reference``: the reference's timing table (:mod:`.benchmark`)."""
+"""``python -m jaxgrasp.reference``: the reference's timing table (:mod:`jaxgrasp.cli.reference`)."""
 
 import sys
 
-from jaxgrasp.reference.benchmark import main
+from jaxgrasp.cli.reference import main
 
 sys.exit(main())

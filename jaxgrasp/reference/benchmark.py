@@ -4,7 +4,7 @@ built NLP.
     python -m jaxgrasp.reference [--out FILE] [--N 100] [--substeps 1,4] [--scenarios ...]
         [--formulations reduced,full] [--variants const,vary] [--mu-sweep lo:hi:n]
 
-(``python -m jaxgrasp.casadi_ref`` is the same command.)
+(``python -m jaxgrasp.reference`` is the same command.)
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.build import build_casadi_ocp
 from jaxgrasp.reference.layout import FORMULATIONS, VARIANTS
 from jaxgrasp.reference.solve import solve_casadi
@@ -27,7 +27,7 @@ def benchmark(names=("3D1", "3D2", "6D1", "6D2"), variants=VARIANTS, formulation
     iterations, build and solve times (s), with the machine's load for context."""
     import os
     import platform
-    from jaxgrasp.scenario import bundled_path, load_scenario
+    from jaxgrasp.model.scenario import bundled_path, load_scenario
 
     rows = []
     for name in names:
@@ -55,7 +55,7 @@ def benchmark(names=("3D1", "3D2", "6D1", "6D2"), variants=VARIANTS, formulation
                               f"solve={sol.solve_time_s:6.2f}s build={sol.build_time_s:5.2f}s",
                               flush=True)
     return dict(
-        solver="casadi " + ca.__version__ + " / IPOPT (MUMPS), jaxgrasp.casadi_ref",
+        solver="casadi " + ca.__version__ + " / IPOPT (MUMPS), jaxgrasp.reference",
         machine=dict(platform=platform.platform(), cpu_count=os.cpu_count(),
                      processor=platform.processor()),
         tol=1e-8, eps=1e-3, rows=rows,
@@ -83,44 +83,3 @@ def mu_sweep(scn, mus, variant: str = "const", formulation: str = "reduced", N: 
     return dict(scenario=scn.name, variant=variant, formulation=formulation, N=N,
                 substeps=substeps, warm=warm, build_time_s=t_build, total_time_s=total,
                 n_converged=sum(r["status"] == "converged" for r in rows), rows=rows)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The command line above; returns the exit code."""
-    import argparse
-    import json
-
-    ap = argparse.ArgumentParser(prog="python -m jaxgrasp.reference", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=None, help="JSON file for the table")
-    ap.add_argument("--N", type=int, default=100)
-    ap.add_argument("--substeps", default="1,4")
-    ap.add_argument("--scenarios", default="3D1,3D2,6D1,6D2")
-    ap.add_argument("--formulations", default="reduced,full")
-    ap.add_argument("--variants", default="const,vary")
-    ap.add_argument("--mu-sweep", default=None,
-                    help="lo:hi:n, e.g. 0.3:0.8:64: also time a mu loop on the first scenario")
-    a = ap.parse_args(argv)
-    res = benchmark(tuple(a.scenarios.split(",")), tuple(a.variants.split(",")),
-                    tuple(a.formulations.split(",")),
-                    tuple(int(m) for m in a.substeps.split(",")), a.N)
-    if a.mu_sweep:
-        from jaxgrasp.scenario import bundled_path, load_scenario
-
-        from jaxgrasp.sweep_spec import parse_values
-
-        mus = np.asarray(parse_values("--mu-sweep", a.mu_sweep))
-        scn0 = load_scenario(bundled_path(a.scenarios.split(",")[0]))
-        res["mu_sweep"] = []
-        for var in a.variants.split(","):
-            for warm in (False, True):
-                sw = mu_sweep(scn0, mus, var, "reduced", a.N, 1, warm=warm)
-                print(f"mu sweep {var} warm={warm}: {sw['n_converged']}/{len(mus)} converged, "
-                      f"{sw['total_time_s']:.2f} s total (build {sw['build_time_s']:.2f} s)",
-                      flush=True)
-                res["mu_sweep"].append(sw)
-    if a.out:
-        from jaxgrasp.outcome import json_safe
-
-        with open(a.out, "w") as fh:       # a certified-infeasible row has no t_e: null, not NaN
-            json.dump(json_safe(res), fh, indent=1, allow_nan=False)
-    return 0

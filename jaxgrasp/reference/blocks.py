@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.layout import N_JOINTS, Layout
 from jaxgrasp.reference.model import Model
 from jaxgrasp.reference.params import Params

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.layout import N_JOINTS, N_SLOPES, NO_SLIP_ROWS, Layout
 
 ca = require("casadi", "reference", "jaxgrasp.reference (the IPOPT reference)")

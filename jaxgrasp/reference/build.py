@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from jaxgrasp.extras import require
-from jaxgrasp.limits import DEFAULT_LIMITS, SolveLimits
+from jaxgrasp.runtime.extras import require
+from jaxgrasp.ocp.limits import DEFAULT_LIMITS, SolveLimits
 from jaxgrasp.reference.bounds import BestIterate
 from jaxgrasp.reference.blocks import (block_derivatives, block_rows_expr, make_block, make_final_block,
                                        point_kinds)
@@ -275,7 +275,7 @@ class CasadiOCP:
                warm: bool = False):
         """(nlpsol instance, seconds it took to create) for these options (created once, then cached).
 
-        ``limits``: IPOPT's iteration and time limits (:class:`jaxgrasp.limits.SolveLimits`).
+        ``limits``: IPOPT's iteration and time limits (:class:`jaxgrasp.ocp.limits.SolveLimits`).
 
         ``warm``: IPOPT's warm-start mode (initial point, multipliers and a small barrier
         parameter taken from a previous solution), for a sequence of nearby problems.

@@ -2,14 +2,14 @@
 inverse kinematics (8 branches), and the flange poses and twists the grasp asks of each arm
 (docs/model.md "Tool frames", "Joint velocities").
 
-Written again from the DH table, sharing nothing with :mod:`jaxgrasp.kinematics`.
+Written again from the DH table, sharing nothing with :mod:`jaxgrasp.model.kinematics`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.params import R_BL, R_L_TOOL, Params
 
 ca = require("casadi", "reference", "jaxgrasp.reference (the IPOPT reference)")

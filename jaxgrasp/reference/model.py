@@ -11,12 +11,12 @@ import dataclasses
 
 import numpy as np
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.kinematics import (base_np, contact_offsets_expr, fk_expr, flange_base_expr,
                                            ik_expr, jacobian_expr, twist_base_expr, wrap_to)
 from jaxgrasp.reference.params import PARAM_NAMES, R_BL, Params, scenario_params
 from jaxgrasp.reference.path import motion_function, path_function
-from jaxgrasp.scenario import GRAVITY
+from jaxgrasp.model.scenario import GRAVITY
 
 ca = require("casadi", "reference", "jaxgrasp.reference (the IPOPT reference)")
 

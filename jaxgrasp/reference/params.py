@@ -1,7 +1,7 @@
 """The numbers a built reference NLP is re-solved for, and the constant frames it reads.
 
-Only the numbers of a :class:`~jaxgrasp.scenario.Scenario` and the constant matrices of
-:mod:`jaxgrasp.frames` are read (as numpy arrays): no JAX model function enters the
+Only the numbers of a :class:`~jaxgrasp.model.scenario.Scenario` and the constant matrices of
+:mod:`jaxgrasp.model.frames` are read (as numpy arrays): no JAX model function enters the
 reference, so it stays an independent check of the JAX model.
 """
 
@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from jaxgrasp import frames as _frames
+from jaxgrasp.model import frames as _frames
 
 R_BL = np.asarray(_frames.R_BL, dtype=float)
-"""(3, 3) F_l axes in F_b (read from jaxgrasp.frames as numbers)."""
+"""(3, 3) F_l axes in F_b (read from jaxgrasp.model.frames as numbers)."""
 R_L_TOOL = (np.asarray(_frames.R_L_TOOL_LEFT, dtype=float),
             np.asarray(_frames.R_L_TOOL_RIGHT, dtype=float))
 """Left and right tool (flange) axes in F_l."""

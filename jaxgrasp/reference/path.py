@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 
 ca = require("casadi", "reference", "jaxgrasp.reference (the IPOPT reference)")
 

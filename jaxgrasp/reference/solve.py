@@ -2,10 +2,10 @@
 limits, the best iterate of a stopped solve, and the result.
 
 Before any NLP, :func:`solve_casadi` runs the static certificate of
-:mod:`jaxgrasp.certificate` (evaluated with the JAX model; ``tests/test_certificate.py``
+:mod:`jaxgrasp.model.certificate` (evaluated with the JAX model; ``tests/test_certificate.py``
 checks it against this package's rows): a box that cannot be held at rest at an end of the
 path within fp_max is ``infeasible`` at once, with the reason. IPOPT runs within the
-iteration and time limits of :class:`jaxgrasp.limits.SolveLimits`.
+iteration and time limits of :class:`jaxgrasp.ocp.limits.SolveLimits`.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import time
 
 import numpy as np
 
-from jaxgrasp.certificate import StaticCertificate, static_certificate
-from jaxgrasp.limits import DEFAULT_LIMITS, IPOPT_STATUS, SolveLimits
+from jaxgrasp.model.certificate import StaticCertificate, static_certificate
+from jaxgrasp.ocp.limits import DEFAULT_LIMITS, IPOPT_STATUS, SolveLimits
 from jaxgrasp.reference import build as _build
 from jaxgrasp.reference.bounds import bounds, violation
 from jaxgrasp.reference.build import IPOPT_TOL, CasadiOCP
@@ -31,7 +31,7 @@ LIMIT_STATUSES = ("max_iterations", "time_limit")
 @dataclasses.dataclass(frozen=True)
 class CasadiSolution:
     """Result of one IPOPT solve of the OCP (the back end's own result, multipliers included;
-    :meth:`to_plan` gives the back-end-agnostic :class:`jaxgrasp.plan_record.Plan`)."""
+    :meth:`to_plan` gives the back-end-agnostic :class:`jaxgrasp.ocp.plan.Plan`)."""
 
     status: str
     """"converged" | "infeasible" | "max_iterations" | "time_limit" | "failed"."""
@@ -74,11 +74,22 @@ class CasadiSolution:
     t_e, objective, x and u are NaN)."""
 
     def to_plan(self, scn, opts=None, *, verify: bool = True):
-        """This solve as a :class:`jaxgrasp.plan_record.Plan` of ``scn`` (``opts``: the
+        """This solve as a :class:`jaxgrasp.ocp.plan.Plan` of ``scn`` (``opts``: the
         OCPOptions; default: this solve's variant, formulation, N and substeps)."""
-        from jaxgrasp.plan_record import Plan
+        from jaxgrasp.ocp.plan import Plan
+        from jaxgrasp.ocp.problem import OCPOptions
+        from jaxgrasp.reference.build import ipopt_options
 
-        return Plan.from_casadi(self, scn, opts, verify=verify)
+        opts = opts or OCPOptions(variant=self.variant, formulation=self.formulation, N=self.N,
+                                  constraint_points=self.substeps)
+        if self.certificate is not None:
+            return Plan.certified(scn, opts, "casadi", self.certificate)
+        plan = Plan(t_e=float(self.t_e), x=np.asarray(self.x), u=np.asarray(self.u),
+                    objective=float(self.objective), scenario=scn.name, source=scn.source, solver="casadi",
+                    options=opts, status=self.status, message=self.message, iterations=int(self.iterations),
+                    solve_time_s=float(self.solve_time_s), compile_time_s=float(self.build_time_s),
+                    solver_options={"ocp": dataclasses.asdict(opts), "solver": ipopt_options()})
+        return plan.checked(scn)[0] if verify else plan
 
 
 def _certified(cert: StaticCertificate, variant: str, formulation: str, N: int, substeps: int) -> CasadiSolution:
@@ -112,10 +123,10 @@ def solve_casadi(scn, variant: str = "const", formulation: str = "reduced", N: i
                  warm_start: CasadiSolution | None = None) -> CasadiSolution:
     """Solve the OCP with IPOPT (MUMPS) for the scenario's current numbers.
 
-    First the static certificate (:mod:`jaxgrasp.certificate`): a scenario whose box cannot
+    First the static certificate (:mod:`jaxgrasp.model.certificate`): a scenario whose box cannot
     be held at rest at an end of the path within fp_max returns ``infeasible`` at once, with
     the reason as its message, and no NLP is built or solved. IPOPT then runs within
-    ``limits`` (:class:`jaxgrasp.limits.SolveLimits`); a solve that stops at a limit returns
+    ``limits`` (:class:`jaxgrasp.ocp.limits.SolveLimits`); a solve that stops at a limit returns
     ``max_iterations`` / ``time_limit`` with its best iterate and that point's violation.
 
     ``built``: a :class:`CasadiOCP` from :func:`build_casadi_ocp` to reuse (it must have been

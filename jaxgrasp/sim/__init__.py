@@ -8,10 +8,10 @@ one ``lax.scan``, vmappable over worlds) run the same control period
 (:mod:`~jaxgrasp.sim.period`) and record :class:`~jaxgrasp.sim.records.Records`, from which
 :mod:`~jaxgrasp.sim.metrics` computes the slip, tracking and force-accuracy metrics.
 :mod:`~jaxgrasp.sim.plots` and :mod:`~jaxgrasp.sim.render` draw them;
-:mod:`~jaxgrasp.sim.cli` is ``python -m jaxgrasp.rollout``.
+:mod:`~jaxgrasp.cli.rollout` is ``python -m jaxgrasp.rollout``.
 """
 
-from jaxgrasp.extras import require as _require
+from jaxgrasp.runtime.extras import require as _require
 
 _require("mujoco", "sim", "jaxgrasp.sim (the simulated cell)")
 

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from jaxgrasp import frames, grasp, kinematics
+from jaxgrasp.model import frames, grasp, kinematics
 
 
 # ---------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ import time
 import jax
 import jax.numpy as jnp
 
-from jaxgrasp.extras import require
+from jaxgrasp.runtime.extras import require
 from jaxgrasp.sim import admittance, scene
 from jaxgrasp.sim.admittance import AdmittanceGains, AdmittanceState, Robots
 from jaxgrasp.sim.config import RolloutConfig

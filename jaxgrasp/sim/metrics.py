@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import frames
+from jaxgrasp.model import frames
 from jaxgrasp.sim import admittance
 from jaxgrasp.sim.admittance import Robots
 from jaxgrasp.sim.config import RolloutConfig

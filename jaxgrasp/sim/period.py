@@ -22,7 +22,7 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp.scenario import GRAVITY
+from jaxgrasp.model.scenario import GRAVITY
 from jaxgrasp.sim.config import RolloutConfig
 from jaxgrasp.sim.records import Records
 

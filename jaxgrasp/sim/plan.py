@@ -1,4 +1,4 @@
-"""The plan a rollout executes: :class:`jaxgrasp.plan_record.Plan`, read from a plan JSON, a
+"""The plan a rollout executes: :class:`jaxgrasp.ocp.plan.Plan`, read from a plan JSON, a
 dict or a solver's result.
 
 A rollout needs the motion alone (the free final time, the node states of the (s, f_p)
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxgrasp.plan_record import MOTION_KEYS, Plan, check_motion
+from jaxgrasp.ocp.plan import MOTION_KEYS, Plan, check_motion
 
 
 def as_plan(obj: Any) -> Plan:

@@ -1,7 +1,7 @@
 """What the controller should do at every control instant: the plan sampled for a rollout.
 
 The motion follows the exact cubic pieces of the plan between its nodes
-(:func:`jaxgrasp.verify.sample_trajectory`); before it, the squeeze-up ramps f_p and
+(:func:`jaxgrasp.ocp.verify.sample_trajectory`); before it, the squeeze-up ramps f_p and
 releases the support (:mod:`jaxgrasp.sim.config`). Pure JAX: jitted once per rollout.
 """
 
@@ -14,11 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp import arms, frames, grasp, path
+from jaxgrasp.model import arms, frames, grasp, path
 from jaxgrasp.sim.admittance import ControlReference
 from jaxgrasp.sim.config import RolloutConfig
 from jaxgrasp.sim.plan import Plan
-from jaxgrasp.verify import sample_trajectory
+from jaxgrasp.ocp.verify import sample_trajectory
 
 
 @jax.tree_util.register_dataclass

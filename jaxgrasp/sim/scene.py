@@ -1,7 +1,7 @@
 """The simulated cell: two UR10e arms with pads and a free box, as one MuJoCo scene.
 
 :func:`scene_xml` composes an MJCF document from jaxgrasp's own UR10e description
-(:mod:`jaxgrasp.description.generate`), placed at the scenario's bases (URDF rpy), with
+(:mod:`jaxgrasp.model.description.generate`), placed at the scenario's bases (URDF rpy), with
 
 - a **pad** body on each flange (frame = DH frame 6): a visual disc of radius
   ``pad_radius`` and thickness ``pad_offset``, and for contact a ring of ``n_spheres``
@@ -55,15 +55,15 @@ import mujoco
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgrasp import frames
-from jaxgrasp.description.generate import (
+from jaxgrasp.model import frames
+from jaxgrasp.model.description.generate import (
     JOINT_EFFORT,
     JOINT_NAMES,
     JOINT_RANGE,
     mjcf_arm,
     mjcf_scene,
 )
-from jaxgrasp.kinematics import UR10E_D
+from jaxgrasp.model.kinematics import UR10E_D
 
 SIDES = ("l_", "r_")
 """Name prefixes of the left and right arm."""

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from jaxgrasp import path
+from jaxgrasp.model import path
 from jaxgrasp.sim import scene
 from jaxgrasp.sim.config import RolloutConfig
 from jaxgrasp.sim.reference import start_joints

@@ -1,0 +1,38 @@
+"""One plan on either back end as the same :class:`jaxgrasp.ocp.plan.Plan`, checked on the
+fine grid: the JAX solver (:func:`plan_jax`) or CasADi + IPOPT (:func:`plan_casadi`, the
+``[reference]`` extra). Above both back ends, so neither imports the other."""
+
+from __future__ import annotations
+
+from jaxgrasp.nlp import SolverConfig
+from jaxgrasp.ocp.plan import Plan
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.planning.planner import timed_solve
+
+
+def plan_jax(scn, opts: OCPOptions, cfg=None):
+    """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification)."""
+    cfg = SolverConfig() if cfg is None else cfg
+    sol, t_compile, t_solve = timed_solve(scn, opts, cfg)
+    return sol.to_plan(cfg, solve_time_s=t_solve, compile_time_s=t_compile).checked(scn)
+
+
+def plan_casadi(scn, opts: OCPOptions):
+    """Plan with CasADi + IPOPT (needs ``[reference]``): (checked :class:`Plan`, fine-grid Verification)."""
+    from jaxgrasp import reference   # the [reference] extra, on first use
+
+    cs = reference.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
+                                substeps=opts.constraint_points)
+    return Plan.from_casadi(cs, scn, opts).checked(scn)
+
+
+def run_jax(scn, opts: OCPOptions, cfg=None):
+    """(plan JSON, Verification) of :func:`plan_jax`, for scripts that read the JSON keys."""
+    plan, ver = plan_jax(scn, opts, cfg)
+    return plan.to_json(), ver
+
+
+def run_casadi(scn, opts: OCPOptions):
+    """(plan JSON, Verification) of :func:`plan_casadi`, for scripts that read the JSON keys."""
+    plan, ver = plan_casadi(scn, opts)
+    return plan.to_json(), ver

@@ -1,0 +1,490 @@
+"""The optimal plan as a differentiable function of the scenario (issue 15).
+
+t_e*, the objective J*, the node trajectories and the derived figures (f_p(0), f_p,max,
+f_p,med) are functions of every numeric :class:`~jaxgrasp.model.scenario.Scenario` field (mu,
+safety, mass, size, com_offset, pad_radius, pad_offset, qdot_max, f_p bounds, jerk bounds,
+k1, k2, the base poses, the path's control points) that work under ``jax.grad``,
+``jax.jacfwd``, ``jax.jvp`` and ``jax.vmap``. The derivative is the implicit function
+theorem's at the converged KKT point (:mod:`jaxgrasp.nlp.implicit`), never the while loop's:
+
+* :func:`plan_outputs` ``(scn, opts) -> DiffPlan``: set-up, solve and derivative in one
+  traceable function (vmap it over a batch of scenarios, grad it, ...);
+* :func:`outputs_at` ``(scn, point, opts)``: the same at an already solved point
+  (:func:`plan_point` of a :class:`~jaxgrasp.planning.planner.Solution`), so the solver program that
+  produced it is not traced again;
+* :func:`envelope_objective` : dJ*/dθ = ∂L/∂θ at (x*, λ*), one reverse pass, the check;
+* :func:`degeneracy`: rows active with a zero multiplier or inactive at zero slack, named;
+* :func:`sensitivity_record`: the ``"sensitivity"`` key of ``python -m jaxgrasp.solve
+  --sensitivity mu,mass,com_offset.0 --json OUT``.
+
+The scales of the scaled NLP (T0, F, J0, the variable scales) are held fixed: the physical
+optimum does not depend on them, so its derivative is the same. The path enters the solver
+through the feature table of the set-up program (:func:`jaxgrasp.ocp.problem.feature_table`),
+which is differentiated too. The IK branch is held fixed (a discrete choice). Field names
+are the sweep's: ``mu``, ``com_offset.0``, ``qdot_max`` (all six joints moved together, as
+the sweep sets them), ``path.position.I.J``, ``path.euler_xyz.I.J``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxgrasp.model import friction
+from jaxgrasp.ocp import problem
+from jaxgrasp.nlp import implicit
+from jaxgrasp.nlp.implicit import ImplicitConfig
+from jaxgrasp.nlp.stages import evaluate
+from jaxgrasp.ocp.problem import N_JOINT, N_NOSLIP, OCPOptions, Params, Scales
+from jaxgrasp.model.scenario import NUMERIC_FIELDS, Scenario
+from jaxgrasp.nlp import Multipliers, SolverConfig, Status, solve_nlp
+from jaxgrasp.ocp.verify import fp_mean, sample_trajectory
+
+FINE_GRID = 4001
+"""Instants of the fine grid f_p,max is taken over (the verification's)."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class DiffPlan:
+    """The figures of an optimal plan, each differentiable in the scenario's numeric fields."""
+
+    t_e: jax.Array
+    """s, final time t_e*."""
+    objective: jax.Array
+    """J* = integral of 1 + k1 f_p + k2 u'u (SI)."""
+    x: Float[Array, "*b nodes nx"]
+    """Node states [s, f_p, s_dot, fp_dot, s_ddot, fp_ddot (, q)] (SI)."""
+    u: Float[Array, "*b nodes-1 2"]
+    """Jerks on each interval (1/s^3, N/s^3)."""
+    f_p0: jax.Array
+    """N, f_p(0)."""
+    f_p_max: jax.Array
+    """N, max of f_p(t) over the fine grid."""
+    f_p_mean: jax.Array
+    """N, time average of f_p."""
+    status: jax.Array
+    """int :class:`~jaxgrasp.nlp.Status` of the solve (derivatives are NaN unless CONVERGED)."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PlanPoint:
+    """A solved point in the solver's own (scaled) variables: what the derivative is taken at."""
+
+    w: Float[Array, "*b nodes n"]
+    """Scaled stage vectors."""
+    p: Float[Array, "*b 1"]
+    """log(t_e / T0)."""
+    mult: Multipliers
+    """Multipliers of the scaled NLP."""
+    status: jax.Array
+    """int Status code."""
+    scales: Scales
+    """The scales the point was solved with (held fixed)."""
+
+
+def plan_point(sol) -> PlanPoint:
+    """The solver's point of a :class:`~jaxgrasp.planning.planner.Solution` (unbatched or batched)."""
+    sc = sol.params.scales
+    x_tau, v = problem.to_tau(sol.x, sol.u, sol.t_e)
+    v = jnp.concatenate([v, jnp.zeros_like(v[..., :1, :])], -2)
+    w = jnp.concatenate([x_tau, v], -1) / sc.w[..., None, :]
+    p = jnp.log(sol.t_e / sc.T0)[..., None]
+    return PlanPoint(w=w, p=p, mult=sol.multipliers, status=sol.status, scales=sc)
+
+
+def solver_params(scn: Scenario, opts: OCPOptions, scales: Scales) -> Params:
+    """The stage functions' parameters as functions of ``scn`` (the feature table included, the
+    scales held fixed): the solver program's :class:`~jaxgrasp.ocp.problem.Params`."""
+    table = problem.feature_table(scn, opts)
+    features, pieces = (None, None) if table is None else table
+    prm = Params(scn=scn, scales=jax.lax.stop_gradient(scales), features=features, pieces=pieces)
+    return problem.solver_params(prm, opts)
+
+
+def _fixed_and_data(opts: OCPOptions):
+    return jnp.asarray(problem.fixed_mask(opts)), jnp.arange(opts.N + 1)
+
+
+def _figures(nlp, w, p, prm: Params, opts: OCPOptions, status) -> DiffPlan:
+    """Physical figures from the scaled point (w, p)."""
+    sc = prm.scales
+    n_x = opts.n_x
+    W = w * sc.w
+    t_e = sc.T0 * jnp.exp(p[0])
+    x, u = problem.to_physical(W[:, :n_x], W[:-1, n_x:], t_e)
+    _, data = _fixed_and_data(opts)
+    J = evaluate(nlp, w, p, data, prm)[0] * sc.J0
+    t = jnp.linspace(0.0, 1.0, FINE_GRID) * t_e
+    fp_fine = sample_trajectory(t_e, x, u, t)[:, 1]
+    return DiffPlan(t_e=t_e, objective=J, x=x, u=u, f_p0=x[0, 1], f_p_max=jnp.max(fp_fine),
+                    f_p_mean=fp_mean(t_e, x, u), status=status)
+
+
+def _at(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig):
+    """(nlp, parameters, active set, differentiable (w, p)) at ``point``."""
+    check_options(opts)
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    prm = solver_params(scn, opts, point.scales)
+    sg = jax.lax.stop_gradient
+    active = implicit.active_set(nlp, sg(point.w), sg(point.p), sg(point.mult), data, sg(prm), icfg.degenerate_tol)
+    w, p = implicit.implicit_point(nlp, point.w, point.p, point.mult, point.status, fixed, data, prm, active, icfg)
+    return nlp, prm, active, w, p
+
+
+def outputs_at(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()
+               ) -> DiffPlan:
+    """The plan's figures at a solved ``point`` as differentiable functions of ``scn`` (whose
+    values must be those the point was solved for; :func:`plan_point` gives the point)."""
+    nlp, prm, _, w, p = _at(scn, point, opts, icfg)
+    return _figures(nlp, w, p, prm, opts, point.status)
+
+
+def solve_point(scn: Scenario, opts: OCPOptions, cfg: SolverConfig = SolverConfig(),
+                warm: PlanPoint | None = None) -> PlanPoint:
+    """The planner's solve as a traceable function of ``scn`` (set-up, then the solver from the
+    set-up's guess or from ``warm``, a previous point whose scales are kept), gradients stopped."""
+    sg = jax.lax.stop_gradient
+    scn = sg(scn)
+    if cfg.second_order is None:
+        # the planner's choice (compiled.core_one): Gauss-Newton curvature in the constraints
+        cfg = dataclasses.replace(cfg, second_order=False)
+    w0, p0, prm0 = problem.initial_guess(scn, opts)
+    cert = problem.static_infeasible(scn, opts.eps)
+    scales, mult0 = prm0.scales, None
+    if warm is not None:
+        scales, w0, p0, mult0 = warm.scales, warm.w, warm.p, warm.mult
+        prm0 = dataclasses.replace(prm0, scales=scales)
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    res = solve_nlp(nlp, sg(w0), sg(p0), fixed, data, sg(problem.solver_params(prm0, opts)), cfg,
+                    mult0=None if mult0 is None else sg(mult0), skip=cert)
+    status = jnp.where(cert, jnp.int32(Status.INFEASIBLE), res.status)
+    return PlanPoint(w=res.w, p=res.p, mult=res.mult, status=status, scales=scales)
+
+
+def plan_outputs(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
+                 icfg: ImplicitConfig = ImplicitConfig(), warm: PlanPoint | None = None) -> DiffPlan:
+    """The differentiable solve: the optimal plan's figures as functions of ``scn``.
+
+    One traceable function (jit it with ``opts`` static; vmap it over stacked scenarios). The
+    scenario's IK branches must be chosen (:func:`jaxgrasp.model.arms.resolve_ik`) first.
+
+    >>> dtdmu = jax.grad(lambda mu: plan_outputs(scn.replace(mu=mu), opts).t_e)(scn.mu)
+    """
+    point = solve_point(scn, opts, cfg, warm)
+    return outputs_at(scn, point, opts, icfg)
+
+
+def envelope_objective(scn: Scenario, point: PlanPoint, opts: OCPOptions,
+                       icfg: ImplicitConfig = ImplicitConfig()) -> dict[str, jax.Array]:
+    """dJ*/dθ by the envelope theorem: J0 ∂L/∂θ at the point's (x*, λ*) (the multipliers of the
+    active set), as a dict of gradients of the numeric fields. Independent of the KKT solve."""
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    sg = jax.lax.stop_gradient
+    prm0 = sg(solver_params(scn, opts, point.scales))
+    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm0, icfg.degenerate_tol)
+    mult = implicit.active_multipliers(point.mult, active)
+
+    def L(num):
+        prm = solver_params(with_numeric(scn, num), opts, point.scales)
+        return implicit.lagrangian(nlp, point.w, point.p, mult, data, prm) * point.scales.J0
+
+    return jax.grad(L)(numeric(scn))
+
+
+def numeric(scn: Scenario) -> dict[str, jax.Array]:
+    """The scenario's numeric (differentiable) fields by name."""
+    return {f: getattr(scn, f) for f in NUMERIC_FIELDS}
+
+
+def with_numeric(scn: Scenario, num: dict[str, jax.Array]) -> Scenario:
+    """``scn`` with its numeric fields replaced."""
+    return dataclasses.replace(scn, **num)
+
+
+# ---------------------------------------------------------------------------------------
+# Field names (the sweep's) and the gradient of the command line
+# ---------------------------------------------------------------------------------------
+
+STATIC_NAMES = ("N", "degree", "constraint_points", "points", "variant", "formulation", "feature_pieces",
+                "eps", "n_ctrl", "ik_branch", "ik_wrap", "name", "source", "has_seeds", "ik_resolved")
+"""Names that are static (they fix the problem's shape or are discrete): no derivative."""
+
+PATH_FIELDS = ("position", "euler_xyz")
+
+
+def field_index(name: str, scn: Scenario) -> tuple[str, tuple[int, ...] | None]:
+    """(field, index or None = every entry moved together) of a sweep-style name; ValueError
+    with a one-line message naming the field when it is not a differentiable numeric field."""
+    parts = name.split(".")
+    if parts[0] in STATIC_NAMES:
+        raise ValueError(f"{name}: a static field (it fixes the problem's shape or is a discrete "
+                         "choice): no derivative")
+    if parts[0] == "path":
+        if len(parts) != 4 or parts[1] not in PATH_FIELDS or not (parts[2].isdigit() and parts[3].isdigit()):
+            raise ValueError(f"{name}: expected path.position.I.J or path.euler_xyz.I.J (control point I, "
+                             "coordinate J)")
+        i, j = int(parts[2]), int(parts[3])
+        if i >= scn.n_ctrl or j > 2:
+            raise ValueError(f"{name}: control point {i}, coordinate {j} out of range (the path has "
+                             f"{scn.n_ctrl} control points, coordinates 0-2)")
+        return parts[1], (i, j)
+    field = parts[0]
+    if field not in NUMERIC_FIELDS or field in PATH_FIELDS or field in ("q0_left", "q0_right"):
+        valid = [f for f in NUMERIC_FIELDS if f not in PATH_FIELDS + ("q0_left", "q0_right")]
+        raise ValueError(f"{name}: unknown field (valid: {', '.join(valid)}, with .I for an entry of a "
+                         "vector field, and path.position.I.J, path.euler_xyz.I.J)")
+    shape = np.shape(getattr(scn, field))
+    if len(parts) == 1:
+        return field, None
+    if len(parts) != 2 or not parts[1].isdigit() or len(shape) != 1 or int(parts[1]) >= shape[0]:
+        raise ValueError(f"{name}: {field} has shape {shape}: expected {field}"
+                         + (f" or {field}.I with I in 0..{shape[0] - 1}" if len(shape) == 1 else ""))
+    return field, (int(parts[1]),)
+
+
+def check_options(opts: OCPOptions) -> None:
+    """ValueError for options the differentiable solve does not cover: the full formulation fixes
+    q(0) at the IK's value, a function of the kinematic fields outside the stage functions."""
+    if opts.formulation != "reduced":
+        raise ValueError(f"formulation = {opts.formulation!r}: sensitivities need the reduced formulation "
+                         "(the full one's fixed q(0) from the IK is not differentiated)")
+
+
+def parse_fields(text: str, scn: Scenario, opts: OCPOptions | None = None) -> list[str]:
+    """The comma-separated names of ``--sensitivity``, each checked (:func:`field_index`), and
+    the options (:func:`check_options`)."""
+    if opts is not None:
+        check_options(opts)
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise ValueError("--sensitivity: no field given")
+    for nm in names:
+        field_index(nm, scn)
+    return names
+
+
+def contract(grad: dict[str, Any], name: str, scn: Scenario) -> float:
+    """The derivative along one named field from a gradient over every numeric field (an
+    unindexed vector field: all its entries moved together, as the sweep sets them)."""
+    field, idx = field_index(name, scn)
+    g = np.asarray(grad[field])
+    return float(np.sum(g) if idx is None else g[idx])
+
+
+FIGURES = ("t_e", "objective", "f_p0", "f_p_max")
+"""The scalar figures whose gradients :func:`gradients_at` returns."""
+
+
+def params_tangent(prm: Params, fields: dict[str, Any]) -> Params:
+    """A tangent of the solver's parameters that moves only scenario fields the feature table
+    does not read (mu, safety, pad_radius, qdot_max, fp bounds, jerk bounds, k1, k2): the
+    table's tangent is zero, so no derivative of the IK is traced."""
+    def zero(x):
+        x = jnp.asarray(x)
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return jnp.zeros_like(x)
+        return np.zeros(x.shape, jax.dtypes.float0)
+
+    dprm = jax.tree_util.tree_map(zero, prm)
+    scn_t = dataclasses.replace(dprm.scn, **{k: jnp.broadcast_to(jnp.asarray(v, jnp.float64),
+                                                                  jnp.shape(getattr(prm.scn, k)))
+                                             for k, v in fields.items()})
+    return dataclasses.replace(dprm, scn=scn_t)
+
+
+def _float_leaves(tree):
+    """(the inexact leaves of ``tree``, leaves -> tree, leaves -> cotangent tree with float0
+    zeros for the integer leaves): differentiation over the floats alone."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    is_f = [jnp.issubdtype(jnp.result_type(x), jnp.inexact) for x in leaves]
+    floats = [x for x, f in zip(leaves, is_f) if f]
+
+    def fill(fl, other):
+        it = iter(fl)
+        return jax.tree_util.tree_unflatten(treedef, [next(it) if f else other(x) for x, f in zip(leaves, is_f)])
+
+    def merge(fl):
+        return fill(fl, lambda x: x)
+
+    def cot_merge(fl):
+        return fill(fl, lambda x: np.zeros(np.shape(x), jax.dtypes.float0))
+
+    return floats, merge, cot_merge
+
+
+def _params_of(scn: Scenario, opts: OCPOptions, scales: Scales):
+    """(numeric fields -> solver parameters) at ``scn``, the function the gradient pulls back."""
+    def prm_of(num):
+        return solver_params(with_numeric(scn, num), opts, scales)
+
+    return prm_of
+
+
+def gradient_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()):
+    """(values of FIGURES, their gradients over every numeric field (a dict of (4, ...) arrays),
+    the envelope gradient of J, the degeneracy arrays): traceable.
+
+    The figures are pulled back to the solver's parameters first (one transposed KKT solve per
+    figure, vmapped), the envelope's ∂L/∂(parameters) joins them, and the five cotangents go
+    through one vmapped pullback of the parameters (the feature table's reverse pass) together.
+    """
+    check_options(opts)
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    prm_of = _params_of(scn, opts, point.scales)
+    prm, prm_pull = jax.vjp(prm_of, numeric(scn))
+    sg = jax.lax.stop_gradient
+    prm0 = sg(prm)
+    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm0, icfg.degenerate_tol)
+    mult = implicit.active_multipliers(point.mult, active)
+
+    floats, merge, cot_merge = _float_leaves(prm0)
+
+    def figs(fl):
+        prm_ = merge(fl)
+        w, p = implicit.implicit_point(nlp, point.w, point.p, point.mult, point.status, fixed, data, prm_, active,
+                                       icfg)
+        out = _figures(nlp, w, p, prm_, opts, point.status)
+        return jnp.stack([getattr(out, k) for k in FIGURES])
+
+    vals, pull = jax.vjp(figs, floats)
+    cot = jax.vmap(pull)(jnp.eye(len(FIGURES), dtype=vals.dtype))[0]
+    env = jax.grad(lambda fl: implicit.lagrangian(nlp, point.w, point.p, mult, data, merge(fl)))(floats)
+    env = [e * point.scales.J0 for e in env]
+    both = [jnp.concatenate([c, e[None]]) for c, e in zip(cot, env)]
+    grads = jax.vmap(lambda fl: prm_pull(cot_merge(fl))[0])(both)
+    env_g = jax.tree_util.tree_map(lambda g: g[-1], grads)
+    grads = jax.tree_util.tree_map(lambda g: g[:-1], grads)
+    deg = _degeneracy(nlp, scn, point, opts, icfg, prm0, active, mult, fixed, data)
+    return vals, grads, env_g, deg
+
+
+def _degeneracy(nlp, scn, point, opts, icfg, prm, active, mult, fixed, data):
+    kind, k, i, margin = active.worst()
+    # the structured solve's accuracy along one direction (mu): the residual the report gives
+    dprm = params_tangent(prm, {"mu": 1.0})
+    res = implicit.tangent_residual(nlp, point.w, point.p, mult, fixed, data, prm, active, dprm, icfg)
+    return dict(count=active.n_degenerate, active=active.n_active, kind=kind, stage=k, row=i, margin=margin,
+                kkt_residual=res)
+
+
+def degeneracy_arrays(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()):
+    """(n_degenerate, n_active, kind, stage, row, margin, KKT residual along mu): the degeneracy
+    report's numbers and the relative residual of the structured KKT solve (traceable)."""
+    nlp = problem.build_nlp(opts)
+    fixed, data = _fixed_and_data(opts)
+    prm = jax.lax.stop_gradient(solver_params(scn, opts, point.scales))
+    active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm, icfg.degenerate_tol)
+    mult = implicit.active_multipliers(point.mult, active)
+    return _degeneracy(nlp, scn, point, opts, icfg, prm, active, mult, fixed, data)
+
+
+@functools.lru_cache(maxsize=None)
+def _gradient_program(opts: OCPOptions):
+    return jax.jit(lambda scn, point, icfg: gradient_arrays(scn, point, opts, icfg))
+
+
+def row_name(opts: OCPOptions, kind: int, stage: int, row: int) -> dict[str, Any]:
+    """Name and place of an inequality row of the OCP: which constraint (no-slip row of
+    :data:`jaxgrasp.model.friction.NO_SLIP_NAMES`, joint_{left,right}_{1..6}_{pos,neg}, jerk_{s,fp}_{pos,neg},
+    t_min), at which node and constraint point."""
+    if kind != 0:
+        return {"row": f"link row {row}", "node": stage, "point": None}
+    M = opts.constraint_points
+    per = N_NOSLIP + N_JOINT
+    if row < M * per:
+        j, r = divmod(row, per)
+        if r < N_NOSLIP:
+            label = friction.NO_SLIP_NAMES[r]
+        else:
+            q = r - N_NOSLIP
+            sign = "pos" if q < 12 else "neg"
+            q %= 12
+            label = f"joint_{'left' if q < 6 else 'right'}_{q % 6 + 1}_{sign}"
+        point = 0 if stage == opts.N else j
+        return {"row": label, "node": stage, "point": point, "tau": (stage + point / M) / opts.N}
+    r = row - M * per
+    labels = ("jerk_s_pos", "jerk_fp_pos", "jerk_s_neg", "jerk_fp_neg", "t_min")
+    return {"row": labels[r], "node": stage, "point": None, "tau": stage / opts.N}
+
+
+def gradients_at(sol, icfg: ImplicitConfig = ImplicitConfig()):
+    """(values, gradients, envelope gradient of J, degeneracy arrays) of a solved plan: one
+    reverse pass per figure of :data:`FIGURES` over every numeric field, in one program."""
+    scn = sol.scenario
+    opts = sol.options
+    return _gradient_program(opts)(scn.unlabelled(), plan_point(sol), icfg)
+
+
+def degeneracy(sol, icfg: ImplicitConfig = ImplicitConfig()) -> dict[str, Any]:
+    """The degeneracy report of a solved plan (host values)."""
+    deg = jax.device_get(_degeneracy_program(sol.scenario.unlabelled(), plan_point(sol), sol.options, icfg))
+    return _degeneracy_record(deg, sol, icfg)
+
+
+_degeneracy_program = jax.jit(degeneracy_arrays, static_argnums=2)
+
+
+def _degeneracy_record(deg, sol, icfg) -> dict[str, Any]:
+    where = row_name(sol.options, int(deg["kind"]), int(deg["stage"]), int(deg["row"]))
+    t_e = float(sol.t_e)
+    if where.get("tau") is not None:
+        where["t"] = where["tau"] * t_e
+    return {"count": int(deg["count"]), "tol": float(icfg.degenerate_tol), "active_rows": int(deg["active"]),
+            "closest": {**where, "margin": float(deg["margin"])},
+            "note": ("derivatives are one-sided (the active set as identified)" if int(deg["count"])
+                     else "none: the active set is strict, derivatives are two-sided")}
+
+
+def sensitivity_record(scn: Scenario, opts: OCPOptions, names: list[str], cfg: SolverConfig = SolverConfig(),
+                       icfg: ImplicitConfig = ImplicitConfig(), sol=None) -> dict[str, Any]:
+    """The ``"sensitivity"`` key of the command line's JSON: d(figure)/d(field) for each named
+    field and figure, the envelope theorem's dJ*/d(field), the degeneracy report, the status."""
+    from jaxgrasp.planning.planner import timed_solve
+
+    if sol is None:
+        sol, _, _ = timed_solve(scn, opts, cfg)
+    vals, grads, env, deg = jax.device_get(gradients_at(sol, icfg))
+    out: dict[str, Any] = {}
+    for i, fig in enumerate(FIGURES):
+        g = {f: np.asarray(v)[i] for f, v in grads.items()}
+        out[fig] = {nm: contract(g, nm, scn) for nm in names}
+    out["objective_envelope"] = {nm: contract(env, nm, scn) for nm in names}
+    out["degenerate"] = _degeneracy_record(deg, sol, icfg)
+    out["kkt_residual"] = float(deg["kkt_residual"])
+    out["status"] = Status(int(sol.status)).label
+    return out
+
+
+def format_record(rec: dict[str, Any]) -> str:
+    """The command line's table of a :func:`sensitivity_record`."""
+    names = list(rec["t_e"])
+    lines = [f"sensitivity (implicit function theorem at the optimum; status {rec['status']}, "
+             f"KKT solve residual {rec['kkt_residual']:.1e}):",
+             f"  {'field':<24s} {'dt_e/d':>13s} {'dJ/d':>13s} {'dJ/d envelope':>14s} {'df_p(0)/d':>13s} "
+             f"{'df_p,max/d':>13s}"]
+    for nm in names:
+        lines.append(f"  {nm:<24s} {rec['t_e'][nm]:13.6g} {rec['objective'][nm]:13.6g} "
+                     f"{rec['objective_envelope'][nm]:14.6g} {rec['f_p0'][nm]:13.6g} {rec['f_p_max'][nm]:13.6g}")
+    d = rec["degenerate"]
+    c = d["closest"]
+    lines.append(f"  degenerate rows: {d['count']} (tol {d['tol']:g}; {d['active_rows']} active); closest: "
+                 f"{c['row']} at node {c['node']}" + (f", point {c['point']}" if c.get("point") is not None else "")
+                 + (f" (t = {c['t']:.4g} s)" if c.get("t") is not None else "") + f", margin {c['margin']:.2e}")
+    return "\n".join(lines)
+
+
+__all__ = ["DiffPlan", "FIGURES", "ImplicitConfig", "PlanPoint", "contract", "degeneracy", "envelope_objective",
+           "check_options", "field_index", "format_record", "gradient_arrays", "gradients_at", "numeric", "outputs_at", "params_tangent", "parse_fields", "plan_outputs", "plan_point",
+           "row_name", "sensitivity_record", "solve_point", "solver_params", "with_numeric"]

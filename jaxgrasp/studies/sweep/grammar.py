@@ -1,0 +1,289 @@
+"""What a sweep varies: the keys it accepts, ``KEY=VALUE`` arguments parsed into the
+:class:`SweepConfig` that :func:`jaxgrasp.studies.sweep.run.sweep` takes (so the command line and the
+library cannot drift apart), and a point of the sweep applied to a scenario.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxgrasp.model.uncertainty import finite_number as _finite_number
+from jaxgrasp.model.scenario import BUNDLED, Scenario, ScenarioError
+
+# numeric scenario fields a sweep may set, with the shape of the field (0 = scalar)
+FIELD_SHAPES: dict[str, int] = {
+    "mu": 0, "safety": 0, "mass": 0, "size": 3, "com_offset": 2, "pad_radius": 0,
+    "pad_offset": 0, "qdot_max": 6, "fp_min": 0, "fp_max": 0, "jerk_max": 2, "k1": 0, "k2": 0,
+}
+# keys whose change moves the flange targets: the IK branch must be re-resolved
+_KINEMATIC = {"size", "com_offset", "pad_offset"}
+# simple validity rules, mirroring the scenario loader's
+_POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
+_NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
+OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
+               "bound", "solver_options")
+PATH_FIELDS = ("position", "euler_xyz")
+DEFAULT_POINTS = 21
+
+
+def valid_keys() -> list[str]:
+    keys = []
+    for f, n in FIELD_SHAPES.items():
+        keys.append(f)
+        keys += [f"{f}.{i}" for i in range(n)]
+    return keys + [f"path.{f}.I.J" for f in PATH_FIELDS] + list(OPTION_KEYS)
+
+
+def _path_key(key: str) -> tuple[str, int, int] | None:
+    """(field, control point, coordinate) of a ``path.FIELD.I.J`` key, else None."""
+    parts = key.split(".")
+    if len(parts) != 4 or parts[0] != "path" or parts[1] not in PATH_FIELDS:
+        return None
+    if not (parts[2].isdigit() and parts[3].isdigit()) or int(parts[3]) > 2:
+        raise SweepError(f"{key}: expected path.{parts[1]}.I.J with I a control point and J in 0, 1, 2")
+    return parts[1], int(parts[2]), int(parts[3])
+
+
+class SweepError(ValueError):
+    """A malformed sweep specification (one line, with the valid keys)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """What to sweep and how; the command line fills exactly this."""
+
+    values: dict[str, tuple[float, ...]]
+    """Swept numeric keys (dotted names) and their values; cartesian product."""
+    scenarios: tuple[str, ...] = BUNDLED
+    """Bundled names or TOML paths of the base scenarios."""
+    paths: str | None = None
+    """``random:K`` or a folder of scenario files: the sweep's scenarios instead of ``scenarios``."""
+    seed: int = 2026
+    """Stream of ``paths=random:K`` (:func:`jaxgrasp.model.generate.random_scenarios`)."""
+    variants: tuple[str, ...] = ("const",)
+    """f_p variants solved at every point: 'const' and/or 'vary'."""
+    formulation: str = "reduced"
+    """'reduced' (q from the IK) or 'full' (q integrated)."""
+    N: int = 100
+    """Intervals of the transcription."""
+    node_only: bool = False
+    """Constrain the nodes only (else 4 constraint points per interval)."""
+    solver: str = "jax"
+    """'jax' (the project's solver) or 'casadi' (the IPOPT reference)."""
+    execution: str = "auto"
+    """JAX back end: 'single' (one compiled solve after another), 'batch' (vmapped, sharded
+    over the devices) or 'auto' (single on a CPU, where two cores give vmap no parallelism
+    and a batch runs as long as its slowest problem; batch on a GPU)."""
+    solver_options: str = ""
+    """JAX solver settings, ``name=value,...`` (:meth:`jaxgrasp.nlp.SolverConfig.from_overrides`),
+    on top of the back end's own (e.g. ``model_passes=1`` for batches)."""
+    bound: bool = False
+    """Also the convex bound of every converged plan's point and the plan's gap to it
+    (:func:`jaxgrasp.bound.bound`: one SOCP per point, ~0.1-1 s each, hence off by default)."""
+    out: Path | None = None
+    """Output folder (default runs/sweep-YYYYmmdd-HHMMSS)."""
+    overwrite: bool = False
+    """Write into an ``out`` folder that already holds a sweep's results (else refused)."""
+
+    @property
+    def points(self) -> list[dict[str, float]]:
+        """The cartesian product of the swept values, one dict per point."""
+        keys = list(self.values)
+        return [dict(zip(keys, combo)) for combo in itertools.product(*(self.values[k] for k in keys))]
+
+
+def finite_number(text: str, where: str, error: type[Exception] = SweepError) -> float:
+    """``float(text)``, or ``error`` naming ``where`` when the text is not a finite number."""
+    return _finite_number(text, where, error)
+
+
+def _parse_number(key: str, text: str) -> float:
+    return finite_number(text, f"{key}={text}")
+
+
+def parse_values(key: str, text: str) -> tuple[float, ...]:
+    """``lo:hi`` (21 points), ``lo:hi:n``, ``a,b,c`` or a single number."""
+    if ":" in text:
+        parts = text.split(":")
+        if len(parts) not in (2, 3) or any(not p for p in parts):
+            raise SweepError(f"{key}={text}: a range is lo:hi or lo:hi:n")
+        lo, hi = _parse_number(key, parts[0]), _parse_number(key, parts[1])
+        n = DEFAULT_POINTS
+        if len(parts) == 3:
+            try:
+                n = int(parts[2])
+            except ValueError:
+                raise SweepError(f"{key}={text}: the number of points {parts[2]!r} is not an integer") from None
+            if n < 1:
+                raise SweepError(f"{key}={text}: the number of points must be >= 1")
+        if hi < lo:
+            raise SweepError(f"{key}={text}: empty range (hi < lo)")
+        return tuple(float(v) for v in np.linspace(lo, hi, n))
+    vals = tuple(_parse_number(key, t) for t in text.split(","))
+    if not vals:
+        raise SweepError(f"{key}={text}: no values")
+    return vals
+
+
+def _check_value(key: str, v: float):
+    field = key.split(".")[0]
+    if field in _POSITIVE and v <= 0:
+        raise SweepError(f"{key}={v:g}: must be > 0")
+    if field in _NONNEG and v < 0:
+        raise SweepError(f"{key}={v:g}: must be >= 0")
+    if field == "safety" and not (0 < v <= 1):
+        raise SweepError(f"{key}={v:g}: must be in (0, 1]")
+
+
+def parse_args(argv: list[str]) -> SweepConfig:
+    """Parse ``KEY=VALUE`` arguments (and ``--out DIR``) into a :class:`SweepConfig`."""
+    values: dict[str, tuple[float, ...]] = {}
+    opts: dict[str, Any] = {}
+    out, overwrite = None, False
+    args = list(argv)
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--out":
+            if i + 1 >= len(args):
+                raise SweepError("--out needs a folder")
+            out = Path(args[i + 1])
+            i += 2
+            continue
+        if a.startswith("--out="):
+            out = Path(a.split("=", 1)[1])
+            i += 1
+            continue
+        if a == "--overwrite":
+            overwrite = True
+            i += 1
+            continue
+        if "=" not in a:
+            raise SweepError(f"{a}: expected KEY=VALUE (valid keys: {', '.join(valid_keys())})")
+        key, text = a.split("=", 1)
+        if key not in valid_keys() and _path_key(key) is None:
+            raise SweepError(f"{key}: unknown key (valid keys: {', '.join(valid_keys())})")
+        if not text:
+            raise SweepError(f"{key}=: empty value")
+        if key in OPTION_KEYS:
+            opts[key] = text
+        else:
+            if key in values:
+                raise SweepError(f"{key}: given twice")
+            vals = parse_values(key, text)
+            for v in vals:
+                _check_value(key, v)
+            values[key] = vals
+        i += 1
+    cfg = dict(values=values, out=out, overwrite=overwrite)
+    if "scenario" in opts:
+        cfg["scenarios"] = tuple(s for s in opts["scenario"].split(",") if s)
+        if not cfg["scenarios"]:
+            raise SweepError("scenario=: no scenario given")
+    if "paths" in opts:
+        if "scenario" in opts:
+            raise SweepError("paths= and scenario= both given: choose one")
+        kind, sep, k = opts["paths"].partition(":")
+        if sep and (kind != "random" or not k.isdigit() or int(k) < 1):
+            raise SweepError(f"paths={opts['paths']}: expected random:K (K >= 1) or a folder of scenario files")
+        if not sep and not Path(opts["paths"]).is_dir():
+            raise SweepError(f"paths={opts['paths']}: not a folder (expected random:K or a folder of .toml files)")
+        cfg["paths"] = opts["paths"]
+    if "seed" in opts:
+        if not opts["seed"].isdigit():
+            raise SweepError(f"seed={opts['seed']}: expected a non-negative integer")
+        cfg["seed"] = int(opts["seed"])
+    if "variant" in opts:
+        v = opts["variant"]
+        if v not in ("const", "vary", "both"):
+            raise SweepError(f"variant={v}: expected const, vary or both")
+        cfg["variants"] = ("const", "vary") if v == "both" else (v,)
+    if "formulation" in opts:
+        if opts["formulation"] not in ("reduced", "full"):
+            raise SweepError(f"formulation={opts['formulation']}: expected reduced or full")
+        cfg["formulation"] = opts["formulation"]
+    if "N" in opts:
+        try:
+            cfg["N"] = int(opts["N"])
+        except ValueError:
+            raise SweepError(f"N={opts['N']}: expected an integer") from None
+        if cfg["N"] < 2:
+            raise SweepError(f"N={cfg['N']}: must be >= 2")
+    if "node_only" in opts:
+        t = opts["node_only"].lower()
+        if t not in ("true", "false", "1", "0", "yes", "no"):
+            raise SweepError(f"node_only={opts['node_only']}: expected true or false")
+        cfg["node_only"] = t in ("true", "1", "yes")
+    if "bound" in opts:
+        t = opts["bound"].lower()
+        if t not in ("true", "false", "1", "0", "yes", "no"):
+            raise SweepError(f"bound={opts['bound']}: expected yes or no")
+        cfg["bound"] = t in ("true", "1", "yes")
+    if "solver" in opts:
+        if opts["solver"] not in ("casadi", "jax"):
+            raise SweepError(f"solver={opts['solver']}: expected casadi or jax")
+        cfg["solver"] = opts["solver"]
+    if "execution" in opts:
+        if opts["execution"] not in ("auto", "single", "batch"):
+            raise SweepError(f"execution={opts['execution']}: expected auto, single or batch")
+        cfg["execution"] = opts["execution"]
+    if "solver_options" in opts:
+        if cfg.get("solver") == "casadi":
+            raise SweepError("solver_options= sets the JAX solver; it does not apply with solver=casadi")
+        from jaxgrasp.nlp.config import SolverConfig
+
+        try:
+            SolverConfig.from_overrides(opts["solver_options"])
+        except ValueError as e:
+            raise SweepError(f"solver_options={opts['solver_options']}: {e}") from None
+        cfg["solver_options"] = opts["solver_options"]
+    conf = SweepConfig(**cfg)
+    if not conf.points:
+        raise SweepError("the sweep is empty")
+    return conf
+
+
+# ---------------------------------------------------------------------------------------
+# Applying a point to a scenario
+# ---------------------------------------------------------------------------------------
+
+
+def apply_point(base: Scenario, point: dict[str, float]) -> Scenario:
+    """The scenario with the point's values set (dotted names index into vector fields)."""
+    changes: dict[str, np.ndarray] = {}
+    kinematic = False
+    for key, v in point.items():
+        pk = _path_key(key)
+        if pk is not None:
+            field, i, j = pk
+            if i >= base.n_ctrl:
+                raise ScenarioError(base.source, key, v, f"control point {i} out of range "
+                                    f"(the path has {base.n_ctrl} control points)")
+            arr = changes.get(field, np.array(getattr(base, field), dtype=float)).copy()
+            arr[i, j] = v
+            changes[field] = arr
+            kinematic = True
+            continue
+        field, _, idx = key.partition(".")
+        kinematic |= field in _KINEMATIC
+        arr = changes.get(field, np.array(getattr(base, field), dtype=float)).copy()
+        if idx:
+            arr[int(idx)] = v
+        else:
+            arr[...] = v
+        changes[field] = arr
+    scn = base.replace(**changes)
+    if float(scn.fp_min) >= float(scn.fp_max):
+        raise ScenarioError(base.source, "limits.fp_min", float(scn.fp_min),
+                            f"must be < limits.fp_max = {float(scn.fp_max):g}")
+    if kinematic:
+        from jaxgrasp.model.arms import resolve_ik
+
+        scn = resolve_ik(scn)
+    return scn

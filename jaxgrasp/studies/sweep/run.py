@@ -1,0 +1,250 @@
+"""Robustness sweeps: how the optimal plan changes with friction, mass, offsets, limits, paths.
+
+    python -m jaxgrasp.sweep [KEY=VALUE ...] [--out DIR] [--overwrite]
+
+A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, or a list
+``a,b,c``. Several ranged keys form their cartesian product. KEYs:
+
+* numeric scenario fields by dotted name: mu, safety, mass, size.0-2, com_offset.0-1,
+  pad_radius, pad_offset, qdot_max (all joints) or qdot_max.0-5, fp_min, fp_max,
+  jerk_max.0-1, k1, k2;
+* path control points: ``path.position.I.J`` and ``path.euler_xyz.I.J`` (control point I,
+  coordinate J of r(s) or theta(s));
+* ``scenario=`` bundled names (3D1,3D2,6D1,6D2; default all four) or TOML paths;
+* ``paths=random:K`` (K random scenarios of the generator, :mod:`jaxgrasp.model.generate`, stream
+  ``seed=S``, default 2026) or ``paths=FOLDER`` (every ``*.toml`` in it), instead of
+  ``scenario=``; a sweep over many paths runs as one batch where it runs batches (paths of
+  every shape share the solver program);
+* solver options: ``variant=const|vary|both`` (default const), ``formulation=reduced|full``,
+  ``N=100``, ``node_only=true|false``, ``solver=jax|casadi`` (default jax: the project's
+  solver, one compiled program per problem shape, kept across processes by the compile
+  cache; on a CPU the points are solved one after another, on a GPU as vmapped batches
+  sharded over every device. ``casadi``: the CasADi + IPOPT reference, one NLP built per
+  scenario and re-solved for every point), ``execution=auto|single|batch`` (JAX only:
+  ``auto`` picks single solves on a CPU and batches on a GPU: there of up to 4,096 problems
+  through a queue of half as many slots, with the cyclic reduction of unrolled blocks;
+  on a CPU's batches one active-set pass per Newton step), ``solver_options=`` (JAX
+  only: ``name=value,...`` of :class:`jaxgrasp.nlp.SolverConfig`, e.g.
+  ``solver_options=model_passes=1``), ``bound=yes`` (also the convex
+  lower bound at every converged point and the plan's gap to it, (t_e - t_bound) / t_bound
+  and likewise for J: in the results, summary.md and, dashed, the t_e plot; one SOCP per
+  point, so off by default).
+
+Examples::
+
+    python -m jaxgrasp.sweep mu=0.4:0.6
+    python -m jaxgrasp.sweep scenario=3D1,6D2 variant=both mu=0.1:0.6:11 mass=1.5,2.0,2.5
+    python -m jaxgrasp.sweep scenario=my_path.toml com_offset.0=-0.03:0.03:7 --out runs/offset
+    python -m jaxgrasp.sweep paths=random:64 seed=0 mu=0.5
+    python -m jaxgrasp.sweep scenario=3D1 path.position.3.2=0.40:0.50:5
+    python -m jaxgrasp.sweep scenario=3D1 mu=0.3:0.7:5 bound=yes
+
+Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
+(one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
+f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations;
+results.json's ``solver``: the back end's settings in force), summary.md, and plots of t_e,
+f_p,max and f_p,med against each swept key. When mu is swept, the convex bound
+(:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no plan exists,
+whatever range is swept; where the swept range brackets the plans' own
+minimum, it is found by bisection on feasibility (to 1e-3, starting at the bound's value).
+Both are reported in summary.md; the plans' minimum is marked on the plots.
+Infeasible or non-converged points are recorded with their status; the sweep goes on.
+Every scenario is loaded and checked before the first solve (exit 2 with the loader's
+one-line error), and a DIR that holds another sweep's results is refused unless
+``--overwrite`` is given.
+"""
+
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import math
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxgrasp.model import arms
+from jaxgrasp.ocp.plan import Plan
+from jaxgrasp.model.scenario import Scenario, ScenarioError, bundled_path, load_scenario
+from jaxgrasp.studies.sweep.backends import execution_mode, make_backend, min_feasible_mu, sweep_options
+from jaxgrasp.studies.sweep.report import RESULT_FILES, ROW_METRICS, check_output_folder, write_results
+from jaxgrasp.studies.sweep.grammar import (DEFAULT_POINTS, FIELD_SHAPES, OPTION_KEYS, PATH_FIELDS, SweepConfig, SweepError,
+                                 apply_point, parse_args, parse_values, valid_keys)
+
+
+class _Progress:
+    """A bar over the sweep's points on stderr, with the count that did not converge."""
+
+    def __init__(self, total: int, stream=sys.stderr):
+        self.total, self.done, self.bad, self.t0, self.stream = total, 0, 0, time.perf_counter(), stream
+
+    def step(self, ok: bool):
+        self.done += 1
+        self.bad += 0 if ok else 1
+        rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
+        width = 30
+        fill = int(width * self.done / self.total)
+        self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} points, "
+                          f"{self.bad} infeasible/failed, {rate:.2f} solves/s")
+        if self.done == self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _record(plan: Plan) -> dict[str, Any]:
+    """A row's metrics and fine-grid violations from a checked plan."""
+    out = {k: plan.metrics[k] for k in ROW_METRICS}
+    out.update({f"viol_{k}": v for k, v in plan.violations.items()})
+    return out
+
+
+def _verify_converged(scns, results: list[Plan], opts) -> list:
+    """Fine-grid Verification of every converged plan (None for the others), vmapped."""
+    from jaxgrasp.ocp.verify import verify_batch
+
+    idx = [i for i, r in enumerate(results) if r.converged]
+    out: list = [None] * len(results)
+    if not idx:
+        return out
+    vers = verify_batch([scns[i] for i in idx], opts, np.array([float(results[i].t_e) for i in idx]),
+                        np.stack([np.asarray(results[i].x) for i in idx]),
+                        np.stack([np.asarray(results[i].u) for i in idx]),
+                        np.array([float(results[i].objective) for i in idx]))
+    for i, v in zip(idx, vers):
+        out[i] = v
+    return out
+
+
+def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
+    """The sweep's scenarios by name: ``cfg.paths`` (random or a folder) or ``cfg.scenarios``.
+    Raises ScenarioError (file, key, value) or SweepError before anything is solved."""
+    if cfg.paths is None:
+        return {name: arms.resolve_ik(load_scenario(bundled_path(name))) for name in cfg.scenarios}
+    kind, sep, k = cfg.paths.partition(":")
+    if sep:
+        from jaxgrasp.model.generate import random_scenarios
+
+        scns = random_scenarios(int(k), cfg.seed)
+    else:
+        files = sorted(Path(cfg.paths).glob("*.toml"))
+        if not files:
+            raise SweepError(f"paths={cfg.paths}: no .toml scenario files in the folder")
+        scns = [arms.resolve_ik(load_scenario(f)) for f in files]
+    bases: dict[str, Scenario] = {}
+    for scn in scns:
+        name = scn.name if scn.name not in bases else Path(scn.source).stem
+        bases[name] = scn if name == scn.name else dataclasses.replace(scn, name=name)
+    return bases
+
+
+def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str, Scenario] | None = None
+          ) -> dict[str, Any]:
+    """Run the sweep; returns {"rows": [...], "min_mu": {...}, "out": folder}.
+
+    ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: all local
+    devices — the CPU here, every GPU of a GPU machine). ``bases``: the scenarios, when the
+    caller has loaded them already (:func:`load_bases`). Each variant's points of every
+    scenario go to the back end at once (one batch, or one chunked stream of batches).
+    """
+    check_output_folder(cfg)
+    bases = load_bases(cfg) if bases is None else bases
+    out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    points = cfg.points
+    backend = make_backend(cfg, devices=devices, n_points=len(points) * len(bases))
+    prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
+    rows, min_mu, min_mu_bound = [], {}, {}
+    # on a spare thread while the first solve compiles the solver program: the convex
+    # bound's minimal mu of every path and the fine-grid check's programs
+    spare = ThreadPoolExecutor(1)
+    bound_mu = {name: spare.submit(_bound_min_mu, base) for name, base in bases.items()} \
+        if "mu" in cfg.values and len(cfg.values) == 1 else {}
+    from jaxgrasp.ocp import verify
+
+    for variant in cfg.variants:
+        spare.submit(verify.warm_up, list(bases.values()), sweep_options(cfg, variant))
+    for variant in cfg.variants:
+        cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
+        for name, base in bases.items():
+            for pt in points:
+                try:
+                    cases.append((name, pt, apply_point(base, pt)))
+                except ScenarioError as exc:
+                    cases.append((name, pt, exc))
+        ok_scns = [c[2] for c in cases if isinstance(c[2], Scenario)]
+        step = prog.step if prog else None
+        results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
+        checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant)))
+        results = iter(results)
+        for name, pt, s in cases:
+            row = {"scenario": name, "variant": variant, "solver": cfg.solver, **pt}
+            if not isinstance(s, Scenario):
+                row.update(status="invalid", message=str(s))
+            else:
+                plan, ver = next(results), next(checks)
+                if ver is not None:
+                    plan = plan.with_verification(ver)
+                row.update(status=plan.status, message=plan.message, iterations=plan.iterations,
+                           solve_time_s=plan.solve_time_s)
+                if plan.metrics is not None:
+                    row.update(_record(plan))
+                    if cfg.bound:
+                        row.update(_bound_gap(s, variant, plan.t_e, plan.objective))
+            rows.append(row)
+            if prog and row["status"] == "invalid":
+                prog.step(False)
+        if "mu" in cfg.values and len(cfg.values) == 1:
+            for name, base in bases.items():
+                if name not in min_mu_bound:
+                    min_mu_bound[name] = bound_mu[name].result()
+                mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
+                feas = [r["mu"] for r in mine if r["status"] == "converged"]
+                infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
+                if feas and infeas:
+                    # no plan exists below the bound's minimum: the bisection starts there
+                    lo, hi = max(max(infeas), min_mu_bound[name] or 0.0), min(feas)
+                    min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
+                elif feas:
+                    min_mu[f"{name}/{variant}"] = None
+    spare.shutdown(wait=True)
+    order = {name: i for i, name in enumerate(bases)}
+    rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
+    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe())
+    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
+
+
+def _bound_gap(scn: Scenario, variant: str, t_e, objective) -> dict[str, float]:
+    """The convex bound at a plan's point and the plan's relative gaps to it (``bound=yes``)."""
+    from jaxgrasp import bound
+
+    try:
+        g = bound.gap_record(bound.bound(scn, variant), float(t_e), float(objective))
+    except ValueError as exc:          # e.g. a pose the bound's grid cannot reach
+        print(f"jaxgrasp.studies.sweep.run: {scn.name}: no convex bound ({exc})", file=sys.stderr)
+        return {"t_e_bound": math.nan, "objective_bound": math.nan, "gap_t_e": math.nan, "gap_objective": math.nan}
+    return {"t_e_bound": g["t_e"], "objective_bound": g["objective"], "gap_t_e": g["gap_t_e"],
+            "gap_objective": g["gap_objective"]}
+
+
+def _bound_min_mu(base: Scenario) -> float | None:
+    """The convex bound's minimal mu (:func:`jaxgrasp.bound.sweep_min_mu`): no plan exists
+    below it at any speed, whatever range is swept; None when the bound cannot say."""
+    from jaxgrasp import bound
+
+    try:
+        return bound.sweep_min_mu(base, tol=1e-4)["min_mu_bound"]
+    except ValueError as exc:          # e.g. a pose the bound's grid cannot reach
+        print(f"jaxgrasp.studies.sweep.run: {base.name}: no convex bound on mu ({exc})", file=sys.stderr)
+        return None
+
+
+
+
+__all__ = ["DEFAULT_POINTS", "FIELD_SHAPES", "OPTION_KEYS", "PATH_FIELDS", "RESULT_FILES", "ROW_METRICS",
+           "SweepConfig", "SweepError", "apply_point", "check_output_folder", "execution_mode", "load_bases",
+           "min_feasible_mu", "parse_args", "parse_values", "sweep", "valid_keys"]
