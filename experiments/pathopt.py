@@ -8,7 +8,7 @@ The function and the command line live in the package (``python -m jaxgrasp.path
 
 import sys
 
-from jaxgrasp.studies.pathopt import main
+from jaxgrasp.cli.pathopt import main
 
 if __name__ == "__main__":
     sys.exit(main())

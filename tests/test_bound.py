@@ -28,6 +28,7 @@ from jaxgrasp.studies.sweep import run as sweep
 from jaxgrasp.model.certificate import static_certificate
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
+from jaxgrasp.cli import bound as bound_cli
 
 SCENARIOS = ("3D1", "3D2", "6D1", "6D2")
 GRID = 200
@@ -244,14 +245,14 @@ def test_front_slope_matches_finite_difference(grids, scenarios, bounds):
 
 def test_cli(tmp_path, capsys):
     out = tmp_path / "b.json"
-    assert bound.main(["3D1", "--grid", str(GRID), "--variant", "vary", "--json", str(out)]) == 0
+    assert bound_cli.main(["3D1", "--grid", str(GRID), "--variant", "vary", "--json", str(out)]) == 0
     rec = json.loads(out.read_text())
     assert rec["status"] == "optimal" and rec["t_e"] > 0 and rec["objective"] > rec["t_e"]
     assert set(rec) >= {"status", "t_e", "objective", "solve_time_s", "binding"}
-    assert bound.main(["3D1", "--grid", str(GRID), "--mu", "0.15"]) == 1
+    assert bound_cli.main(["3D1", "--grid", str(GRID), "--mu", "0.15"]) == 1
     assert "infeasible" in capsys.readouterr().err
     for bad in (["3D1", "--mu", "-1"], ["3D1", "--grid", "two"], ["nope"]):
-        assert bound.main(bad) == 2
+        assert bound_cli.main(bad) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:")
 
@@ -262,7 +263,7 @@ def test_cli_unreachable_file(tmp_path, capsys):
     f.write_text(text)
     with pytest.raises(ScenarioError):
         arms.resolve_ik(load_scenario(f))
-    assert bound.main([str(f)]) == 2
+    assert bound_cli.main([str(f)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "far.toml" in err[0]
 

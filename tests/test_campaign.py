@@ -8,6 +8,7 @@ import pytest
 
 from conftest import SHARED
 from jaxgrasp.studies.campaign import run as campaign
+from jaxgrasp.cli import campaign as campaign_cli
 
 PAPER_TXT = SHARED / "paper" / "dual-arm-unilateral-grasping.txt"
 
@@ -98,19 +99,19 @@ def test_paper_values_match_the_paper_text():
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
-    assert campaign.main(["--scenarios", "9Z9", "--out", str(tmp_path / "a")]) == 2
+    assert campaign_cli.main(["--scenarios", "9Z9", "--out", str(tmp_path / "a")]) == 2
     assert "9Z9" in capsys.readouterr().err
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "x").write_text("keep me")
-    assert campaign.main(["--scenarios", "3D1", "--out", str(tmp_path / "b")]) == 2
+    assert campaign_cli.main(["--scenarios", "3D1", "--out", str(tmp_path / "b")]) == 2
     assert "--out" in capsys.readouterr().err and (tmp_path / "b" / "x").read_text() == "keep me"
-    assert campaign.main(["--variants", "fast", "--out", str(tmp_path / "c")]) == 2
+    assert campaign_cli.main(["--variants", "fast", "--out", str(tmp_path / "c")]) == 2
 
 
 def test_small_casadi_campaign_writes_the_report(tmp_path):
     """3D1 const, N = 20 node-only, IPOPT, one short rollout (1.5 s squeeze-up) in the worker."""
     out = tmp_path / "run"
-    code = campaign.main(["--out", str(out), "--solver", "casadi", "--scenarios", "3D1", "--variants", "const",
+    code = campaign_cli.main(["--out", str(out), "--solver", "casadi", "--scenarios", "3D1", "--variants", "const",
                           "--N", "20", "--node-only", "--t-squeeze", "1.5", "--t-after", "0.1"])
     summary = json.loads((out / "campaign.json").read_text())
     (row,) = summary["plans"]

@@ -24,7 +24,7 @@ def test_solve_with_casadi_missing_names_the_extra():
 
 
 def test_campaign_with_mujoco_missing_names_the_extra(tmp_path):
-    code = ("from jaxgrasp.studies.campaign.run import main\n"
+    code = ("from jaxgrasp.cli.campaign import main\n"
             f"raise SystemExit(main(['--scenarios', '3D1', '--no-crosscheck', '--out', {str(tmp_path / 'c')!r}]))\n")
     p = run_without(("mujoco",), code)
     err = p.stderr.strip().splitlines()
@@ -33,7 +33,7 @@ def test_campaign_with_mujoco_missing_names_the_extra(tmp_path):
 
 
 def test_casadi_sweep_with_casadi_missing_names_the_extra(tmp_path):
-    code = ("from jaxgrasp.studies.sweep.run import main\n"
+    code = ("from jaxgrasp.cli.sweep import main\n"
             f"raise SystemExit(main(['scenario=3D1', 'mu=0.5', 'N=10', 'solver=casadi', '--out', {str(tmp_path / 's')!r}]))\n")
     p = run_without(("casadi",), code)
     err = [ln for ln in p.stderr.splitlines() if ln.startswith("jaxgrasp.studies.sweep.run")]

@@ -9,6 +9,7 @@ import pytest
 from jaxgrasp.studies import front
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.model.scenario import load_scenario
+from jaxgrasp.cli import front as front_cli
 
 OPTS = OCPOptions(N=12, constraint_points=1)
 
@@ -37,7 +38,7 @@ def test_slope_from_multipliers_matches_finite_difference(rows):
 
 def test_cli_writes_json_and_plot(tmp_path):
     js, png = tmp_path / "front.json", tmp_path / "front.png"
-    assert front.main(["3D1", "--fp-max", "25,40", "--N", "12", "--node-only", "--grid", "0",
+    assert front_cli.main(["3D1", "--fp-max", "25,40", "--N", "12", "--node-only", "--grid", "0",
                        "--json", str(js), "--plot", str(png)]) == 0
     import json
 
@@ -47,5 +48,5 @@ def test_cli_writes_json_and_plot(tmp_path):
 
 def test_bad_caps_are_a_one_line_error(capsys):
     with pytest.raises(SystemExit) as exc:
-        front.main(["3D1", "--fp-max", "a:b:c"])
+        front_cli.main(["3D1", "--fp-max", "a:b:c"])
     assert exc.value.code == 2 and "LO:HI:N" in capsys.readouterr().err

@@ -17,6 +17,7 @@ from jaxgrasp.cli import solve
 from jaxgrasp.studies.sweep import run as sweep
 from jaxgrasp import reference as cr
 from jaxgrasp.model.scenario import ScenarioError, bundled_path, scenario_from_dict
+from jaxgrasp.cli import sweep as sweep_cli
 
 
 def _data(name="3D1"):
@@ -51,7 +52,7 @@ def test_string_control_point_is_rejected_like_a_string_scalar():
 
 def test_sweep_of_a_missing_scenario_exits_2_before_any_folder(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    rc = sweep.main(["scenario=missing.toml", "mu=0.4:0.6:2"])
+    rc = sweep_cli.main(["scenario=missing.toml", "mu=0.4:0.6:2"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "missing.toml" in err and "cannot read" in err
@@ -62,7 +63,7 @@ def test_sweep_refuses_another_sweeps_results(tmp_path, capsys):
     out = tmp_path / "runs"
     out.mkdir()
     (out / "results.json").write_text("{}")
-    rc = sweep.main(["scenario=3D1", "mu=0.5", f"--out={out}"])
+    rc = sweep_cli.main(["scenario=3D1", "mu=0.5", f"--out={out}"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "holds another sweep's results" in err and "--overwrite" in err
     assert (out / "results.json").read_text() == "{}"

@@ -9,6 +9,7 @@ import pytest
 
 from jaxgrasp.model import bspline, path_fit
 from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
+from jaxgrasp.cli import path as path_fit_cli
 
 
 def _sample(scn, s):
@@ -36,7 +37,7 @@ def test_recovers_the_bundled_spline(name, tmp_path):
                   f"n_ctrl = {scn.n_ctrl}\ns = {_toml_list(s)}\nposition = {_toml_list(r[:, 0])}\n"
                   f"euler_xyz = {_toml_list(th[:, 0])}\n")
     out = tmp_path / "fit.toml"
-    assert path_fit.main(["fit", str(wp), "--out", str(out), "--no-check"]) == 0
+    assert path_fit_cli.main(["fit", str(wp), "--out", str(out), "--no-check"]) == 0
     back = load_scenario(out)
     assert back.n_ctrl == scn.n_ctrl and back.degree == scn.degree and back.name == f"{name}-fit"
     np.testing.assert_allclose(np.asarray(back.position), np.asarray(scn.position), atol=1e-9)
@@ -98,7 +99,7 @@ def test_errors_name_file_key_and_value(tmp_path, capsys, body, key, value):
         path_fit.fit_file(wp)
     msg = str(exc.value)
     assert exc.value.key == key and str(wp) in msg and value.replace(" ", "") in msg.replace(" ", ""), msg
-    assert path_fit.main(["fit", str(wp), "--out", str(tmp_path / "x.toml")]) == 2
+    assert path_fit_cli.main(["fit", str(wp), "--out", str(tmp_path / "x.toml")]) == 2
     assert key in capsys.readouterr().err and not (tmp_path / "x.toml").exists()
 
 

@@ -15,6 +15,7 @@ import pytest
 from jaxgrasp.studies import pathopt
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.model.scenario import load_scenario
+from jaxgrasp.cli import pathopt as pathopt_cli
 
 from conftest import resolved
 
@@ -70,7 +71,7 @@ def test_too_few_control_points_is_an_error():
 
 
 def test_command_line(tmp_path, capsys):
-    rc = pathopt.main(["3D1", "--steps", "1", "--N", "10", "--points", "1", "--out", str(tmp_path)])
+    rc = pathopt_cli.main(["3D1", "--steps", "1", "--N", "10", "--points", "1", "--out", str(tmp_path)])
     assert rc == 0
     back = load_scenario(tmp_path / "3D1-opt.toml")
     assert back.n_ctrl == 10 and back.name == "3D1-opt"
@@ -78,5 +79,5 @@ def test_command_line(tmp_path, capsys):
     assert hist["N"] == 10 and hist["history"][0]["accepted"] and hist["t_e_best"] <= hist["t_e_start"]
     assert (tmp_path / "path.png").stat().st_size > 0
     assert "t_e*" in capsys.readouterr().out
-    assert pathopt.main(["3D1", "--lr", "-1"]) == 2
+    assert pathopt_cli.main(["3D1", "--lr", "-1"]) == 2
     assert "lr = -1" in capsys.readouterr().err

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from jaxgrasp.model.scenario import GRAVITY
-from jaxgrasp.studies.sweep.run import SweepError, load_bases, main, parse_args, parse_values, sweep, valid_keys
+from jaxgrasp.cli.sweep import main
+from jaxgrasp.studies.sweep.run import SweepError, load_bases, parse_args, parse_values, sweep, valid_keys
 
 
 def test_range_list_and_single_values():
