@@ -19,7 +19,7 @@ import scipy.linalg
 
 from conftest import cubic_sample, ik_speeds_fd, joint_path, rest_to_rest
 from jaxgrasp.model import arms, friction, hermite
-from jaxgrasp.ocp import problem
+from jaxgrasp.ocp import integrator, problem
 from jaxgrasp.nlp import Multipliers, stages
 from jaxgrasp.ocp.problem import N_JOINT, N_NOSLIP, T_MIN, OCPOptions
 from jaxgrasp.model.scenario import GRAVITY
@@ -499,9 +499,9 @@ def test_rk4_sensitivity_recursion_equals_forward_mode_through_the_rk4():
                                     [-0.4, -1.9, -1.3, -1.1, 1.6, 0.1]]))
     for steps in (0, 1, 2):
         def core(z_):
-            return problem._rk4_table_core(table, pieces, z_, 2, 5, steps)
+            return integrator._rk4_table_core(table, pieces, z_, 2, 5, steps)
 
-        y, J = jax.jit(lambda z_: problem._rk4_table_sensitivity(table, pieces, z_, 2, 5, steps))(z)
+        y, J = jax.jit(lambda z_: integrator._rk4_table_sensitivity(table, pieces, z_, 2, 5, steps))(z)
         np.testing.assert_allclose(y, core(z), rtol=0, atol=1e-15)
         Jf = jax.jit(jax.jacfwd(core))(z)
         if steps:

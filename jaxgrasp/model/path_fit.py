@@ -34,9 +34,7 @@ reachable, 1 fitted but refused by the IK check (the file is written all the sam
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 import tomllib
 from pathlib import Path
 from typing import Any

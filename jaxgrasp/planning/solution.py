@@ -5,25 +5,16 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import logging
-import threading
-import time
-from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxgrasp.model import arms
 from jaxgrasp.model.scenario import Scenario
-from jaxgrasp.model.uncertainty import RobustSet
-from jaxgrasp.nlp import Multipliers, Residuals, SolverConfig, Status, solve_nlp
-from jaxgrasp.nlp.compact import solve_nlp_compacted
+from jaxgrasp.nlp import Multipliers, Residuals, SolverConfig, Status
 from jaxgrasp.ocp import problem
-from jaxgrasp.ocp.problem import OCPOptions, Params, Scales
-from jaxgrasp.runtime import programs
+from jaxgrasp.ocp.problem import OCPOptions, Params
 
 
 @jax.tree_util.register_dataclass

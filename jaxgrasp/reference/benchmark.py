@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 
 from jaxgrasp.runtime.extras import require
 from jaxgrasp.reference.build import build_casadi_ocp

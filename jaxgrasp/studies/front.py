@@ -15,17 +15,13 @@ Caps below the least force that holds the box at rest are answered ``infeasible`
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from jaxgrasp.ocp.problem import N_JOINT, N_NOSLIP, OCPOptions
-from jaxgrasp.model.scenario import Scenario, ScenarioError, load_scenario
+from jaxgrasp.model.scenario import Scenario
 
 FP_MAX_ROW = 9
 """Index of the f_p - f_p,max row among the no-slip rows of one constraint point

@@ -31,11 +31,8 @@ Exit 0 when the start path was solved, 2 for bad input.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
-import json
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable

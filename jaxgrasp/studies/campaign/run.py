@@ -24,9 +24,7 @@ Exit code: 0 iff every plan converged, passed its fine-grid check, matched IPOPT
 
 from __future__ import annotations
 
-import argparse
 import concurrent.futures as cf
-import datetime
 import json
 import multiprocessing
 import sys
