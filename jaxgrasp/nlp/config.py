@@ -43,13 +43,26 @@ def _static(default):
     return dataclasses.field(default=default, metadata=dict(static=True))
 
 
+def _tuning(default):
+    """An internal tuning field: measured defaults a user need not set (each says why)."""
+    return dataclasses.field(default=default, metadata=dict(tuning=True))
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class SolverConfig:
     """What a user of :func:`jaxgrasp.nlp.solve_nlp` may set.
 
-    Every field but the two static ones is a traced leaf: changing it, or giving it per
-    problem in a batch, does not recompile. The fixed tuning is in the module constants.
+    The user's knobs: the tolerances ``tol_primal``, ``tol_dual``, ``tol_compl``; the
+    iteration limits ``max_outer``, ``max_inner``; the Newton step's ``model_passes``,
+    ``factor_attempts``, ``factor_growth``; and the program's choices ``second_order``,
+    ``linear_solver``, ``reg_update``, ``verbose``. The other fields are internal tuning
+    (``acceptable_iter``, ``rho0``, ``pbm_first``, ``pbm_rho0``, ``pbm_z0``, ``pbm_budget``,
+    ``floor_drop``, ``pbm_retry_rho0``: field metadata ``tuning``), each documented with the
+    reason for its default; the fixed tuning is in the module constants.
+
+    The four program choices are static (they select a compiled program); every other field
+    is a traced leaf: changing it, or giving it per problem in a batch, does not recompile.
     """
 
     tol_primal: float | jax.Array = 1e-8
@@ -62,24 +75,24 @@ class SolverConfig:
     """Outer (multiplier) iterations of one phase before MAX_ITERATIONS."""
     max_inner: int | jax.Array = 100
     """Newton steps per outer iteration."""
-    acceptable_iter: int | jax.Array = 15
+    acceptable_iter: int | jax.Array = _tuning(15)
     """Consecutive outer iterations at an acceptable point (feasible and complementary to
     tolerance, stationary within ``ACCEPT_DUAL_FACTOR`` tol_dual) that end the solve as
     converged, as IPOPT's option of that name; 0: never. At a large penalty the rounding of
     rho g can hold the Lagrangian's gradient above tol_dual while the multiplier updates only
     wander, until max_outer fails the phase (benchmarks/results/solver_suite.md)."""
-    rho0: float | jax.Array = 10.0
+    rho0: float | jax.Array = _tuning(10.0)
     """Initial penalty of the PHR phase (overridden by ``solve_nlp``'s ``rho0`` argument)."""
-    pbm_first: bool | jax.Array = True
+    pbm_first: bool | jax.Array = _tuning(True)
     """Start with the penalty/barrier multiplier (PBM) phase and fall back to PHR when it
     fails; False: PHR alone (thousands of Newton steps on the campaign problems, against
     ~70: benchmarks/results/solver_suite_tuning.md)."""
-    pbm_rho0: float | jax.Array = 1000.0
+    pbm_rho0: float | jax.Array = _tuning(1000.0)
     """Initial penalty of the PBM phase."""
-    pbm_z0: float | jax.Array = 0.5
+    pbm_z0: float | jax.Array = _tuning(0.5)
     """Initial multiplier of every inequality row in the PBM phase (> 0): 1.0 failed a PBM
     phase in a mu scan of 3D1 vary, 0.1-0.2 reached a worse local optimum of 3D1 const at N = 20."""
-    pbm_budget: int | jax.Array = 400
+    pbm_budget: int | jax.Array = _tuning(400)
     """Newton steps a PBM phase may take before it counts as failed."""
     model_passes: int | jax.Array = 2
     """Active-set passes on the piecewise model per Newton step (>= 1): each pass is one
@@ -99,13 +112,13 @@ class SolverConfig:
     Traced: a batch may set it without recompiling."""
     factor_growth: float | jax.Array = 10.0
     """Factor on the Levenberg shift after a factorisation that failed (> 1)."""
-    floor_drop: bool | jax.Array = True
+    floor_drop: bool | jax.Array = _tuning(True)
     """Lower the penalty (by RHO_GROWTH, down to RHO_DROP_MIN) at the rounding floor: an outer
     iteration at a feasible, complementary point whose inner solve stops with no decrease of L_A
     above rounding while its gradient is above tolerance: there the rounding of rho * c, not the
     multipliers, holds stationarity up, and without the drop such problems ran both phases to
     max_outer (benchmarks/results/floor_drop_default.md). Traced."""
-    pbm_retry_rho0: float | jax.Array = 100.0
+    pbm_retry_rho0: float | jax.Array = _tuning(100.0)
     """A failed PBM phase is tried once more from the initial point with this penalty before
     the PHR fallback (<= 0: straight to PHR); the failures seen were fragile to any setting
     (benchmarks/results/solver_suite_tuning.md, retry off)."""
