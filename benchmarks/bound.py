@@ -11,7 +11,7 @@ grid): one IPOPT solve of the N-interval OCP (the campaign's settings; ``--jax``
 warm JAX solve, its compile excluded and reported apart) and the relative gaps
 (t_e* - t_bound) / t_bound and (J* - J_bound) / J_bound. Results go to ``--out`` as
 {"machine", "commit", "grid_rows", "cases"} and a markdown table beside it (.md). The
-warm-start study of issue 16 (the bound's profile as the solver's initial guess) is
+warm-start study (the bound's profile as the solver's initial guess) is
 ``benchmarks/warm_start.py``.
 """
 

@@ -1,4 +1,4 @@
-"""Path optimisation on 3D1 and 6D1 (issue 15): t_e* before and after, the optimised path re-solved
+"""Path optimisation on 3D1 and 6D1: t_e* before and after, the optimised path re-solved
 by the CasADi reference from scratch, and the optimised plan rolled out in the MuJoCo cell.
 
     python benchmarks/pathopt.py [--scenarios 3D1,6D1] [--variant const] [--N 100] [--points 4]

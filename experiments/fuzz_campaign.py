@@ -1,4 +1,4 @@
-"""Fuzz campaign (issue 21): thousands of cases of the loader and command-line fuzz of
+"""Fuzz campaign: thousands of cases of the loader and command-line fuzz of
 ``tests/test_fuzz.py`` (its generators and checks, seeded), with counts.
 
     python experiments/fuzz_campaign.py [--scenarios 2000] [--cli 600] [--seed 0] [--out FILE.json]

@@ -1,4 +1,4 @@
-"""Price of robustness (issue 17): t_e* of the robust plan against the width of the
+"""Price of robustness: t_e* of the robust plan against the width of the
 uncertainty interval, with the nominal plan's t_e as the origin.
 
     python experiments/price_of_robustness.py [--scenarios 3D1,6D1] [--variant const]

@@ -1,4 +1,4 @@
-"""Simulation check of a robust plan (issue 17): the robust and the nominal plan rolled out in
+"""Simulation check of a robust plan: the robust and the nominal plan rolled out in
 the simulated cell (C MuJoCo) at every corner of the uncertainty set, and slip against mu_true.
 
     python experiments/robust_rollout.py [--scenario 3D1] [--variant const] [--N 100]

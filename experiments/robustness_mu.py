@@ -1,4 +1,4 @@
-"""Robustness of a campaign plan to the true friction: slip against mu_true (issue 6).
+"""Robustness of a campaign plan to the true friction: slip against mu_true.
 
     python experiments/robustness_mu.py [--scenario 3D1] [--variant const] [--plan PLAN.json]
         [--mu 0.2:0.7:11] [--mass M1,M2,..] [--com-dx D1,D2,..] [--batch B]

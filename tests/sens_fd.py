@@ -1,4 +1,4 @@
-"""Shared machinery of the sensitivity tests (issue 15): tight re-solves, the implicit
+"""Shared machinery of the sensitivity tests: tight re-solves, the implicit
 gradients at a solved plan, and central finite differences of warm re-solves polished to
 the base point's active set. Not a test module (no ``test_`` prefix)."""
 

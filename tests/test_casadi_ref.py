@@ -329,7 +329,7 @@ def test_infeasible_low_friction(s3d1):
 
 
 # ---------------------------------------------------------------------------------------
-# Certificate before IPOPT, bounded solves (issue 21)
+# Certificate before IPOPT, bounded solves
 # ---------------------------------------------------------------------------------------
 
 
@@ -385,7 +385,7 @@ def test_two_solves_are_bit_identical(s3d1):
 
 
 # ---------------------------------------------------------------------------------------
-# The package and its layout (issue 19)
+# The package and its layout
 # ---------------------------------------------------------------------------------------
 
 

@@ -1,4 +1,4 @@
-"""Determinism on the CPU (issue 21): the same JAX solve run twice gives the same bits.
+"""Determinism on the CPU: the same JAX solve run twice gives the same bits.
 
 Uses test_planner's options (3D1 const, reduced, N = 20, node-only), so in a full run the
 compilation is shared with that module. The two solves are separate calls of the compiled

@@ -1,4 +1,4 @@
-"""Optional dependencies (issue 19): the core imports without MuJoCo and CasADi, and a
+"""Optional dependencies: the core imports without MuJoCo and CasADi, and a
 command that needs a missing extra exits 2 with one line naming it. Each case runs in a
 fresh interpreter in which the module is blocked (``sys.modules[name] = None``), as if it
 were not installed."""

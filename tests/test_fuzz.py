@@ -1,4 +1,4 @@
-"""Fuzz tests of the scenario loader and the command lines (issue 21).
+"""Fuzz tests of the scenario loader and the command lines.
 
 Random well-formed and malformed scenario files (missing and unknown keys and tables, wrong
 types, NaN/inf, zero and negative masses and sizes, reversed limits, degenerate paths:

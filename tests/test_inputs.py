@@ -1,4 +1,4 @@
-"""Bad input found by trying the command lines as a new user would (issue 21), each kept
+"""Bad input found by trying the command lines as a new user would, each kept
 by a test: string control points, a missing sweep scenario, a sweep over another sweep's
 results, a coarse grid that converges at its nodes only, and a certified-infeasible
 problem on both back ends of ``python -m jaxgrasp.solve``."""

@@ -1,7 +1,7 @@
 """Packaging: a non-editable ``pip install`` into a fresh virtual environment runs the
 command line from any folder, with the bundled scenarios read from the installed copy.
 
-This is the CI check of issue 18. The environment is built offline: ``--system-site-packages``
+This is the CI check of the packaging. The environment is built offline: ``--system-site-packages``
 supplies the dependencies (jax, casadi, ...) and setuptools, ``--no-deps
 --no-build-isolation --no-index`` keep pip off the network. The machine may also hold an
 editable install of a checkout; the tests assert that the installed copy shadows it

@@ -1,4 +1,4 @@
-"""Paths from poses (issue 15): the clamped B-spline fitted through waypoint poses recovers a
+"""Paths from poses: the clamped B-spline fitted through waypoint poses recovers a
 bundled scenario's own spline from poses sampled on it, interpolates, honours end tangents,
 and bad waypoint files are errors naming the file, the key and the value."""
 

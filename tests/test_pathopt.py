@@ -1,4 +1,4 @@
-"""Path optimisation through the differentiable solve (issue 15): at small N, a few L-BFGS and Adam
+"""Path optimisation through the differentiable solve: at small N, a few L-BFGS and Adam
 steps lower t_e* with the end poses and tangents fixed and every plan converged; the penalty
 sees the IK margins; a path off the branch stops the run with a message; the command line writes
 the scenario, the history and the plot."""

@@ -1,4 +1,4 @@
-"""The one plan type (jaxgrasp.ocp.plan.Plan, issue 19): its status vocabulary, its JSON
+"""The one plan type (jaxgrasp.ocp.plan.Plan): its status vocabulary, its JSON
 (the keys of the files written before it, which still load), the round trip, the record of a
 problem without motion, what the rollout takes from it, and the JAX pytree it is."""
 

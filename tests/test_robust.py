@@ -1,4 +1,4 @@
-"""Robust plans (issue 17): the uncertainty set, its exact worst-case corners, the robust OCP
+"""Robust plans: the uncertainty set, its exact worst-case corners, the robust OCP
 inside the project's solver and its fine-grid re-check over the set.
 
 Two solver programs besides the nominal one (R = 1 and R = 4 realisations, N = 20)."""

@@ -161,7 +161,7 @@ def test_a_path_is_never_taken_for_a_bundled_name(tmp_path, monkeypatch):
 
 
 def test_load_scenario_is_validation_only():
-    """Loading neither imports the arm model nor compiles its IK grid (issue 19): a fresh
+    """Loading neither imports the arm model nor compiles its IK grid: a fresh
     interpreter loads every bundled scenario and has no jaxgrasp.model.arms or kinematics, and
     the scenarios are marked unresolved."""
     code = ("import sys, jaxgrasp\n"

@@ -1,4 +1,4 @@
-"""The differentiable solve (issue 15): the envelope theorem, forward against reverse mode,
+"""The differentiable solve: the envelope theorem, forward against reverse mode,
 vmap, the structured KKT solve against a dense one, degenerate and non-converged points, the
 command line. One bundled scenario at small N so that the file runs in minutes on 2 cores;
 the finite-difference checks are test_sensitivity_fd_3d1.py and test_sensitivity_fd_6d2.py."""

@@ -1,5 +1,5 @@
 """Implicit derivatives of the optimum against central finite differences of tight re-solves
-(issue 15) on 3D1, both variants, reduced form at N = 20: dt_e*/dmu, dJ*/dmass,
+on 3D1, both variants, reduced form at N = 20: dt_e*/dmu, dJ*/dmass,
 dJ*/dcom_offset.0 and dt_e*/d(one control point)."""
 
 from __future__ import annotations

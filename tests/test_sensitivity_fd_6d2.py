@@ -1,4 +1,4 @@
-"""Implicit derivatives of the optimum on 6D2 (issue 15: a 6D path, orientation varying), both
+"""Implicit derivatives of the optimum on 6D2 (a 6D path, orientation varying), both
 variants, reduced form at N = 20: against central finite differences of tight re-solves
 (dt_e*/dmu, dJ*/dmass, dJ*/dcom_offset.0, dt_e*/d(one position and one Euler-angle control
 point)) and against the envelope theorem."""

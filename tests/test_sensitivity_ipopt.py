@@ -1,4 +1,4 @@
-"""Cross-check of the implicit derivatives of the optimum against IPOPT (issue 15): central finite
+"""Cross-check of the implicit derivatives of the optimum against IPOPT: central finite
 differences of the CasADi reference's re-solves (one build, warm-started from the base solution,
 tight tolerance) against the JAX solver's implicit derivatives, reduced form, small N."""
 

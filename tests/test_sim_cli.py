@@ -1,5 +1,5 @@
 """python -m jaxgrasp.rollout (jaxgrasp.cli.rollout): the JSON it writes, the plans it refuses
-before any simulation (issue 21), and the one-line error without the [sim] extra.
+before any simulation, and the one-line error without the [sim] extra.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def test_cli_writes_the_json_keys(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------
-# Plan checks of the command line (issue 21): each refused before any simulation
+# Plan checks of the command line: each refused before any simulation
 # ---------------------------------------------------------------------------------------
 
 

@@ -1,4 +1,4 @@
-"""Convex lower bound on t_e* and J* on the fixed path, with the jerk limits dropped (issue 16).
+"""Convex lower bound on t_e* and J* on the fixed path, with the jerk limits dropped.
 
 Verscheure et al. (2009): in b(s) = s_dot^2 and a(s) = s_ddot = b'(s)/2 every pad wrench
 component is affine in (b, a, 1, f_p) (:func:`jaxgrasp.model.friction.local_coefficients`), so

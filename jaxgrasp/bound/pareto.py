@@ -27,7 +27,7 @@ class FrontPoint:
 
 
 def front(scn: Scenario, fp_max_values, grid: int | Grid = DEFAULT_GRID) -> list[FrontPoint]:
-    """The bound's own Pareto front of t_e against the squeeze-force cap f_p,max (issue 16):
+    """The bound's own Pareto front of t_e against the squeeze-force cap f_p,max:
     one minimum-time SOCP per cap, on one grid (the model data do not depend on fp_max).
 
     A cap on f_p(t) binds both variants alike (f_p = cap is always best for the contact

@@ -1,5 +1,5 @@
 """Uncertainty sets of a robust plan: the intervals, their realisations and the contact rows
-imposed for all of them at once (issue 17).
+imposed for all of them at once.
 
 A :class:`RobustSpec` is a box of absolute intervals of the numeric scenario fields in
 :data:`ROBUST_FIELDS` (named as the sweep names them: ``mu``, ``mass``, ``com_offset.0``,

@@ -1,4 +1,4 @@
-"""An initial guess for the AL solver from the convex bound's minimum-time profile (issue 16).
+"""An initial guess for the AL solver from the convex bound's minimum-time profile.
 
 The SOCP of :mod:`jaxgrasp.bound` gives, with the jerk limits dropped, the fastest motion on
 the path: b(s) = s_dot^2 piecewise linear in s, so s_ddot = a(s) is piecewise constant and

@@ -1,4 +1,4 @@
-"""Path optimisation through the differentiable solve (issue 15; the paper's stated future work).
+"""Path optimisation through the differentiable solve (the paper's stated future work).
 
     python -m jaxgrasp.pathopt SCENARIO [--steps K] [--out DIR] [--variant const|vary]
         [--objective t_e|J] [--optimiser lbfgs|adam] [--lr STEP] [--N 40] [--points 2]
