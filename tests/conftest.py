@@ -91,24 +91,20 @@ if "jaxgrasp" in sys.modules:  # imported before this file (a plugin?): the chec
     raise RuntimeError("jaxgrasp was imported before tests/conftest.py installed the type checks")
 jax.tree_util.register_dataclass = _register_and_note
 jaxtyping.jaxtyped = _jaxtyped_for_pytrees   # what the import hook's decorator calls
-jaxtyping.install_import_hook("jaxgrasp", "beartype.beartype")
+# (the hook itself is jaxtyping's pytest option, ``--jaxtyping-packages`` in pyproject.toml,
+# installed before this file is loaded)
+
+import jaxgrasp  # noqa: E402  (enables x64)
 
 # CPython 3.11 keeps one AST-conversion depth counter per interpreter (python/cpython#106905):
-# two threads building code from an AST at once fail with "AST constructor recursion depth
-# mismatch". The hooked imports compile from an AST, and the sweep imports on a spare thread
-# (the convex bound) while the main thread imports jaxgrasp.ocp.verify: one at a time.
-_AST_LOCK = threading.Lock()
-_hook_source_to_code = jaxtyping._import_hook._JaxtypingLoader.source_to_code
-
-
-def _source_to_code_one_at_a_time(self, *args, **kwargs):
-    with _AST_LOCK:
-        return _hook_source_to_code(self, *args, **kwargs)
-
-
-jaxtyping._import_hook._JaxtypingLoader.source_to_code = _source_to_code_one_at_a_time
-
-import jaxgrasp  # noqa: E402, F401  (enables x64)
+# two threads importing hooked modules at once (the hook compiles them from an AST) fail with
+# "AST constructor recursion depth mismatch", and the sweep, the campaign and the planner's
+# compile-ahead run code on spare threads. Every module is imported here, on the main thread,
+# so no import compiles later.
+_pkgutil = __import__("pkgutil")
+for _m in _pkgutil.walk_packages(jaxgrasp.__path__, "jaxgrasp."):
+    if not _m.name.endswith("__main__"):
+        __import__(_m.name)
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "experiments" / "scenarios"
