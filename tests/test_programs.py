@@ -6,6 +6,7 @@ events), never by timing.
 
 import json
 import os
+import stat
 import subprocess
 import sys
 import textwrap
@@ -33,10 +34,11 @@ SCRIPT = textwrap.dedent("""
 def _solve_in_new_process(name: str, cache: Path) -> dict:
     env = dict(os.environ, JAXGRASP_CACHE_DIR=str(cache))
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env.pop(programs.TRUST_ENV, None)
     p = subprocess.run([sys.executable, "-c", SCRIPT, name], env=env, capture_output=True, text=True,
                        timeout=1200, cwd=Path(__file__).resolve().parents[1])
     assert p.returncode == 0, p.stderr[-3000:]
-    return json.loads(p.stdout.split("RESULT", 1)[1])
+    return dict(json.loads(p.stdout.split("RESULT", 1)[1]), stderr=p.stderr)
 
 
 def test_second_process_loads_the_stored_program(tmp_path):
@@ -45,6 +47,9 @@ def test_second_process_loads_the_stored_program(tmp_path):
     # (planner._compile_ahead): either may be stored first
     assert sorted(first["history"]) == [["setup", "exported"], ["solve_ocp", "exported"]]
     assert list((tmp_path / "programs").glob("solve_ocp-*.jaxexport"))
+    # private: what the cache holds is run as code
+    assert {sub: stat.S_IMODE((tmp_path / sub).stat().st_mode) for sub in ("programs", "xla")} == \
+        {"programs": 0o700, "xla": 0o700}
     # another scenario of the same shapes (6D2: 8 control points as 3D2; numeric values and
     # labels differ) in a new process: no trace (both exported programs are found) and the
     # executables from the compilation cache
@@ -58,6 +63,19 @@ def test_second_process_loads_the_stored_program(tmp_path):
     assert [second["name"], first["name"], third["name"]] == ["6D2", "3D2", "3D1"]
     assert first["status"] == second["status"] == third["status"] == "converged"
     assert len({first["t_e"], second["t_e"], third["t_e"]}) == 3
+
+
+def test_a_world_writable_cache_is_refused_and_the_solve_goes_on(tmp_path):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    run = _solve_in_new_process("3D2", shared)
+    assert run["status"] == "converged"
+    assert run["stats"] == {"loaded": 0, "exported": 0} and run["history"] == []
+    assert not list(shared.iterdir())     # nothing written there, nothing read
+    said = [line for line in run["stderr"].splitlines() if str(shared) in line]
+    assert len(said) == 1, run["stderr"][-3000:]
+    assert said[0].startswith(f"jaxgrasp: compile cache disabled: {shared} is writable by every user (mode 0777)")
 
 
 def test_cache_folder_from_the_environment(monkeypatch, tmp_path):
