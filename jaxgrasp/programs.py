@@ -92,7 +92,7 @@ def enable_persistent_cache() -> Path | None:
 
 
 def trust_shared() -> bool:
-    """Whether the user accepts a cache folder that other trusted users may write (``JAXGRASP_CACHE_TRUST_SHARED=1``)."""
+    """Whether the user accepts a cache folder other trusted users may write (``JAXGRASP_CACHE_TRUST_SHARED=1``)."""
     return os.environ.get(TRUST_ENV, "").strip().lower() in ("1", "true", "yes", "on")
 
 
