@@ -177,3 +177,16 @@ def test_a_stored_program_of_another_user_is_not_loaded(cache, capfd):
     assert entry.stat().st_uid == os.geteuid()   # exported again over it
     programs._LOADED.clear()
     assert programs.exported("other_owner", fn, None, args)[1]
+
+
+def test_a_trusted_shared_cache_is_shared_with_the_group(cache, monkeypatch):
+    """Sharing: new folders take the parent's group bits and stored programs are group-readable."""
+    monkeypatch.setenv(programs.TRUST_ENV, "1")
+    cache.parent.chmod(0o2770)
+    call, found = programs.exported("shared_group", jax.jit(lambda a: a * 3.0), None, (jnp.arange(2.0),))
+    assert not found
+    assert _mode(cache) == _mode(cache / "programs") == 0o2770
+    (entry,) = (cache / "programs").glob("shared_group-*.jaxexport")
+    assert _mode(entry) == 0o640
+    programs._LOADED.clear()
+    assert programs.exported("shared_group", jax.jit(lambda a: a * 3.0), None, (jnp.arange(2.0),))[1]
