@@ -19,6 +19,8 @@ from jaxgrasp.cli import pathopt as pathopt_cli
 
 from conftest import resolved
 
+pytestmark = pytest.mark.slow
+
 OPTS = OCPOptions(variant="const", N=10, constraint_points=1)
 
 

@@ -9,6 +9,8 @@ import pytest
 from conftest import resolved
 from sens_fd import CP, OPTS, OPTS_VARY, base_point, check_central
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def bases():

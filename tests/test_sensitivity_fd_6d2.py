@@ -12,6 +12,8 @@ from jaxgrasp.planning import sensitivity
 from conftest import resolved
 from sens_fd import OPTS, OPTS_VARY, base_point, check_central, implicit_grad
 
+pytestmark = pytest.mark.slow
+
 CP = "path.position.3.1"
 """y of an interior control point of 6D2 (eight control points)."""
 CP_EULER = "path.euler_xyz.4.2"

@@ -17,6 +17,8 @@ from jaxgrasp.nlp import SolverConfig
 
 from conftest import resolved
 
+pytestmark = pytest.mark.slow
+
 pytest.importorskip("casadi")
 cr = pytest.importorskip("jaxgrasp.reference")
 

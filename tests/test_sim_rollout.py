@@ -108,6 +108,7 @@ def test_static_squeeze_below_the_required_friction_slips(scn_3d1):
     assert abs(m["dropped_s"] - m["slip_started_s"]) < 0.25, m
 
 
+@pytest.mark.slow
 def test_mjx_matches_c_mujoco_on_a_short_rollout(scn_3d1):
     """0.8 s (squeeze-up start) in MJX and C MuJoCo: box pose within 1e-9 m, sensed
     forces within 1e-6 N (float64; measured: 3e-12 m and 4e-8 N)."""

@@ -7,6 +7,7 @@ solves them as one vmapped batch of 4; both must agree to solver tolerance. One 
 infeasible by the static certificate, and must be reported as such by both.
 """
 
+import pytest
 import json
 import os
 import subprocess
@@ -15,6 +16,8 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+
+pytestmark = pytest.mark.slow
 
 SCRIPT = textwrap.dedent("""
     import json, sys
