@@ -36,6 +36,6 @@ def test_casadi_sweep_with_casadi_missing_names_the_extra(tmp_path):
     code = ("from jaxgrasp.cli.sweep import main\n"
             f"raise SystemExit(main(['scenario=3D1', 'mu=0.5', 'N=10', 'solver=casadi', '--out', {str(tmp_path / 's')!r}]))\n")
     p = run_without(("casadi",), code)
-    err = [ln for ln in p.stderr.splitlines() if ln.startswith("jaxgrasp.studies.sweep.run")]
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert p.returncode == 2, p.stderr
     assert len(err) == 1 and "pip install 'jaxgrasp[reference]'" in err[0], p.stderr

@@ -357,17 +357,14 @@ def run_main(module: str, argv: list[str]) -> tuple[int, str]:
 
 
 def check_cli(module: str, argv: list[str]) -> str:
-    """'rejected' for a nonzero exit with a one-line error (argparse: its usage, then one
-    error line); raises AssertionError otherwise."""
+    """'rejected' for a nonzero exit with one line ``error: ...`` on stderr (argparse's usage
+    errors too); raises AssertionError otherwise."""
     rc, err = run_main(module, argv)
     assert "Traceback" not in err, f"traceback for {argv}:\n{err}"
     assert rc != 0, f"exit 0 for {argv} (this case must fail before solving)"
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert lines, f"no error message for {argv}"
-    if rc == 2 and lines[-1].startswith("python -m jaxgrasp."):
-        assert ": error: " in lines[-1]            # argparse
-    else:
-        assert len(lines) == 1, f"not one line for {argv}: {lines}"
+    assert len(lines) == 1 and lines[0].startswith("error: "), f"not one error line for {argv}: {lines}"
     return "rejected"
 
 
@@ -432,14 +429,14 @@ PLANNING_CASES = [
 
 @pytest.mark.parametrize("argv,codes", PLANNING_CASES, ids=["solve-3D1", "sweep-certified"])
 def test_planning_cases_in_a_subprocess(argv, codes, tmp_path):
-    if argv[1] == "jaxgrasp.studies.sweep.run":
+    if argv[1] == "jaxgrasp.sweep":
         argv = argv + ["--out", str(tmp_path / "sw")]
     else:
         argv = argv + ["--json", str(tmp_path / "plan.json")]
     res = subprocess.run([sys.executable, *argv], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert "Traceback" not in res.stderr, res.stderr
     assert res.returncode in codes, res.stderr
-    if argv[1] == "jaxgrasp.cli.solve":
+    if argv[1] == "jaxgrasp.solve":
         rec = json.loads((tmp_path / "plan.json").read_text())
         assert (res.returncode == 0) == (rec["status"] == "converged")
         nums = [rec["t_e"], rec["objective"], *rec["f_p"], *rec["s"]]

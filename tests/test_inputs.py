@@ -133,7 +133,7 @@ def test_solve_certified_infeasible_never_builds_the_nlp(backend, tmp_path, caps
     rc = solve.main([str(_mu_file(tmp_path)), "--solver", backend, "--json", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == 1 and len(err.splitlines()) == 1
-    assert err.startswith("jaxgrasp.cli.solve: infeasible by the static certificate")
+    assert err.startswith("error: infeasible by the static certificate")
     assert "infeasible: infeasible" not in err
     rec = json.loads(out.read_text())
     assert rec["status"] == "infeasible" and rec["certificate"]["pad"] == "left"

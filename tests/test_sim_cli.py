@@ -109,8 +109,8 @@ def test_cli_force_runs_another_scenarios_plan_with_a_warning(tmp_path, capsys):
 def test_cli_without_mujoco_names_the_extra(tmp_path):
     """python -m jaxgrasp.rollout without the [sim] extra: exit 2, one line naming it."""
     code = ("import runpy, sys\n"
-            f"sys.argv = ['jaxgrasp.sim', '3D1', '--plan', {str(tmp_path / 'p.json')!r}]\n"
-            "runpy.run_module('jaxgrasp.sim', run_name='__main__', alter_sys=True)\n")
+            f"sys.argv = ['jaxgrasp.rollout', '3D1', '--plan', {str(tmp_path / 'p.json')!r}]\n"
+            "runpy.run_module('jaxgrasp.rollout', run_name='__main__', alter_sys=True)\n")
     p = run_without(("mujoco",), code)
     err = p.stderr.strip().splitlines()
     assert p.returncode == 2, p.stderr

@@ -2,77 +2,87 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 
-import clarabel
+from jaxgrasp.cli import common
 
-from jaxgrasp.model import arms
-from jaxgrasp.bound.grid import DEFAULT_GRID, make_grid
-from jaxgrasp.bound.mu import min_mu
-from jaxgrasp.bound.report import format_result, plot_bound
-from jaxgrasp.bound.result import bound
+DESCRIPTION = """Convex lower bound on t_e* and J* on the scenario's fixed path, with the jerk limits dropped.
 
-DESCRIPTION = "Convex lower bound on t_e* and J* on the fixed path, with the jerk limits dropped (issue 16)."
+    python -m jaxgrasp.bound SCENARIO [--variant const|vary] [--mu X] [--grid n] [--min-mu]
+        [--json OUT.json] [--plot OUT.png]
+
+Exit code 0 with a bound, 1 infeasible or failed, 2 bad input."""
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m jaxgrasp.bound SCENARIO [--variant const|vary] [--mu X] [--grid n]
-    [--min-mu] [--json OUT] [--plot OUT.png]``: 0 bound found, 1 infeasible or failed, 2 bad input."""
-    import argparse
-    import json
-    import sys
-    from pathlib import Path
+def _parser() -> argparse.ArgumentParser:
+    from jaxgrasp.bound.grid import DEFAULT_GRID
 
-    from jaxgrasp.ocp import outcome
-    from jaxgrasp.runtime.provenance import provenance
-    from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
-
-    ap = argparse.ArgumentParser(prog="python -m jaxgrasp.bound", description=DESCRIPTION)
-    ap.add_argument("scenario", help="TOML file or bundled name (3D1, 3D2, 6D1, 6D2)")
-    ap.add_argument("--variant", choices=("const", "vary"), default="const")
+    ap = common.parser("bound", DESCRIPTION)
+    common.add_scenario(ap)
+    common.add_variant(ap)
     ap.add_argument("--mu", type=str, help="raw friction coefficient (replaces the scenario's)")
     ap.add_argument("--grid", type=str, default=str(DEFAULT_GRID), help=f"s-grid nodes (default {DEFAULT_GRID})")
     ap.add_argument("--min-mu", action="store_true", help="also the minimal mu by bisection on the SOCP")
-    ap.add_argument("--json", type=Path, help="write the result as JSON")
-    ap.add_argument("--plot", type=Path, help="write the profiles and binding constraints (PNG)")
-    args = ap.parse_args(argv)
-    try:
-        scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))   # reachable, non-singular
-        if args.mu is not None:
-            try:
-                mu = float(args.mu)
-            except ValueError:
-                mu = math.nan
-            if not (math.isfinite(mu) and mu > 0):
-                raise ValueError(f"--mu = {args.mu!r}: expected a finite number > 0")
-            scn = scn.replace(mu=mu)
+    ap.add_argument("--json", help="write the result as JSON")
+    ap.add_argument("--plot", help="write the profiles and binding constraints (PNG)")
+    return ap
+
+
+def _inputs(args: argparse.Namespace):
+    """(scenario, grid nodes); raises on bad input."""
+    common.check_writable(args.json, args.plot)
+    scn = common.load(args.scenario)
+    if args.mu is not None:
         try:
-            n = int(args.grid)
+            mu = float(args.mu)
         except ValueError:
-            n = -1
-        if n < 3:
-            raise ValueError(f"--grid = {args.grid!r}: expected an integer >= 3")
+            mu = math.nan
+        if not (math.isfinite(mu) and mu > 0):
+            raise ValueError(f"--mu = {args.mu!r}: expected a finite number > 0")
+        scn = scn.replace(mu=mu)
+    try:
+        n = int(args.grid)
+    except ValueError:
+        n = -1
+    if n < 3:
+        raise ValueError(f"--grid = {args.grid!r}: expected an integer >= 3")
+    return scn, n
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line above; returns the exit code."""
+    args = _parser().parse_args(argv)
+    common.setup_logging()
+    from jaxgrasp.bound.grid import make_grid
+    from jaxgrasp.bound.mu import min_mu
+    from jaxgrasp.bound.report import format_result, plot_bound
+    from jaxgrasp.bound.result import bound
+
+    try:
+        scn, n = _inputs(args)
         grid = make_grid(scn, n)
         res = bound(scn, args.variant, grid)
         m = min_mu(scn, grid)[0] if args.min_mu else None
-    except (ScenarioError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except common.INPUT_ERRORS as exc:
+        return common.bad_input(exc)
     print(format_result(scn, res, m))
     if args.json:
+        import clarabel
+
+        from jaxgrasp.runtime.provenance import provenance
+
         rec = {"scenario": scn.name, "source": scn.source, "solver": f"clarabel {clarabel.__version__}",
                "jaxgrasp": provenance(), **res.to_json()}
         if args.min_mu:
             rec["min_mu"] = m
-        try:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(outcome.json_safe(rec), indent=1, allow_nan=False))
-        except OSError as exc:
-            print(f"error: {args.json}: cannot write: {exc.strerror or exc}", file=sys.stderr)
-            return 2
+        if not common.write_json(args.json, rec):
+            return common.BAD_INPUT
     if args.plot and res.status == "optimal":
-        plot_bound(scn, res, args.plot)
+        try:
+            plot_bound(scn, res, args.plot)
+        except OSError as exc:
+            return common.cannot_write(args.plot, exc)
     if res.status != "optimal":
-        print(outcome.status_line("jaxgrasp.bound", res.status, res.message), file=sys.stderr)
-        return 1
-    return 0
+        return common.failed(res.status, res.message)
+    return common.OK

@@ -4,20 +4,19 @@ JSON (the nominal plan's keys plus ``"robust"``) and its plots (:mod:`jaxgrasp.p
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
-from jaxgrasp.ocp import outcome
-from jaxgrasp.ocp.problem import OCPOptions
-from jaxgrasp.model.uncertainty import RobustSpec
-from jaxgrasp.planning.robust import format_report, plot_robust, solve_robust
+from jaxgrasp.cli import common
 from jaxgrasp.model.scenario import Scenario
+from jaxgrasp.model.uncertainty import RobustSpec
 from jaxgrasp.nlp import SolverConfig
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.planning.robust import format_report, plot_robust, solve_robust
 
 
-def run_robust(scn: Scenario, opts: OCPOptions, spec: RobustSpec, args, write_json) -> int:
+def run_robust(scn: Scenario, opts: OCPOptions, spec: RobustSpec, args) -> int:
     """Plan, print, write; exit code 0 when the plan converged and holds over the set, else 1
-    (``write_json(path, rec)``: the nominal command's writer, False when it could not write)."""
+    (2 when an output cannot be written)."""
     from jaxgrasp.ocp.outcome import format_table
 
     cfg = SolverConfig()
@@ -25,11 +24,10 @@ def run_robust(scn: Scenario, opts: OCPOptions, spec: RobustSpec, args, write_js
     if rp.solution is None:
         rec = {"scenario": scn.name, "source": scn.source, "solver": "jax", "variant": opts.variant,
                "N": opts.N, "status": rp.status, "message": rp.message, "robust": rp.to_json()}
-        if args.json and not write_json(args.json, rec):
-            return 2
+        if args.json and not common.write_json(args.json, rec):
+            return common.BAD_INPUT
         print(format_report(rp))
-        print(outcome.status_line("jaxgrasp.cli.solve", rp.status, rp.message), file=sys.stderr)
-        return 1
+        return common.failed(rp.status, rp.message)
     anc = rp.solution.scenario
     plan, ver = rp.solution.to_plan(cfg, solve_time_s=rp.solve_time_s).checked(anc)
     rec = dataclasses.replace(plan, scenario=scn.name, source=scn.source, status=rp.status,
@@ -37,19 +35,21 @@ def run_robust(scn: Scenario, opts: OCPOptions, spec: RobustSpec, args, write_js
     rec["robust"] = rp.to_json()
     print(format_table(rec))
     print(format_report(rp))
-    if args.json and not write_json(args.json, rec):
-        return 2
+    if args.json and not common.write_json(args.json, rec):
+        return common.BAD_INPUT
     if args.plot:
         from jaxgrasp.ocp.plots import plot_plan
 
         title = f"{scn.name} {opts.variant} robust (R = {len(rp.imposed)})"
-        plot_plan(anc, ver, title, args.plot)
-        if rp.check is not None:
-            plot_robust(rp, title, Path(args.plot).with_name(Path(args.plot).stem + "-robust.png"))
+        try:
+            plot_plan(anc, ver, title, args.plot)
+            if rp.check is not None:
+                plot_robust(rp, title, Path(args.plot).with_name(Path(args.plot).stem + "-robust.png"))
+        except OSError as exc:
+            return common.cannot_write(args.plot, exc)
     if rp.status != "converged":
-        print(outcome.status_line("jaxgrasp.cli.solve", rp.status, rp.message), file=sys.stderr)
-        return 1
-    return 0
+        return common.failed(rp.status, rp.message)
+    return common.OK
 
 
 __all__ = ["run_robust"]

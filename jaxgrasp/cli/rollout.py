@@ -24,74 +24,75 @@ Exit code 0 on a finished rollout, 2 for bad input or a missing ``[sim]`` extra.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 
-from jaxgrasp.model import arms
-from jaxgrasp.runtime.extras import MissingExtra
+from jaxgrasp.cli import common
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line above; returns the exit code."""
-    try:   # the [sim] extra: without MuJoCo, one line naming it
-        from jaxgrasp.sim.backend_c import rollout
-        from jaxgrasp.sim.backend_mjx import rollout_mjx
-        from jaxgrasp.sim.plan import as_plan, plan_mismatches, read_plan_json
-        from jaxgrasp.sim.plots import plot_rollout
-        from jaxgrasp.sim.render import render_video
-    except MissingExtra as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
-
-    ap = argparse.ArgumentParser(prog="python -m jaxgrasp.rollout", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenario", help="scenario TOML file or bundled name (3D1, 3D2, 6D1, 6D2)")
+def _parser() -> argparse.ArgumentParser:
+    ap = common.parser("rollout", __doc__)
+    common.add_scenario(ap)
     ap.add_argument("--plan", required=True, help="plan JSON from python -m jaxgrasp.solve --json")
     ap.add_argument("--mu-true", type=float, default=None, help="true friction (default: scenario mu)")
     ap.add_argument("--mass", type=float, default=None, help="true box mass, kg")
     ap.add_argument("--com-offset", type=float, nargs=2, default=None, help="true [e_x, e_y], m")
     ap.add_argument("--backend", choices=("c", "mjx"), default="c")
-    ap.add_argument("--json", dest="json_out", default=None)
-    ap.add_argument("--plot", default=None)
-    ap.add_argument("--video", default=None)
+    ap.add_argument("--json", dest="json_out", default=None, help="write the metrics as JSON")
+    ap.add_argument("--plot", default=None, help="write the slip and force plots (PNG)")
+    ap.add_argument("--video", default=None, help="write a video of the rollout (MP4; C back end)")
     ap.add_argument("--force", action="store_true",
                     help="run a plan whose recorded status is not converged or that was made for "
                          "another scenario (with a warning)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _inputs(args: argparse.Namespace):
+    """(scenario, plan, the plan's mismatches with the scenario); raises on bad input."""
+    from jaxgrasp.sim.plan import as_plan, plan_mismatches, read_plan_json
+
+    common.check_writable(args.json_out, args.plot, args.video)
+    scn = common.load(args.scenario)
+    rec = read_plan_json(args.plan)
+    bad = plan_mismatches(rec, scn)
+    if bad and not args.force:
+        raise ValueError(f"{args.plan}: {'; '.join(bad)} (--force runs it anyway)")
     try:
-        p = Path(args.scenario)
-        scn = arms.resolve_ik(load_scenario(p if p.is_file() else bundled_path(args.scenario)))
-        rec = read_plan_json(args.plan)
-        bad = plan_mismatches(rec, scn)
-        if bad and not args.force:
-            raise ValueError(f"{args.plan}: {'; '.join(bad)} (--force runs it anyway)")
-        try:
-            plan = as_plan(rec)
-        except ValueError as exc:
-            raise ValueError(f"{args.plan}: {exc}") from None
-        if args.mu_true is not None and not (math.isfinite(args.mu_true) and args.mu_true > 0):
-            raise ValueError(f"--mu-true {args.mu_true}: must be a finite number > 0")
-        if args.mass is not None and not (math.isfinite(args.mass) and args.mass > 0):
-            raise ValueError(f"--mass {args.mass}: must be a finite number > 0")
-        if args.com_offset is not None and not all(math.isfinite(v) for v in args.com_offset):
-            raise ValueError(f"--com-offset {args.com_offset}: must be finite")
-    except (ScenarioError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        plan = as_plan(rec)
+    except ValueError as exc:
+        raise ValueError(f"{args.plan}: {exc}") from None
+    if args.mu_true is not None and not (math.isfinite(args.mu_true) and args.mu_true > 0):
+        raise ValueError(f"--mu-true {args.mu_true}: must be a finite number > 0")
+    if args.mass is not None and not (math.isfinite(args.mass) and args.mass > 0):
+        raise ValueError(f"--mass {args.mass}: must be a finite number > 0")
+    if args.com_offset is not None and not all(math.isfinite(v) for v in args.com_offset):
+        raise ValueError(f"--com-offset {args.com_offset}: must be finite")
+    return scn, plan, bad
+
+
+def _bar(k: int, n: int) -> None:
+    fill = int(30 * k / n)
+    sys.stderr.write(f"\r[{'#' * fill}{'.' * (30 - fill)}] {k}/{n} control periods")
+    sys.stderr.write("\n" if k == n else "")
+    sys.stderr.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line above; returns the exit code."""
+    args = _parser().parse_args(argv)
+    common.setup_logging()
+    try:   # the [sim] extra first: without MuJoCo, one line naming it
+        from jaxgrasp.sim.backend_c import rollout
+        from jaxgrasp.sim.backend_mjx import rollout_mjx
+
+        scn, plan, bad = _inputs(args)
+    except common.INPUT_ERRORS as exc:
+        return common.bad_input(exc)
     if bad:
         print(f"warning: {args.plan}: {'; '.join(bad)}; running it (--force)", file=sys.stderr)
-    kw = dict(mass=args.mass, com_offset=args.com_offset)
+    kw = {"mass": args.mass, "com_offset": args.com_offset}
     if args.backend == "c":
-        def bar(k, n):
-            fill = int(30 * k / n)
-            sys.stderr.write(f"\r[{'#' * fill}{'.' * (30 - fill)}] {k}/{n} control periods")
-            sys.stderr.write("\n" if k == n else "")
-            sys.stderr.flush()
-
-        res = rollout(scn, plan, args.mu_true, keep_qpos=bool(args.video), progress=bar, **kw)
+        res = rollout(scn, plan, args.mu_true, keep_qpos=bool(args.video), progress=_bar, **kw)
     else:
         res = rollout_mjx(scn, plan, args.mu_true, **kw)
     m = res.metrics
@@ -102,21 +103,24 @@ def main(argv: list[str] | None = None) -> int:
               "eps_r_max", "eps_r_med", "slip_started_s", "dropped", "dropped_s"):
         print(f"  {k:<20s} {m[k]}")
     print(f"  simulated {float(res.ref.t[-1] - res.ref.t[0]):.2f} s in {res.wall_s:.2f} s ({res.backend})")
-    try:
-        if args.json_out:
-            Path(args.json_out).write_text(json.dumps(rec, indent=2))
-        if args.plot:
+    if args.json_out and not common.write_json(args.json_out, rec):
+        return common.BAD_INPUT
+    if args.plot:
+        from jaxgrasp.sim.plots import plot_rollout
+
+        try:
             plot_rollout(res, args.plot)
-    except OSError as exc:
-        print(f"error: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        except OSError as exc:
+            return common.cannot_write(args.plot, exc)
     if args.video:
+        from jaxgrasp.sim.render import render_video
+
         if res.qpos is None:
-            print("--video needs the C back end", file=sys.stderr)
+            print("warning: --video needs the C back end (--backend c); no video written", file=sys.stderr)
         else:
             ok, msg = render_video(res, args.video)
             print(msg, file=sys.stderr if not ok else sys.stdout)
-    return 0
+    return common.OK
 
 
 __all__ = ["main"]

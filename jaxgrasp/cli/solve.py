@@ -28,38 +28,25 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import logging
 import sys
-from pathlib import Path
-from typing import Any
 
-from jaxgrasp.model import arms
-from jaxgrasp.ocp import outcome
+from jaxgrasp.cli import common
 from jaxgrasp.model.certificate import static_certificate
-from jaxgrasp.runtime.extras import MissingExtra
+from jaxgrasp.ocp import outcome
 from jaxgrasp.ocp.outcome import format_table
 from jaxgrasp.ocp.plan import Plan
 from jaxgrasp.planning.backends import plan_casadi, plan_jax
-from jaxgrasp.ocp.problem import OCPOptions
-from jaxgrasp.model.scenario import ScenarioError, bundled_path, load_scenario
+from jaxgrasp.runtime.extras import MissingExtra
 
 
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m jaxgrasp.solve", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scenario", help="TOML file or bundled name (3D1, 3D2, 6D1, 6D2)")
-    ap.add_argument("--variant", choices=("const", "vary"), default="const")
+def _parser() -> argparse.ArgumentParser:
+    ap = common.parser("solve", __doc__)
+    common.add_scenario(ap)
+    common.add_ocp(ap)
     ap.add_argument("--formulation", choices=("reduced", "full"), default="reduced")
-    ap.add_argument("--N", type=int, default=100, help="number of intervals (default 100)")
-    ap.add_argument("--points", type=int, default=4,
-                    help="constraint points per interval (default 4; see --node-only)")
-    ap.add_argument("--node-only", action="store_true",
-                    help="constrain the nodes only, as the paper does (like-for-like with IPOPT)")
     ap.add_argument("--solver", choices=("jax", "casadi"), default="jax")
-    ap.add_argument("--json", type=Path, help="write the plan and metrics as JSON")
-    ap.add_argument("--plot", type=Path, help="write the paper's figures of the plan (PNG)")
+    ap.add_argument("--json", help="write the plan and metrics as JSON")
+    ap.add_argument("--plot", help="write the paper's figures of the plan (PNG)")
     ap.add_argument("--bound", action="store_true",
                     help="also the SOCP lower bound (jaxgrasp.bound) and the plan's gap to it")
     ap.add_argument("--sensitivity", metavar="FIELDS",
@@ -70,50 +57,58 @@ def main(argv: list[str] | None = None) -> int:
                          "pad_radius): plan for all of it (JAX solver)")
     ap.add_argument("--robust-draws", type=int, default=1000, help="random realisations re-checked (default 1000)")
     ap.add_argument("--robust-seed", type=int, default=0, help="seed of the random realisations (default 0)")
-    args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    return ap
+
+
+def _inputs(args: argparse.Namespace):
+    """(scenario, options, sensitivity fields or None, robust set or None); raises on bad input."""
+    common.check_writable(args.json, args.plot)
+    scn = common.load(args.scenario)
+    opts = common.ocp_options(args, formulation=args.formulation)
+    names = None
+    if args.sensitivity is not None:
+        from jaxgrasp.planning import sensitivity
+
+        if args.solver != "jax":
+            raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
+        names = sensitivity.parse_fields(args.sensitivity, scn, opts)
+    spec = None
+    if args.robust:
+        from jaxgrasp.model import uncertainty as robust
+
+        if args.solver != "jax" or names is not None or args.formulation != "reduced":
+            raise ValueError("--robust: needs --solver jax and the reduced formulation, without --sensitivity")
+        if args.robust_draws < 0:
+            raise ValueError(f"--robust-draws = {args.robust_draws}: must be >= 0")
+        spec = robust.parse_spec(args.robust, scn)
+    return scn, opts, names, spec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line above; returns the exit code."""
+    args = _parser().parse_args(argv)
+    common.setup_logging()
     try:
-        scn = arms.resolve_ik(load_scenario(bundled_path(args.scenario)))
-        opts = OCPOptions(variant=args.variant, formulation=args.formulation, N=args.N,
-                          constraint_points=1 if args.node_only else args.points)
-        names = None
-        if args.sensitivity is not None:
-            from jaxgrasp.planning import sensitivity
-
-            if args.solver != "jax":
-                raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
-            names = sensitivity.parse_fields(args.sensitivity, scn, opts)
-        spec = None
-        if args.robust:
-            from jaxgrasp.model import uncertainty as robust
-
-            if args.solver != "jax" or names is not None or args.formulation != "reduced":
-                raise ValueError("--robust: needs --solver jax and the reduced formulation, without --sensitivity")
-            if args.robust_draws < 0:
-                raise ValueError(f"--robust-draws = {args.robust_draws}: must be >= 0")
-            spec = robust.parse_spec(args.robust, scn)
-    except (ScenarioError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        scn, opts, names, spec = _inputs(args)
+    except common.INPUT_ERRORS as exc:
+        return common.bad_input(exc)
     if spec is not None:
         from jaxgrasp.cli.robust import run_robust
 
-        return run_robust(scn, opts, spec, args, _write_json)
-    # the static certificate before any NLP is built or compiled (issue 21)
+        return run_robust(scn, opts, spec, args)
+    # the static certificate before any NLP is built or compiled
     cert = static_certificate(scn, opts.eps)
     if cert.infeasible:
-        if args.json and not _write_json(args.json, Plan.certified(scn, opts, args.solver, cert).to_json()):
-            return 2
-        print(outcome.status_line("jaxgrasp.cli.solve", "infeasible", cert.reason), file=sys.stderr)
-        return 1
+        if args.json and not common.write_json(args.json, Plan.certified(scn, opts, args.solver, cert).to_json()):
+            return common.BAD_INPUT
+        return common.failed("infeasible", cert.reason)
     warn = outcome.coarse_grid_warning(opts.N)
     if warn:
-        print(f"jaxgrasp.cli.solve: {warn}", file=sys.stderr)
+        print(warn, file=sys.stderr)
     try:
         plan, ver = (plan_jax if args.solver == "jax" else plan_casadi)(scn, opts)
     except MissingExtra as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return common.bad_input(exc)
     status, message = outcome.verified_status(plan.status, plan.message, ver)
     rec = dataclasses.replace(plan, status=status, message=message).to_json()
     print(format_table(rec))
@@ -123,29 +118,22 @@ def main(argv: list[str] | None = None) -> int:
         rec["bound"] = bound.gap_record(bound.bound(scn, opts.variant), rec["t_e"], rec["objective"])
         print(bound.format_gap(rec["bound"]))
     if names is not None:
+        from jaxgrasp.planning import sensitivity
+
         rec["sensitivity"] = sensitivity.sensitivity_record(scn, opts, names)
         print(sensitivity.format_record(rec["sensitivity"]))
-    if args.json and not _write_json(args.json, rec):
-        return 2
+    if args.json and not common.write_json(args.json, rec):
+        return common.BAD_INPUT
     if args.plot:
         from jaxgrasp.ocp.plots import plot_plan
 
-        plot_plan(scn, ver, f"{scn.name} {opts.variant} {opts.formulation} ({rec['solver']})", args.plot)
+        try:
+            plot_plan(scn, ver, f"{scn.name} {opts.variant} {opts.formulation} ({rec['solver']})", args.plot)
+        except OSError as exc:
+            return common.cannot_write(args.plot, exc)
     if rec["status"] != "converged":
-        print(outcome.status_line("jaxgrasp.cli.solve", rec["status"], rec["message"]), file=sys.stderr)
-        return 1
-    return 0
-
-
-def _write_json(path: Path, rec: dict[str, Any]) -> bool:
-    """Write ``rec`` to ``path``; False (after a one-line error) when it cannot be written."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(outcome.json_safe(rec), indent=1, allow_nan=False))
-    except OSError as exc:
-        print(f"error: {path}: cannot write: {exc.strerror or exc}", file=sys.stderr)
-        return False
-    return True
+        return common.failed(rec["status"], rec["message"])
+    return common.OK
 
 
 if __name__ == "__main__":

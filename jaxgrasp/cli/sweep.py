@@ -2,43 +2,42 @@
 
 from __future__ import annotations
 
-from jaxgrasp.model.scenario import ScenarioError
-from jaxgrasp.studies.sweep.grammar import SweepError
-from jaxgrasp.studies.sweep.grammar import parse_args
-from jaxgrasp.studies.sweep.report import check_output_folder
+import argparse
 import sys
-from jaxgrasp.studies.sweep.run import load_bases, sweep
+import textwrap
+
+from jaxgrasp.cli import common
+from jaxgrasp.studies.sweep import grammar
 from jaxgrasp.studies.sweep import run as _lib
 
-_HELP = _lib.__doc__
-"""The command's help: the docstring of :mod:`jaxgrasp.studies.sweep.run`."""
+
+def _parser() -> argparse.ArgumentParser:
+    ap = common.parser("sweep", _lib.__doc__)
+    ap.epilog = textwrap.fill("valid keys: " + ", ".join(grammar.valid_keys()), width=88)
+    grammar.add_arguments(ap)
+    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if any(a in ("-h", "--help") for a in argv):
-        print(_HELP)
-        return 0
-    import logging
-
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    """The command line of :mod:`jaxgrasp.studies.sweep.run`; returns the exit code."""
+    ap = _parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    common.setup_logging()
     try:
-        cfg = parse_args(argv)
-        check_output_folder(cfg)
-        bases = load_bases(cfg)     # every scenario loads (and reaches its path) before any solve
-    except (SweepError, ScenarioError) as exc:
-        print(f"jaxgrasp.studies.sweep.run: {exc}", file=sys.stderr)
-        return 2
+        cfg = grammar.parse_args(argv, ap)
+        _lib.check_output_folder(cfg)
+        common.check_folder(cfg.out)
+        bases = _lib.load_bases(cfg)     # every scenario loads (and reaches its path) before any solve
+    except common.INPUT_ERRORS as exc:
+        return common.bad_input(exc)
     from jaxgrasp.runtime.extras import MissingExtra
 
     try:
-        res = sweep(cfg, bases=bases)
+        res = _lib.sweep(cfg, bases=bases)
     except MissingExtra as exc:     # solver=casadi without the [reference] extra
-        print(f"jaxgrasp.studies.sweep.run: {exc}", file=sys.stderr)
-        return 2
+        return common.bad_input(exc)
     except OSError as exc:          # an output folder or file that cannot be written
-        print(f"jaxgrasp.studies.sweep.run: {exc.filename}: cannot write: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return common.cannot_write(exc.filename, exc)
     n_ok = sum(r["status"] == "converged" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} points converged; results in {res['out']}/")
     for name, m in res["min_mu_bound"].items():
@@ -46,4 +45,4 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: no plan exists below mu = {m:.4f} (convex bound)")
     for k, m in res["min_mu"].items():
         print(f"minimal feasible mu for {k}: {m:.4f}" if m is not None else f"{k}: every swept mu feasible")
-    return 0
+    return common.OK

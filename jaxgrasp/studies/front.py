@@ -1,7 +1,7 @@
 """The time--squeeze-force Pareto front by an epsilon-constraint on f_p,max.
 
     python -m jaxgrasp.front SCENARIO [--variant const|vary] [--fp-max LO:HI:N] [--N 100]
-        [--node-only] [--grid 500] [--json OUT] [--plot OUT.png]
+        [--points 4] [--node-only] [--grid 500] [--json OUT.json] [--plot OUT.png]
 
 For each cap eps on the internal force, f_p(t) <= eps, the plan of least time is solved
 (the scenario's cost with k1 = 0: J = integral of 1 + k2 u'u, so J* = t_e* up to the small

@@ -1,7 +1,7 @@
 """Path optimisation through the differentiable solve (the paper's stated future work).
 
     python -m jaxgrasp.pathopt SCENARIO [--steps K] [--out DIR] [--variant const|vary]
-        [--objective t_e|J] [--optimiser lbfgs|adam] [--lr STEP] [--N 40] [--points 2]
+        [--objective t_e|J] [--optimiser lbfgs|adam] [--lr STEP] [--N 40] [--points 2] [--node-only]
 
 The interior control points of r(s) and theta(s) move (the first two and the last two of each
 stay: they fix the end poses and the path's first derivatives there) to minimise t_e* (or J*),
@@ -26,7 +26,7 @@ optimum (3D1, N = 10, 2 mm: +22 % in one step); ``benchmarks/results/pathopt.md`
 Writes into ``--out`` (default ``runs/pathopt-NAME``): ``NAME-opt.toml`` (the optimised
 scenario, in the scenario format), ``history.json`` (t_e, J, penalty, gradient norm and status
 per step, the stop reason), ``path.png`` (the path before and after in 3D, and the t_e history).
-Exit 0 when the start path was solved, 2 for bad input.
+Exit 0 when the start path was solved, 1 when it was not, 2 for bad input.
 """
 
 from __future__ import annotations
@@ -336,7 +336,7 @@ def plot(before: Scenario, after: Scenario, history: list[dict[str, Any]], path:
 
 def history_record(res: PathOptResult, opts: OCPOptions, config: PathOptConfig) -> dict[str, Any]:
     """The JSON of ``history.json``."""
-    from jaxgrasp.runtime import provenance
+    from jaxgrasp.runtime.provenance import provenance
 
     return {"provenance": provenance(), "scenario": res.scenario.name, "variant": opts.variant, "N": opts.N,
             "constraint_points": opts.constraint_points, "config": dataclasses.asdict(config),

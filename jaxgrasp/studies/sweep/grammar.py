@@ -5,6 +5,7 @@ library cannot drift apart), and a point of the sweep applied to a scenario.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import itertools
 from pathlib import Path
@@ -12,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from jaxgrasp.model.uncertainty import finite_number as _finite_number
 from jaxgrasp.model.scenario import BUNDLED, Scenario, ScenarioError
+from jaxgrasp.model.uncertainty import finite_number as _finite_number
 
 # numeric scenario fields a sweep may set, with the shape of the field (0 = scalar)
 FIELD_SHAPES: dict[str, int] = {
@@ -140,29 +141,38 @@ def _check_value(key: str, v: float):
         raise SweepError(f"{key}={v:g}: must be in (0, 1]")
 
 
-def parse_args(argv: list[str]) -> SweepConfig:
-    """Parse ``KEY=VALUE`` arguments (and ``--out DIR``) into a :class:`SweepConfig`."""
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors raise :class:`SweepError` (for library callers)."""
+
+    def error(self, message: str):
+        raise SweepError(message)
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The sweep's arguments on ``ap``: ``KEY=VALUE`` tokens, ``--out DIR``, ``--overwrite``."""
+    ap.add_argument("pairs", nargs="*", metavar="KEY=VALUE", help="a swept key or an option (keys below)")
+    ap.add_argument("--out", type=Path, metavar="DIR",
+                    help="output folder (default runs/sweep-YYYYmmdd-HHMMSS)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="write into a folder that holds another sweep's results")
+
+
+def parse_args(argv: list[str], ap: argparse.ArgumentParser | None = None) -> SweepConfig:
+    """Parse ``KEY=VALUE`` arguments, ``--out DIR`` and ``--overwrite`` (in any order) into a
+    :class:`SweepConfig`; ``ap`` is a parser with :func:`add_arguments` (default: one whose
+    usage errors raise :class:`SweepError`)."""
+    if ap is None:
+        ap = _Parser(prog="sweep", add_help=False)
+        add_arguments(ap)
+    a = ap.parse_intermixed_args(argv)
+    return parse_pairs(a.pairs, out=a.out, overwrite=a.overwrite)
+
+
+def _split_pairs(pairs: list[str]) -> tuple[dict[str, tuple[float, ...]], dict[str, str]]:
+    """(swept values by key, option texts by key) of ``KEY=VALUE`` tokens."""
     values: dict[str, tuple[float, ...]] = {}
-    opts: dict[str, Any] = {}
-    out, overwrite = None, False
-    args = list(argv)
-    i = 0
-    while i < len(args):
-        a = args[i]
-        if a == "--out":
-            if i + 1 >= len(args):
-                raise SweepError("--out needs a folder")
-            out = Path(args[i + 1])
-            i += 2
-            continue
-        if a.startswith("--out="):
-            out = Path(a.split("=", 1)[1])
-            i += 1
-            continue
-        if a == "--overwrite":
-            overwrite = True
-            i += 1
-            continue
+    opts: dict[str, str] = {}
+    for a in pairs:
         if "=" not in a:
             raise SweepError(f"{a}: expected KEY=VALUE (valid keys: {', '.join(valid_keys())})")
         key, text = a.split("=", 1)
@@ -172,15 +182,32 @@ def parse_args(argv: list[str]) -> SweepConfig:
             raise SweepError(f"{key}=: empty value")
         if key in OPTION_KEYS:
             opts[key] = text
-        else:
-            if key in values:
-                raise SweepError(f"{key}: given twice")
-            vals = parse_values(key, text)
-            for v in vals:
-                _check_value(key, v)
-            values[key] = vals
-        i += 1
-    cfg = dict(values=values, out=out, overwrite=overwrite)
+            continue
+        if key in values:
+            raise SweepError(f"{key}: given twice")
+        vals = parse_values(key, text)
+        for v in vals:
+            _check_value(key, v)
+        values[key] = vals
+    return values, opts
+
+
+def _yes_no(key: str, text: str, expected: str) -> bool:
+    t = text.lower()
+    if t not in ("true", "false", "1", "0", "yes", "no"):
+        raise SweepError(f"{key}={text}: expected {expected}")
+    return t in ("true", "1", "yes")
+
+
+def _choice(opts: dict[str, str], key: str, choices: tuple[str, ...], expected: str) -> str:
+    if opts[key] not in choices:
+        raise SweepError(f"{key}={opts[key]}: expected {expected}")
+    return opts[key]
+
+
+def _scenario_options(opts: dict[str, str]) -> dict[str, Any]:
+    """The SweepConfig fields of ``scenario=``, ``paths=`` and ``seed=``."""
+    cfg: dict[str, Any] = {}
     if "scenario" in opts:
         cfg["scenarios"] = tuple(s for s in opts["scenario"].split(",") if s)
         if not cfg["scenarios"]:
@@ -198,15 +225,17 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if not opts["seed"].isdigit():
             raise SweepError(f"seed={opts['seed']}: expected a non-negative integer")
         cfg["seed"] = int(opts["seed"])
+    return cfg
+
+
+def _solver_options(opts: dict[str, str]) -> dict[str, Any]:
+    """The SweepConfig fields of the solver options (variant=, N=, solver=, ...)."""
+    cfg: dict[str, Any] = {}
     if "variant" in opts:
-        v = opts["variant"]
-        if v not in ("const", "vary", "both"):
-            raise SweepError(f"variant={v}: expected const, vary or both")
+        v = _choice(opts, "variant", ("const", "vary", "both"), "const, vary or both")
         cfg["variants"] = ("const", "vary") if v == "both" else (v,)
     if "formulation" in opts:
-        if opts["formulation"] not in ("reduced", "full"):
-            raise SweepError(f"formulation={opts['formulation']}: expected reduced or full")
-        cfg["formulation"] = opts["formulation"]
+        cfg["formulation"] = _choice(opts, "formulation", ("reduced", "full"), "reduced or full")
     if "N" in opts:
         try:
             cfg["N"] = int(opts["N"])
@@ -215,23 +244,13 @@ def parse_args(argv: list[str]) -> SweepConfig:
         if cfg["N"] < 2:
             raise SweepError(f"N={cfg['N']}: must be >= 2")
     if "node_only" in opts:
-        t = opts["node_only"].lower()
-        if t not in ("true", "false", "1", "0", "yes", "no"):
-            raise SweepError(f"node_only={opts['node_only']}: expected true or false")
-        cfg["node_only"] = t in ("true", "1", "yes")
+        cfg["node_only"] = _yes_no("node_only", opts["node_only"], "true or false")
     if "bound" in opts:
-        t = opts["bound"].lower()
-        if t not in ("true", "false", "1", "0", "yes", "no"):
-            raise SweepError(f"bound={opts['bound']}: expected yes or no")
-        cfg["bound"] = t in ("true", "1", "yes")
+        cfg["bound"] = _yes_no("bound", opts["bound"], "yes or no")
     if "solver" in opts:
-        if opts["solver"] not in ("casadi", "jax"):
-            raise SweepError(f"solver={opts['solver']}: expected casadi or jax")
-        cfg["solver"] = opts["solver"]
+        cfg["solver"] = _choice(opts, "solver", ("casadi", "jax"), "casadi or jax")
     if "execution" in opts:
-        if opts["execution"] not in ("auto", "single", "batch"):
-            raise SweepError(f"execution={opts['execution']}: expected auto, single or batch")
-        cfg["execution"] = opts["execution"]
+        cfg["execution"] = _choice(opts, "execution", ("auto", "single", "batch"), "auto, single or batch")
     if "solver_options" in opts:
         if cfg.get("solver") == "casadi":
             raise SweepError("solver_options= sets the JAX solver; it does not apply with solver=casadi")
@@ -242,7 +261,15 @@ def parse_args(argv: list[str]) -> SweepConfig:
         except ValueError as e:
             raise SweepError(f"solver_options={opts['solver_options']}: {e}") from None
         cfg["solver_options"] = opts["solver_options"]
-    conf = SweepConfig(**cfg)
+    return cfg
+
+
+def parse_pairs(pairs: list[str], out: Path | None = None, overwrite: bool = False) -> SweepConfig:
+    """The :class:`SweepConfig` of ``KEY=VALUE`` tokens (:class:`SweepError`, one line, for a
+    malformed one), writing to ``out``."""
+    values, opts = _split_pairs(pairs)
+    conf = SweepConfig(values=values, out=out, overwrite=overwrite, **_scenario_options(opts),
+                       **_solver_options(opts))
     if not conf.points:
         raise SweepError("the sweep is empty")
     return conf
