@@ -341,7 +341,7 @@ def test_package_entry_points():
     from conftest import ROOT
 
     assert {"BoundResult", "Certificate", "FrontPoint", "Grid", "DEFAULT_GRID", "bound", "feasible", "format_gap",
-            "front", "gap_record", "make_grid", "min_mu", "min_time", "sweep_min_mu", "main"} <= set(bound.__all__)
+            "front", "gap_record", "make_grid", "min_mu", "min_time", "sweep_min_mu"} <= set(bound.__all__)
     assert all(hasattr(bound, n) for n in bound.__all__)
     run = subprocess.run([sys.executable, "-m", "jaxgrasp.bound", "nope"], capture_output=True, text=True,
                          cwd=ROOT, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -10,7 +10,7 @@ from conftest import run_without
 
 def test_the_core_imports_without_mujoco_and_casadi():
     code = ("import jaxgrasp.planning.planner, jaxgrasp.cli.solve, jaxgrasp.studies.sweep.run, jaxgrasp.studies.campaign.run, "
-            "jaxgrasp.sim, jaxgrasp.ocp.verify, jaxgrasp.ocp.plan\nprint('OK')\n")
+            "jaxgrasp.rollout, jaxgrasp.cli.rollout, jaxgrasp.ocp.verify, jaxgrasp.ocp.plan\nprint('OK')\n")
     p = run_without(("mujoco", "casadi"), code)
     assert p.returncode == 0 and p.stdout.strip() == "OK", p.stderr
 

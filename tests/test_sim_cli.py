@@ -118,10 +118,11 @@ def test_cli_without_mujoco_names_the_extra(tmp_path):
 
 
 def test_library_without_mujoco_names_the_extra():
-    """import jaxgrasp.sim works without MuJoCo; using a name raises MissingExtra."""
-    code = ("import jaxgrasp.sim as ro\n"
+    """Without MuJoCo, importing jaxgrasp.sim raises MissingExtra naming the extra (the
+    command line's entry module still imports)."""
+    code = ("import jaxgrasp.rollout\n"
             "from jaxgrasp.runtime.extras import MissingExtra\n"
-            "try:\n    ro.rollout\nexcept MissingExtra as e:\n    print('MISSING', e)\n")
+            "try:\n    import jaxgrasp.sim\nexcept MissingExtra as e:\n    print('MISSING', e)\n")
     p = run_without(("mujoco",), code)
     assert p.returncode == 0, p.stderr
     assert "MISSING" in p.stdout and "pip install 'jaxgrasp[sim]'" in p.stdout

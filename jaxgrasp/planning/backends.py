@@ -5,7 +5,6 @@ fine grid: the JAX solver (:func:`plan_jax`) or CasADi + IPOPT (:func:`plan_casa
 from __future__ import annotations
 
 from jaxgrasp.nlp import SolverConfig
-from jaxgrasp.ocp.plan import Plan
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.planning.planner import timed_solve
 
@@ -23,7 +22,7 @@ def plan_casadi(scn, opts: OCPOptions):
 
     cs = reference.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                 substeps=opts.constraint_points)
-    return Plan.from_casadi(cs, scn, opts).checked(scn)
+    return cs.to_plan(scn, opts, verify=False).checked(scn)
 
 
 def run_jax(scn, opts: OCPOptions, cfg=None):
