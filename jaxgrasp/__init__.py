@@ -18,7 +18,13 @@ import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
+from jaxgrasp.runtime import programs as _programs  # noqa: E402
 from jaxgrasp.runtime.provenance import package_version as _package_version  # noqa: E402
+
+# JAX decides at a process's first compilation whether its persistent cache is in use: on
+# before any of jaxgrasp's programs (the IK grid, the certificate) compiles, so that a later
+# process loads every one of them (benchmarks/end_to_end.py, the warm solve)
+_programs.enable_persistent_cache()
 from jaxgrasp.runtime.provenance import provenance  # noqa: E402
 from jaxgrasp.model.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 

@@ -36,6 +36,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxgrasp.model import frames, kinematics, path
 from jaxgrasp.model.scenario import NUMERIC_FIELDS, Scenario, ScenarioError
+from jaxgrasp.runtime import programs
 
 log = logging.getLogger(__name__)
 
@@ -153,7 +154,8 @@ def joint_angles_at(scn, s: Float[ArrayLike, "*b"]) -> np.ndarray:
     """(*b, 12) rad, [q_left, q_right] of :func:`joint_path` at concrete ``s``, on the host,
     from one jitted program per path shape (labels stripped): vmapped op by op it took 8.4 s
     of a cold ``python -m jaxgrasp.solve 3D1`` (benchmarks/results/compile_time.md)."""
-    ql, qr = _joint_path_program(scn.unlabelled(), jnp.asarray(s, dtype=jnp.float64))
+    args = (scn.unlabelled(), jnp.asarray(s, dtype=jnp.float64))
+    ql, qr = programs.stored("joint_path", _joint_path_program, None, args, (Scenario,))(*args)
     return np.concatenate([np.asarray(ql), np.asarray(qr)], -1)
 
 
@@ -245,8 +247,9 @@ def _grid_targets(scn, s):
 
 def _grid_ik(scn, s: np.ndarray):
     """All branches of both arms on a grid, in NumPy: q (2, n, 8, 6), valid, indicators,
-    sigma_min (only the flange targets are jitted: one small compilation per path shape)."""
-    T = np.asarray(jax.device_get(_grid_targets(scn, jnp.asarray(s))))
+    sigma_min (only the flange targets are jitted: one small program per path shape, stored)."""
+    args = (scn, jnp.asarray(s))
+    T = np.asarray(jax.device_get(programs.stored("grid_targets", _grid_targets, None, args, (Scenario,))(*args)))
     q, valid, ind = kinematics.inverse_kinematics_diagnostics(T, xp=np)
     sig = kinematics.sigma_min(kinematics.jacobian(q, xp=np), xp=np)
     return q, valid, ind, sig
@@ -427,7 +430,6 @@ def choose_ik_branches(scn: Scenario, *, n_grid: int = N_GRID) -> IKBranches:
     s = np.linspace(0.0, 1.0, n_grid)
     canon = _canonical(scn)
     grid = _grid_ik(canon, s)
-    bases = _bases(scn)
     seeds = (np.asarray(scn.q0_left), np.asarray(scn.q0_right))
     branches, wraps, notes = [], [], []
     for j, side in enumerate(SIDES):
@@ -451,7 +453,7 @@ def choose_ik_branches(scn: Scenario, *, n_grid: int = N_GRID) -> IKBranches:
                                     f"joint {k + 1} starts at {q0[k]:.4f} rad, beyond its "
                                     f"limit +-{JOINT_LIMIT[k]:.4f} rad")
         else:
-            R_b = np.asarray(bases[j][0])
+            R_b = np.asarray(_bases(scn)[j][0])
             up = kinematics.elbow_up(q_all[0], R_b, xp=np)
             order = sorted(range(kinematics.N_BRANCHES),
                            key=lambda k: (not (valid_all[0, k] and up[k]),

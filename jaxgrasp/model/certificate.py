@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp.model import friction
+from jaxgrasp.model.scenario import Scenario
+from jaxgrasp.runtime import programs
 
 _ROWS = friction.NO_SLIP_NAMES[: friction.N_SLIP]
 
@@ -62,8 +64,7 @@ class StaticCertificate:
         return f"infeasible by the static certificate: {head} > fp_max = {self.fp_max:g} N; {need}"
 
 
-@functools.partial(jax.jit, static_argnames=("eps",))
-def _rest_rows(scn, eps: float):
+def _rest_rows_of(scn, eps: float):
     """Contact rows at f_p = 0, at rest at s = 0 and 1, for mu and 2 mu: (2, 2, 8)."""
     s = jnp.array([0.0, 1.0])
     z = jnp.zeros(2)
@@ -74,13 +75,25 @@ def _rest_rows(scn, eps: float):
     return jnp.stack([rows(scn), rows(dataclasses.replace(scn, mu=2.0 * scn.mu))])
 
 
+@functools.lru_cache(maxsize=None)
+def _rest_rows_program(eps: float):
+    return jax.jit(functools.partial(_rest_rows_of, eps=eps))
+
+
+def _stored_rest_rows(scn, eps: float):
+    """:func:`_rest_rows_of` jitted, from the store of exported programs (a later process
+    neither traces nor lowers it)."""
+    plain = scn.unlabelled() if isinstance(scn, Scenario) else scn
+    return programs.stored("rest_rows", _rest_rows_program(eps), (eps,), (plain,), (Scenario,))(plain)
+
+
 def static_certificate(scn, eps: float = 1e-3) -> StaticCertificate:
     """The certificate of the module docstring for one (unbatched) scenario.
 
     ``eps`` is the cone smoothing of the NLP's rows (OCPOptions.eps), so the certificate
     answers for the same constraints the solvers see.
     """
-    g = np.asarray(_rest_rows(scn, float(eps)), dtype=float)        # (mu | 2mu, end, row)
+    g = np.asarray(_stored_rest_rows(scn, float(eps)), dtype=float)  # (mu | 2mu, end, row)
     g1, g2 = g[0], g[1]
     fp_max = float(np.asarray(scn.fp_max))
     mu = float(np.asarray(scn.mu))

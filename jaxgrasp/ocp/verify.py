@@ -84,11 +84,25 @@ def _fine_grid_one(scn, t_e, x, u, n_samples: int):
                 omega_dot=jnp.linalg.norm(mo.omega_dot, axis=-1), **rep)
 
 
-_fine_grid = jax.jit(_fine_grid_one, static_argnames=("n_samples",))
 # a batch of plans of one shape: one program for every sweep point (verify_batch)
 _fine_grid_batch = jax.jit(jax.vmap(_fine_grid_one, in_axes=(0, 0, 0, 0, None)), static_argnames=("n_samples",))
 # plans per call of the batched check: a fixed width keeps one program for any sweep size
 BATCH_WIDTH = 8
+
+
+@functools.lru_cache(maxsize=None)
+def _grid_program(n_samples: int):
+    return jax.jit(functools.partial(_fine_grid_one, n_samples=n_samples))
+
+
+def _stored_grid(args: tuple, n_samples: int):
+    """The fine-grid program of one plan for these argument shapes, from the store of exported
+    programs when the compile cache is on (a later process neither traces nor lowers it: the
+    warm solve of benchmarks/end_to_end.py), else a plain jit."""
+    from jaxgrasp.runtime import programs
+    from jaxgrasp.model.scenario import Scenario
+
+    return programs.stored("fine_grid", _grid_program(n_samples), (n_samples,), args, (Scenario,))
 
 
 @functools.lru_cache(maxsize=None)
@@ -146,7 +160,8 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
     _require_finite("verify_plan", t_e=t_e, x=x, u=u)
     t_e, x, u = jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u)
-    g = jax.device_get(_fine_grid(scn.unlabelled(), t_e, x, u, n_samples))
+    args = (scn.unlabelled(), t_e, x, u)
+    g = jax.device_get(_stored_grid(args, n_samples)(*args))
     return _report(scn, opts, t_e, x, u, objective, g, n_samples)
 
 
@@ -235,8 +250,10 @@ def _report(scn, opts, t_e, x, u, objective, g, n_samples: int) -> Verification:
     bnd = [abs(x0[0]), abs(x0[2]), abs(x0[4]), abs(xN[0] - 1.0), abs(xN[2]), abs(xN[4])]
     if opts.variant == "vary":
         bnd += [abs(x0[3]), abs(x0[5]), abs(xN[3]), abs(xN[5])]
-    continuity, end, f_p_mean = (np.asarray(a) for a in _node_checks(jnp.asarray(t_e), jnp.asarray(x),
-                                                                      jnp.asarray(u)))
+    from jaxgrasp.runtime import programs
+
+    args = (jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u))
+    continuity, end, f_p_mean = (np.asarray(a) for a in programs.stored("node_checks", _node_checks, None, args)(*args))
     bnd += [abs(end[0] - 1.0), abs(end[2]), abs(end[4])]
     viol = {
         "normal_force": pos(ns[:, 0:2]),
