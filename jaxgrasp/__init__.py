@@ -1,7 +1,9 @@
 """jaxgrasp: force- and time-optimal planning for dual-arm unilateral cooperative grasping.
 
 Importing the package switches JAX to float64 (``jax_enable_x64``): every model function,
-the solver and the tests work in double precision.
+the solver and the tests work in double precision. It also points JAX's persistent
+compilation cache at jaxgrasp's cache folder (:mod:`jaxgrasp.runtime.programs`;
+``JAXGRASP_CACHE_DIR=""`` turns it off).
 """
 
 import os as _os
@@ -18,13 +20,18 @@ import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 
+from jaxgrasp.runtime import counters as _counters  # noqa: E402
+
+_counters.install_from_environment()  # JAXGRASP_COMPILE_STATS: what this process compiles
+
 from jaxgrasp.runtime import programs as _programs  # noqa: E402
-from jaxgrasp.runtime.provenance import package_version as _package_version  # noqa: E402
 
 # JAX decides at a process's first compilation whether its persistent cache is in use: on
 # before any of jaxgrasp's programs (the IK grid, the certificate) compiles, so that a later
-# process loads every one of them (benchmarks/end_to_end.py, the warm solve)
+# process loads every one of them (the warm solve of benchmarks/end_to_end.py)
 _programs.enable_persistent_cache()
+
+from jaxgrasp.runtime.provenance import package_version as _package_version  # noqa: E402
 from jaxgrasp.runtime.provenance import provenance  # noqa: E402
 from jaxgrasp.model.scenario import Scenario, ScenarioError, load_scenario  # noqa: E402
 
