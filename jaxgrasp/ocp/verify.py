@@ -225,6 +225,18 @@ def warm_up(scns, opts, n_samples: int = 4001) -> None:
         jax.block_until_ready(_stored_grid_batch(args, n_samples)(*args))
 
 
+def warm_up_one(scn, opts, n_samples: int = 4001) -> None:
+    """Load (or compile) :func:`verify_plan`'s program for ``scn``'s path shape and ``opts``, and
+    the joint path's, on a dummy plan: run on a thread beside the solver program's load, the
+    warm solve waits for the longer of the two (benchmarks/end_to_end.py)."""
+    x = np.zeros((opts.N + 1, opts.n_x))
+    x[:, 0] = np.linspace(0.0, 1.0, opts.N + 1)
+    args = (scn.unlabelled(), jnp.asarray(1.0), jnp.asarray(x), jnp.asarray(np.zeros((opts.N, 2))))
+    jax.block_until_ready(_stored_grid(args, n_samples)(*args))
+    if opts.formulation != "full":
+        arms.joint_angles_at(scn, x[:, 0])
+
+
 def _workers() -> int:
     """CPU cores this process may use."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -12,8 +12,13 @@ from jaxgrasp.planning.planner import timed_solve
 
 def plan_jax(scn, opts: OCPOptions, cfg=None):
     """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification)."""
+    from jaxgrasp.model import arms
+    from jaxgrasp.ocp import verify
+
     cfg = SolverConfig() if cfg is None else cfg
-    sol, t_compile, t_solve = timed_solve(scn, opts, cfg)
+    scn = arms.ensure_ik(scn)
+    # the fine-grid check's program loads on a thread beside the solver program's load
+    sol, t_compile, t_solve = timed_solve(scn, opts, cfg, alongside=lambda: verify.warm_up_one(scn, opts))
     return sol.to_plan(cfg, solve_time_s=t_solve, compile_time_s=t_compile).checked(scn)
 
 

@@ -57,7 +57,7 @@ def solve_ocp(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig 
 
 
 def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfig = SolverConfig(),
-                repeats: int = 1, guess="septic") -> tuple[Solution, float, float]:
+                repeats: int = 1, guess="septic", alongside=None) -> tuple[Solution, float, float]:
     """Solve and time: returns (solution, compile seconds, median solve seconds).
 
     The set-up and solver executables are kept per (options, solver statics, argument
@@ -66,6 +66,8 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     "compile" of a later process is the load of the stored program. The solve time covers
     both programs (and the scaling of ``guess``, which :func:`solve_ocp` describes; a
     "bound" guess is built once, before the timed runs, and its SOCP is not timed).
+    ``alongside``: a function run on a thread while the solver program compiles or loads
+    (finished before the timed runs), e.g. the load of the fine-grid check's program.
     """
     scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()
@@ -80,7 +82,16 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
 
     w0, p0, prm, certificate = start()
     args = (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
+    side = None
+    if alongside is not None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(1)
+        side = pool.submit(alongside)
+        pool.shutdown(wait=False)
     core, t_core = compiled.executable(compiled.solver_program(opts, cfg, False, args), ("core", opts, compiled.cfg_key(cfg)), args)
+    if side is not None:
+        side.result()
     times = []
     sol = None
     for _ in range(max(1, repeats)):
