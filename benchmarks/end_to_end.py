@@ -60,7 +60,8 @@ def _run_timed(cmd: list[str], cache: Path, log: Path, tree: Path | None = None)
         env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
     with open(log, "w") as fh:
         t0 = time.perf_counter()
-        p = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, cwd=ROOT)
+        # python -m puts the working folder first on sys.path: run in the tree itself
+        p = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, cwd=tree or ROOT)
         _, status, usage = os.wait4(p.pid, 0)
         wall = time.perf_counter() - t0
     rc = os.waitstatus_to_exitcode(status)

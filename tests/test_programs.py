@@ -38,7 +38,10 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
     p = subprocess.run([sys.executable, "-c", SCRIPT, name], env=env, capture_output=True, text=True,
                        timeout=1200, cwd=Path(__file__).resolve().parents[1])
     assert p.returncode == 0, p.stderr[-3000:]
-    return json.loads(p.stdout.split("RESULT", 1)[1])
+    out = json.loads(p.stdout.split("RESULT", 1)[1])
+    # the set-up and solver programs (the model's small programs go through the store too)
+    out["history"] = [h for h in out["history"] if h[0] in ("setup", "solve_ocp")]
+    return out
 
 
 def test_second_process_loads_the_stored_program(tmp_path):
