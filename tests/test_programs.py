@@ -22,7 +22,7 @@ SCRIPT = textwrap.dedent("""
     monitoring.register_event_listener(
         lambda name, **kw: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None)
     import jax, jaxgrasp
-    from jaxgrasp.planning import compiled
+    from jaxgrasp.planning import planner
     from jaxgrasp.planning import compiled
     from jaxgrasp.runtime import programs
     from jaxgrasp.ocp.problem import OCPOptions
