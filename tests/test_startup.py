@@ -4,6 +4,7 @@ cache). Counted by the package's counters (``JAXGRASP_COMPILE_STATS``,
 :mod:`jaxgrasp.runtime.counters`), never timed; the wall times are in
 ``benchmarks/end_to_end.py``."""
 
+import pytest
 import json
 import os
 import subprocess
@@ -23,6 +24,7 @@ def _solve(cache: Path, stats: Path, *args: str) -> dict:
     return json.loads(stats.read_text())
 
 
+@pytest.mark.slow
 def test_a_second_process_compiles_nothing(tmp_path):
     cache = tmp_path / "cache"
     first = _solve(cache, tmp_path / "first.json")
