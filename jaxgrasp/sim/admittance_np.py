@@ -22,13 +22,51 @@ from jaxtyping import Float
 from jaxgrasp.kinematics import _CA, _SA, UR10E_A, UR10E_D
 from jaxgrasp.sim.admittance import AdmittanceGains, ControlReference, Robots
 
-_I1 = np.array([1, 2, 0])
-_I2 = np.array([2, 0, 1])
+try:  # the gufunc behind np.linalg.solve, without its per-call error-state set-up (~10 us)
+    from numpy.linalg._umath_linalg import solve as _gesv
+
+    def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _gesv(A, b, signature="dd->d")
+except ImportError:  # pragma: no cover
+    _solve = np.linalg.solve
+
+
+def _bilinear(terms: dict[tuple[int, int, int], float], n_a: int, n_b: int, n_out: int) -> np.ndarray:
+    """(n_a n_b, n_out) C with out_i = sum_jk C[j n_b + k, i] a_j b_k: a bilinear map of two
+    small vectors as one matrix product of their outer product."""
+    C = np.zeros((n_a * n_b, n_out))
+    for (i, j, k), c in terms.items():
+        C[j * n_b + k, i] += c
+    return C
+
+
+_HAMILTON = _bilinear({
+    (0, 0, 0): 1, (0, 1, 1): -1, (0, 2, 2): -1, (0, 3, 3): -1,
+    (1, 0, 1): 1, (1, 1, 0): 1, (1, 2, 3): 1, (1, 3, 2): -1,
+    (2, 0, 2): 1, (2, 2, 0): 1, (2, 3, 1): 1, (2, 1, 3): -1,
+    (3, 0, 3): 1, (3, 3, 0): 1, (3, 1, 2): 1, (3, 2, 1): -1}, 4, 4, 4)
+"""a (x) b = outer(a, b) @ _HAMILTON (quaternions w, x, y, z)."""
+
+_QUAT_MAT = _bilinear({
+    (0, 2, 2): -2, (0, 3, 3): -2, (1, 1, 2): 2, (1, 0, 3): -2, (2, 1, 3): 2, (2, 0, 2): 2,
+    (3, 1, 2): 2, (3, 0, 3): 2, (4, 1, 1): -2, (4, 3, 3): -2, (5, 2, 3): 2, (5, 0, 1): -2,
+    (6, 1, 3): 2, (6, 0, 2): -2, (7, 2, 3): 2, (7, 0, 1): 2, (8, 1, 1): -2, (8, 2, 2): -2}, 4, 4, 9)
+_QUAT_MAT0 = np.eye(3).reshape(9)
+"""R(q).reshape(9) = outer(q, q) @ _QUAT_MAT + _QUAT_MAT0 for a unit quaternion q."""
+
+_LOG = np.zeros((9, 4))
+_LOG[[0, 4, 8], 0] = 1.0
+_LOG[7, 1], _LOG[5, 1], _LOG[2, 2], _LOG[6, 2], _LOG[3, 3], _LOG[1, 3] = 0.5, -0.5, 0.5, -0.5, 0.5, -0.5
+"""R.reshape(9) @ _LOG = [trace R, vee(R - R^T) / 2]."""
+
+
+_I1 = np.array([1, 2, 0], dtype=np.intp)
+_I2 = np.array([2, 0, 1], dtype=np.intp)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b over the last axis (as ``jnp.cross``: a1 b2 - a2 b1, ...)."""
-    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
+    return a.take(_I1, -1) * b.take(_I2, -1) - a.take(_I2, -1) * b.take(_I1, -1)
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -124,14 +162,17 @@ class NumpyAdmittance:
         self.A = np.zeros((2, 6, 4, 4))
         self.A[:, :, 2] = np.stack([z, sa, ca, d], -1)
         self.A[:, :, 3, 3] = 1.0
+        self.F = np.zeros((2, 7, 4, 4))
+        self.F[:, 0] = np.eye(4)
         self.J = np.zeros((2, 6, 6))
+        self.U = np.zeros((2, 3, 2))
+        self.qe = np.zeros((2, 4))
 
         # -- the state ([left, right] leading) -------------------------------------------------
-        self.dr = np.zeros((2, 3))
-        self.dr_dot = np.zeros((2, 3))
+        self.S = np.zeros((2, 3, 3))
+        """columns dr (m), dr' (m/s), dw (rad/s) of both robots, in their desired tool frames."""
         self.q_cd = np.zeros((2, 4))
         self.q_cd[:, 0] = 1.0
-        self.dw = np.zeros((2, 3))
         self.q_ref = np.array(q0, dtype=np.float64).reshape(2, 6)
 
     # ---------------------------------------------------------------------------------------
@@ -142,18 +183,17 @@ class NumpyAdmittance:
         Y = sens[self.sens_ft] - self.acc_mass * sens[self.sens_acc]
         return site_mat.reshape(2, 3, 3) @ Y
 
-    def link_frames(self, q: np.ndarray) -> list[np.ndarray]:
-        """Poses (2, 4, 4) of DH frames 1..6 of both arms in their base frames, for joints q (2, 6)."""
+    def link_frames(self, q: np.ndarray) -> np.ndarray:
+        """(2, 7, 4, 4) poses of DH frames 0..6 of both arms in their base frames for the
+        joints q (2, 6) (kept in a buffer: valid until the next call)."""
         c, s = np.cos(q)[..., None], np.sin(q)[..., None]
-        A = self.A
+        A, F = self.A, self.F
         A[:, :, 0] = c * self.P0 + s * self.Q0
         A[:, :, 1] = c * self.P1 + s * self.Q1
-        T = A[:, 0]
-        out = [T]
+        F[:, 1] = A[:, 0]
         for i in range(1, 6):
-            T = T @ A[:, i]
-            out.append(T)
-        return out
+            np.matmul(F[:, i], A[:, i], out=F[:, i + 1])
+        return F
 
     def step(self, k: int, sens: np.ndarray, site_mat: np.ndarray,
              q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -168,41 +208,42 @@ class NumpyAdmittance:
         g = (self.G[k] @ dh_p).reshape(2, 2, 3)
         df, dt_ = g[:, 0], g[:, 1]
 
-        # admittance (eqs. 31-32)
-        v1 = (self.M_t * self.dr_dot + h * (df - self.K_t * self.dr)) / self.den_t
-        x1 = self.dr + h * v1
-        q = np.asarray(q).reshape(2, 6)
+        # admittance (eqs. 31-32); S holds the columns dr, dr', dw of both robots
+        S = self.S
+        dr, dr_dot, dw = S[..., 0], S[..., 1], S[..., 2]
+        v1 = (self.M_t * dr_dot + h * (df - self.K_t * dr)) / self.den_t
+        x1 = dr + h * v1
         qc = self.q_cd
         eta, eps = qc[:, :1], qc[:, 1:]
         Ke = self.K_r * eps
         k_eps = 2.0 * (eta * Ke + _cross(eps, Ke))
-        w1 = (self.M_r * self.dw + h * (dt_ - k_eps)) / self.den_r
-        # q1 = quat_exp(h w1) (x) q_cd, normalised
+        w1 = (self.M_r * dw + h * (dt_ - k_eps)) / self.den_r
+        # q_cd <- quat_exp(h w1) (x) q_cd, normalised
         phi = h * w1
-        th2 = np.sum(phi * phi, -1, keepdims=True)
-        small = th2 < 1e-16
-        th = np.sqrt(np.where(small, 1.0, th2))
-        half = 0.5 * th
-        kk = np.where(small, 0.5 - th2 / 48.0, np.sin(half) / th)
-        ew = np.where(small, 1.0 - th2 / 8.0, np.cos(half))
-        ev = kk * phi
-        bw, bv = qc[:, :1], qc[:, 1:]
-        q1 = np.empty((2, 4))
-        q1[:, :1] = ew * bw - np.sum(ev * bv, -1, keepdims=True)
-        q1[:, 1:] = ew * bv + bw * ev + _cross(ev, bv)
-        q1 /= np.sqrt(np.sum(q1 * q1, -1, keepdims=True))
+        th2 = (phi * phi).sum(-1)
+        qe = self.qe
+        if th2[0] >= 1e-16 and th2[1] >= 1e-16:
+            th = np.sqrt(th2)
+            half = 0.5 * th
+            qe[:, 0] = np.cos(half)
+            qe[:, 1:] = (np.sin(half) / th)[:, None] * phi
+        else:   # the series of quat_exp near phi = 0, per robot
+            small = th2 < 1e-16
+            th = np.sqrt(np.where(small, 1.0, th2))
+            half = 0.5 * th
+            qe[:, 0] = np.where(small, 1.0 - th2 / 8.0, np.cos(half))
+            qe[:, 1:] = np.where(small, 0.5 - th2 / 48.0, np.sin(half) / th)[:, None] * phi
+        q1 = (qe[:, :, None] * qc[:, None, :]).reshape(2, 16) @ _HAMILTON
+        q1 /= np.sqrt((q1 * q1).sum(-1))[:, None]
+        S[..., 0], S[..., 1], S[..., 2] = x1, v1, w1
+        self.q_cd = q1
 
         # commanded pad pose and twist in F_0
         R_d = self.R_d[k]
-        S = np.stack([x1, v1, w1], -1)                          # (2, 3, 3) columns dr, dr', dw
         RS = R_d @ S
         off, Rdv, Rdw = RS[..., 0], RS[..., 1], RS[..., 2]
         p_c = self.p_d[k] + off
-        w, x, y, zq = q1[:, 0], q1[:, 1], q1[:, 2], q1[:, 3]
-        Rq = np.empty((2, 3, 3))
-        Rq[:, 0, 0], Rq[:, 0, 1], Rq[:, 0, 2] = 1 - 2 * (y * y + zq * zq), 2 * (x * y - w * zq), 2 * (x * zq + w * y)
-        Rq[:, 1, 0], Rq[:, 1, 1], Rq[:, 1, 2] = 2 * (x * y + w * zq), 1 - 2 * (x * x + zq * zq), 2 * (y * zq - w * x)
-        Rq[:, 2, 0], Rq[:, 2, 1], Rq[:, 2, 2] = 2 * (x * zq - w * y), 2 * (y * zq + w * x), 1 - 2 * (x * x + y * y)
+        Rq = ((q1[:, :, None] * q1[:, None, :]).reshape(2, 16) @ _QUAT_MAT + _QUAT_MAT0).reshape(2, 3, 3)
         R_c = R_d @ Rq
         w_d = self.w_d[k]
         v_c = self.v_d[k] + _cross(w_d, off) + Rdv
@@ -210,46 +251,57 @@ class NumpyAdmittance:
 
         # joint velocities (eq. 34) at the servo reference (or the measured joints)
         wi = self.w_ik
-        q_ik = self.q_ref if wi == 1.0 else wi * self.q_ref + (1.0 - wi) * q
+        q_ik = self.q_ref if wi == 1.0 else wi * self.q_ref + (1.0 - wi) * np.asarray(q).reshape(2, 6)
         F = self.link_frames(q_ik)
-        T6 = F[5]
-        R_f = self.R_base @ T6[:, :3, :3]
-        p_f = (self.R_base @ T6[:, :3, 3:])[..., 0] + self.p_base
-        p_tcp = p_f + self.pad_offset * R_f[:, :, 2]
+        Tb = self.R_base @ F[:, 6, :3]                          # [R_f | R_base p_6]
+        R_f = Tb[..., :3]
+        p_f = Tb[..., 3] + self.p_base
+        p_tcp = p_f + self.pad_offset * R_f[..., 2]
         gain = self.pose_gain
         v = v_c + gain * (p_c - p_tcp)
         w = w_c + gain * _rotation_log(R_c @ np.swapaxes(R_f, -1, -2))
-        v_f = v + _cross(w, p_f - p_tcp)
-        xi = np.concatenate([self.R_base_T @ v_f[..., None], self.R_base_T @ w[..., None]], -2)
+        U = self.U
+        U[..., 0] = v + _cross(w, p_f - p_tcp)
+        U[..., 1] = w
+        xi = np.swapaxes(self.R_base_T @ U, -1, -2).reshape(2, 6, 1)   # [v_f; w] in the bases
         # geometric Jacobian in the base frames: column i = [z_i x (p_6 - p_i); z_i]
-        Fs = np.stack(F[:5], 1)                                 # frames 1..5
-        zs = np.empty((2, 6, 3))
-        ps = np.empty((2, 6, 3))
-        zs[:, 0] = (0.0, 0.0, 1.0)
-        ps[:, 0] = 0.0
-        zs[:, 1:] = Fs[:, :, :3, 2]
-        ps[:, 1:] = Fs[:, :, :3, 3]
+        z, p = F[:, :6, :3, 2], F[:, :6, :3, 3]
         J = self.J
-        J[:, :3] = np.swapaxes(_cross(zs, T6[:, None, :3, 3] - ps), -1, -2)
-        J[:, 3:] = np.swapaxes(zs, -1, -2)
-        qd = np.linalg.solve(J, xi)[..., 0]
+        J[:, :3] = np.swapaxes(_cross(z, F[:, 6, None, :3, 3] - p), -1, -2)
+        J[:, 3:] = np.swapaxes(z, -1, -2)
+        qd = _solve(J, xi)[..., 0]
 
         q_ref = self.q_ref
-        self.dr, self.dr_dot, self.q_cd, self.dw = x1, v1, q1, w1
         self.q_ref = q_ref + h * qd
         return q_ref, qd, dh_p
 
+    @property
+    def dr(self) -> np.ndarray:
+        """(2, 3) m, r_Ec - r_Ed in the desired tool frames."""
+        return self.S[..., 0].copy()
+
+    @property
+    def dr_dot(self) -> np.ndarray:
+        """(2, 3) m/s, its rate."""
+        return self.S[..., 1].copy()
+
+    @property
+    def dw(self) -> np.ndarray:
+        """(2, 3) rad/s, omega_c - omega_d in the desired tool frames."""
+        return self.S[..., 2].copy()
+
 
 def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (rad) of R (..., 3, 3), as :func:`jaxgrasp.sim.admittance.rotation_log`."""
-    c = np.clip(0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0), -1.0, 1.0)
-    vee = 0.5 * np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
-                          R[..., 1, 0] - R[..., 0, 1]], -1)
-    s = np.sqrt(np.sum(vee * vee, -1))
-    small = s < 1e-9
+    """(2, 3) rotation vectors (rad) of R (2, 3, 3), as :func:`jaxgrasp.sim.admittance.rotation_log`."""
+    u = R.reshape(2, 9) @ _LOG
+    c = np.minimum(np.maximum(0.5 * (u[:, 0] - 1.0), -1.0), 1.0)
+    vee = u[:, 1:]
+    s = np.sqrt((vee * vee).sum(-1))
     th = np.arctan2(s, c)
-    k = np.where(small, 1.0, th / np.where(small, 1.0, s))
-    return k[..., None] * vee
+    if s[0] >= 1e-9 and s[1] >= 1e-9:
+        return (th / s)[:, None] * vee
+    small = s < 1e-9
+    return np.where(small, 1.0, th / np.where(small, 1.0, s))[:, None] * vee
 
 
 __all__ = ["NumpyAdmittance", "internal_tables"]
