@@ -71,8 +71,9 @@ def _metrics(r) -> dict:
     return {**{k: m[k] for k in KEYS}, "wall_s": r.wall_s}
 
 
-def run(plans_path: Path, out: Path, controller: str | None = None) -> None:
-    """Every rollout of the comparison in the importable tree; writes {label: metrics}."""
+def run(plans_path: Path, out: Path, controller: str | None = None, part: str = "all") -> None:
+    """The rollouts of the comparison (``part``: all, campaign or corners) in the importable
+    tree; writes {label: metrics}."""
     import jaxgrasp  # noqa: F401  (float64)
     from jaxgrasp import arms, robust
     from jaxgrasp import sim as ro
@@ -81,13 +82,16 @@ def run(plans_path: Path, out: Path, controller: str | None = None) -> None:
     kw = {} if controller is None else {"controller": controller}
     rows: dict = {}
     t0 = time.perf_counter()
-    for name in ("3D1", "3D2", "6D1", "6D2"):
+    for name in ("3D1", "3D2", "6D1", "6D2") if part in ("all", "campaign") else ():
         scn = arms.resolve_ik(load_scenario(bundled_path(name)))
         for variant in ("const", "vary"):
             plan = ro.as_plan(ROOT / "experiments" / "results" / "plans" / f"{name}_{variant}_reduced_casadi.json")
             for mu in (float(scn.mu), 3.0):
                 rows[f"campaign {name} {variant} mu={mu:g}"] = _metrics(ro.rollout(scn, plan, mu, **kw))
             print(f"{name} {variant} ({time.perf_counter() - t0:.0f} s)", flush=True)
+    if part == "campaign":
+        out.write_text(json.dumps(rows, indent=1))
+        return
     rec = json.loads(plans_path.read_text())
     scn, spec = _centre_scenario(rec["scenario"], rec["set"])
     plans = {k: ro.as_plan(v) for k, v in rec["plans"].items()}
@@ -120,11 +124,16 @@ def _rel(a, b) -> float:
 
 def compare(before: Path, after: Path) -> str:
     """Markdown table: verdicts, slip, eps of two runs, and the largest relative changes."""
-    A, B = json.loads(before.read_text()), json.loads(after.read_text())
+    A = json.loads(before.read_text())
+    B = {}
+    for p in after.parent.glob(after.name):     # the after run may come in parts (a glob)
+        B.update(json.loads(p.read_text()))
     L = ["| rollout | verdict before / after | slip before / after [mm] | rel. | "
          "eps_l max before / after [%] | eps_r max before / after [%] | eps_l med before / after [%] | "
          "max rel. eps change (held) |", "|---|---|---|---|---|---|---|---|"]
     worst = {"slip_held": 0.0, "eps_held": 0.0, "verdicts_differ": 0}
+    missing = [k for k in A if k not in B]
+    A = {k: a for k, a in A.items() if k in B}
     for key, a in A.items():
         b = B[key]
         va, vb = _verdict(a), _verdict(b)
@@ -139,7 +148,7 @@ def compare(before: Path, after: Path) -> str:
                  f"{a['eps_l_med']:.4g} / {b['eps_l_med']:.4g} | {re:.1e} |")
     wa = sum(a["wall_s"] for a in A.values())
     wb = sum(B[k]["wall_s"] for k in A)
-    L += ["", f"{len(A)} rollouts; verdicts that differ: {worst['verdicts_differ']}; over the held "
+    L += ["", (f"{len(missing)} rollouts not in the after run. " if missing else "") + f"{len(A)} rollouts; verdicts that differ: {worst['verdicts_differ']}; over the held "
           f"rollouts the largest relative change of the slip is {worst['slip_held']:.2e} and of "
           f"eps (max and med, both pads) {worst['eps_held']:.2e}; loop wall time "
           f"{wa:.1f} s before, {wb:.1f} s after."]
@@ -155,6 +164,7 @@ def main(argv=None) -> int:
     r.add_argument("--plans", type=Path, required=True)
     r.add_argument("--out", type=Path, required=True)
     r.add_argument("--controller", default=None, help="the C back end's controller (default: its default)")
+    r.add_argument("--part", default="all", choices=("all", "campaign", "corners"))
     c = sub.add_parser("compare")
     c.add_argument("before", type=Path)
     c.add_argument("after", type=Path)
@@ -162,7 +172,7 @@ def main(argv=None) -> int:
     if a.cmd == "plans":
         make_plans(a.out)
     elif a.cmd == "run":
-        run(a.plans, a.out, a.controller)
+        run(a.plans, a.out, a.controller, a.part)
     else:
         print(compare(a.before, a.after))
     return 0

@@ -1,7 +1,7 @@
 """Rollout speed: simulated seconds per wall second, C MuJoCo and MJX (1 world, vmapped).
 
     python benchmarks/rollout_speed.py [--scenario 3D1] [--seconds 1.0] [--batch 8,64]
-        [--skip-c] [--skip-mjx1] [--out benchmarks/results/rollout_speed.json]
+        [--skip-c] [--skip-mjx1] [--repeats 3] [--out benchmarks/results/rollout_speed.json]
 
 On a GPU machine (leave JAX_PLATFORMS unset; jax picks the GPU)::
 
@@ -13,9 +13,14 @@ admittance of jaxgrasp.sim.admittance at 500 Hz. The rollout is a static squeeze
 per step as a motion: contacts, sensors, controller, feed-forward) of ``--seconds``
 simulated seconds, starting the squeeze-up at once. Compilation and execution are timed
 separately (``jax.jit(...).lower(...).compile()``, then a blocked call), as are the C back
-end's first call (it compiles the jitted controller step) and a repeat. MJX batches return
-only the metrics (:func:`jaxgrasp.sim.batch_metrics_fn`), as the robustness study
-does. Writes the JSON and a Markdown table next to it (same stem, .md).
+end's first call (it compiles the jitted parts) and repeats (the fastest is reported). The C
+back end runs with each controller (``controller="numpy"``, its default, and ``"jax"``), and
+beside it a bare ``mujoco.mj_step`` loop of the same cell in the same run: as many steps from
+the rollout's last pose (the box squeezed, the pad contacts active), at rest, the servos
+holding that pose; the C rows' ``vs_bare`` is their rate over the bare one. The C rows also
+give the loop's CPU time (``time.thread_time``), steadier than wall time on a shared machine.
+MJX batches return only the metrics (:func:`jaxgrasp.sim.batch_metrics_fn`), as the robustness
+study does. Writes the JSON and a Markdown table next to it (same stem, .md).
 """
 
 from __future__ import annotations
@@ -29,12 +34,15 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
 from jaxgrasp import arms
 from jaxgrasp import sim as ro
 from jaxgrasp.scenario import bundled_path, load_scenario
+from jaxgrasp.sim import backend_c
+from jaxgrasp.sim.start import placed_cell
 
 HERE = Path(__file__).resolve().parent
 
@@ -46,8 +54,38 @@ def _machine() -> dict:
             "jax": jax.__version__}
 
 
+def _c_rollout(scn, plan, cfg, controller: str, cpu: bool):
+    """One C back-end rollout; with ``cpu`` its ``wall_s`` is the loop's thread CPU time."""
+    clock = backend_c.time.perf_counter
+    if cpu:
+        backend_c.time.perf_counter = time.thread_time
+    try:
+        return ro.rollout(scn, plan, cfg=cfg, controller=controller, keep_qpos=True)
+    finally:
+        backend_c.time.perf_counter = clock
+
+
+def bare_mj_step(scn, cfg, qpos_end, steps: int, repeats: int) -> dict:
+    """Fastest of ``repeats`` loops of ``steps`` bare ``mj_step`` calls of the cell from the
+    pose ``qpos_end`` at rest (servos holding it): wall and thread CPU seconds, contacts."""
+    model, idx, data = placed_cell(scn, cfg)
+    best_w = best_c = float("inf")
+    for _ in range(repeats):
+        data.qpos[:] = qpos_end
+        data.qvel[:] = 0.0
+        data.ctrl[idx.actuator.ravel()] = qpos_end[idx.qpos_arm.ravel()]
+        mujoco.mj_forward(model, data)
+        ncon = int(data.ncon)
+        w0, c0 = time.perf_counter(), time.thread_time()
+        for _ in range(steps):
+            mujoco.mj_step(model, data)
+        best_c = min(best_c, time.thread_time() - c0)
+        best_w = min(best_w, time.perf_counter() - w0)
+    return {"run_s": best_w, "cpu_s": best_c, "contacts_at_start": ncon, "contacts_at_end": int(data.ncon)}
+
+
 def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
-          skip_mjx1: bool = False, on_row=None) -> dict:
+          skip_mjx1: bool = False, on_row=None, repeats: int = 3) -> dict:
     """Time the back ends; ``on_row(out)`` after each measured row (a run stopped by a time
     limit keeps what it measured)."""
     scn = arms.resolve_ik(load_scenario(bundled_path(name)))
@@ -59,15 +97,29 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
                  "simulated_s": sim_s, **_machine(), "rows": []}
 
     if not skip_c:
-        # C MuJoCo: first call compiles the controller step; the repeat is steady state
-        t0 = time.perf_counter()
-        ro.rollout(scn, plan, cfg=cfg)
-        first = time.perf_counter() - t0
-        r = ro.rollout(scn, plan, cfg=cfg)
-        out["rows"].append({"backend": "C MuJoCo", "worlds": 1, "compile_s": first - r.wall_s,
-                            "run_s": r.wall_s, "sim_s_per_wall_s": sim_s / r.wall_s,
-                            "world_sim_s_per_wall_s": sim_s / r.wall_s})
-        print(out["rows"][-1], flush=True)
+        # C MuJoCo: the first call compiles the jitted parts; the fastest repeat is steady state
+        c_rows, qpos_end = [], None
+        for controller in ("numpy", "jax"):
+            t0 = time.perf_counter()
+            r0 = ro.rollout(scn, plan, cfg=cfg, controller=controller)
+            first = time.perf_counter() - t0
+            runs = [ro.rollout(scn, plan, cfg=cfg, controller=controller, keep_qpos=True)
+                    for _ in range(repeats)]
+            cpus = [_c_rollout(scn, plan, cfg, controller, cpu=True).wall_s for _ in range(repeats)]
+            run_s = min(r.wall_s for r in runs)
+            qpos_end = runs[-1].qpos[-1] if qpos_end is None else qpos_end
+            c_rows.append({"backend": f"C MuJoCo ({controller} controller)", "worlds": 1,
+                           "compile_s": first - r0.wall_s, "run_s": run_s, "cpu_s": min(cpus),
+                           "sim_s_per_wall_s": sim_s / run_s, "world_sim_s_per_wall_s": sim_s / run_s})
+        bare = bare_mj_step(scn, cfg, qpos_end, n * cfg.substeps, max(repeats, 3))
+        bare_row = {"backend": "bare mj_step", "worlds": 1, "compile_s": 0.0, **bare,
+                    "sim_s_per_wall_s": sim_s / bare["run_s"], "world_sim_s_per_wall_s": sim_s / bare["run_s"]}
+        for r in c_rows:
+            r["vs_bare"] = bare["run_s"] / r["run_s"]
+            r["vs_bare_cpu"] = bare["cpu_s"] / r["cpu_s"]
+        for r in c_rows + [bare_row]:
+            out["rows"].append(r)
+            print(r, flush=True)
         if on_row is not None:
             on_row(out)
 
@@ -111,11 +163,14 @@ def write_md(res: dict, path: Path) -> None:
     L = [f"Rollout speed, {res['scenario']} cell, {res['simulated_s']:.2f} simulated s "
          f"({res['sim_steps']} steps of 1 ms, 500 Hz control); {res['machine']}, jax "
          f"{res['jax']} on {res['jax_backend']} ({res['device']}).", "",
-         "| back end | worlds | compile [s] | run [s] | sim-s / wall-s (batch) | world-sim-s / wall-s |",
-         "|---|---|---|---|---|---|"]
+         "| back end | worlds | compile [s] | run [s] | sim-s / wall-s (batch) | world-sim-s / wall-s "
+         "| CPU [s] | vs bare mj_step (wall / CPU) |",
+         "|---|---|---|---|---|---|---|---|"]
     for r in res["rows"]:
-        L.append(f"| {r['backend']} | {r['worlds']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
-                 f"{r['sim_s_per_wall_s']:.3g} | {r['world_sim_s_per_wall_s']:.3g} |")
+        cpu = f"{r['cpu_s']:.3f}" if "cpu_s" in r else "-"
+        vs = f"{r['vs_bare']:.2f} / {r['vs_bare_cpu']:.2f}" if "vs_bare" in r else "-"
+        L.append(f"| {r['backend']} | {r['worlds']} | {r['compile_s']:.1f} | {r['run_s']:.3f} | "
+                 f"{r['sim_s_per_wall_s']:.3g} | {r['world_sim_s_per_wall_s']:.3g} | {cpu} | {vs} |")
     path.write_text("\n".join(L) + "\n")
 
 
@@ -126,6 +181,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", default="8,64", help="comma-separated MJX batch sizes")
     ap.add_argument("--skip-c", action="store_true")
     ap.add_argument("--skip-mjx1", action="store_true")
+    ap.add_argument("--repeats", type=int, default=3, help="C back-end repeats (the fastest is reported)")
     ap.add_argument("--out", default=str(HERE / "results" / "rollout_speed.json"))
     args = ap.parse_args(argv)
     batches = [int(b) for b in args.batch.split(",") if b.strip()]
@@ -136,7 +192,8 @@ def main(argv=None) -> int:
         out.write_text(json.dumps(res, indent=2))
         write_md(res, out.with_suffix(".md"))
 
-    res = bench(args.scenario, args.seconds, batches, args.skip_c, args.skip_mjx1, on_row=save)
+    res = bench(args.scenario, args.seconds, batches, args.skip_c, args.skip_mjx1, on_row=save,
+                repeats=args.repeats)
     save(res)
     print(out.with_suffix(".md").read_text())
     return 0

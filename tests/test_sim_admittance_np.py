@@ -26,8 +26,8 @@ PLAN = Path(__file__).resolve().parent.parent / "experiments" / "results" / "pla
 
 
 def _scale_close(a, b, rtol=1e-10):
-    """Equal to rounding: |a - b| <= rtol max|b| per array (entries that are differences of
-    larger terms carry that scale's rounding, not their own)."""
+    """Equal to rounding: |a - b| <= rtol max|b| over the array (entries that are small
+    differences of larger terms carry the rounding of those, not their own scale)."""
     a, b = np.asarray(a), np.asarray(b)
     scale = max(float(np.max(np.abs(b))), 1e-300)
     assert np.max(np.abs(a - b)) <= rtol * scale, (np.max(np.abs(a - b)), scale)
@@ -92,5 +92,21 @@ def test_numpy_controller_matches_jax_on_recorded_sensor_data(scn_3d1):
         mine, theirs = np.stack(mine), np.asarray(theirs)
         assert np.all(np.isfinite(mine)), name
         _scale_close(mine, theirs)
-    # the data were those of a grasp: forces sensed, the box moved
+    # the data were those of a grasp: forces sensed
     assert np.max(np.abs(np.stack([o[2] for o in outs]))) > 1.0
+
+
+@pytest.mark.parametrize("name", ["3D1"])
+def test_c_rollout_is_the_same_with_either_controller(name, scn_3d1):
+    """The C back end's loop with the NumPy controller (its default) and the period of
+    jaxgrasp.sim.period with the jitted JAX controller record the same rollout to rounding
+    (a squeeze-up, the release and a hold)."""
+    cfg = sim.RolloutConfig(t_squeeze=0.6, t_after=0.0)
+    plan = sim.static_plan(24.0, 0.1)
+    a = sim.rollout(scn_3d1, plan, cfg=cfg)
+    b = sim.rollout(scn_3d1, plan, cfg=cfg, controller="jax")
+    for f in dataclasses.fields(sim.Records):
+        _scale_close(getattr(a.rec, f.name), getattr(b.rec, f.name), rtol=1e-9)
+    assert a.metrics["dropped"] == b.metrics["dropped"] is False
+    with pytest.raises(ValueError, match="controller"):
+        sim.rollout(scn_3d1, plan, cfg=cfg, controller="torch")
