@@ -81,6 +81,13 @@ def run(plans_path: Path, out: Path, controller: str | None = None, part: str = 
 
     kw = {} if controller is None else {"controller": controller}
     rows: dict = {}
+
+    class _Rows(dict):    # written after every rollout: a run stopped early keeps what it did
+        def __setitem__(self, key, value):
+            super().__setitem__(key, value)
+            out.write_text(json.dumps(self, indent=1))
+
+    rows = _Rows()
     t0 = time.perf_counter()
     for name in ("3D1", "3D2", "6D1", "6D2") if part in ("all", "campaign") else ():
         scn = arms.resolve_ik(load_scenario(bundled_path(name)))

@@ -22,7 +22,7 @@ from jaxtyping import Float
 from jaxgrasp.kinematics import _CA, _SA, UR10E_A, UR10E_D
 from jaxgrasp.sim.admittance import AdmittanceGains, ControlReference, Robots
 
-try:  # the gufunc behind np.linalg.solve, without its per-call error-state set-up (~10 us)
+try:  # the gufunc behind np.linalg.solve, without its per-call error-state set-up
     from numpy.linalg._umath_linalg import solve as _gesv
 
     def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -31,7 +31,7 @@ except ImportError:  # pragma: no cover
     _solve = np.linalg.solve
 
 
-def _bilinear(terms: dict[tuple[int, int, int], float], n_a: int, n_b: int, n_out: int) -> np.ndarray:
+def _bilinear(terms: dict[tuple[int, int, int], int], n_a: int, n_b: int, n_out: int) -> np.ndarray:
     """(n_a n_b, n_out) C with out_i = sum_jk C[j n_b + k, i] a_j b_k: a bilinear map of two
     small vectors as one matrix product of their outer product."""
     C = np.zeros((n_a * n_b, n_out))
