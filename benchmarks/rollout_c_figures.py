@@ -80,7 +80,6 @@ def run(plans_path: Path, out: Path, controller: str | None = None, part: str = 
     from jaxgrasp.scenario import bundled_path, load_scenario
 
     kw = {} if controller is None else {"controller": controller}
-    rows: dict = {}
 
     class _Rows(dict):    # written after every rollout: a run stopped early keeps what it did
         def __setitem__(self, key, value):
