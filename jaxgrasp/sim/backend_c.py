@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from functools import partial
-from typing import Callable, Literal
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -93,7 +93,7 @@ def rollout(scn, plan, mu_true: float | None = None, *, mass: float | None = Non
             com_offset=None, gains: AdmittanceGains = AdmittanceGains(),
             cfg: RolloutConfig = RolloutConfig(), keep_qpos: bool = False,
             progress: Callable[[int, int], None] | None = None,
-            controller: Literal["numpy", "jax"] = "numpy") -> RolloutResult:
+            controller: str = "numpy") -> RolloutResult:
     """Run ``plan`` in C MuJoCo (true friction ``mu_true``, default the scenario's mu; true
     ``mass`` and ``com_offset`` default the scenario's); returns a :class:`RolloutResult`.
     ``progress(k, n)`` is called every 250 control periods (and at the end). ``controller``:
