@@ -23,7 +23,7 @@ def plan_casadi(scn, opts: OCPOptions):
 
     cs = reference.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                 substeps=opts.constraint_points)
-    return Plan.from_casadi(cs, scn, opts).checked(scn)
+    return cs.to_plan(scn, opts, verify=False).checked(scn)
 
 
 def run_jax(scn, opts: OCPOptions, cfg=None):
