@@ -1,6 +1,7 @@
 """What a user meets: the headline sweep and the main job, JAX against CasADi, cold and warm.
 
-    python benchmarks/end_to_end.py [--jobs sweep,campaign] [--out benchmarks/results/end_to_end]
+    python benchmarks/end_to_end.py [--jobs sweep,campaign] [--runs jax-cold,jax-warm,casadi]
+        [--cache DIR] [--out benchmarks/results/end_to_end]
 
 Each command runs in a fresh process, as a user would type it, side by side in one run:
 
@@ -13,7 +14,11 @@ Each command runs in a fresh process, as a user would type it, side by side in o
 The CasADi commands run with a warm cache too (they use JAX for the fine-grid check), so
 their time is their best. Reports wall times, the ratios (targets: sweep cold <= 0.35,
 warm <= 0.15; main job cold <= 1, warm <= 0.3), and whether the JAX and CasADi results
-agree (same statuses, objectives within 0.1 %). Writes ``end_to_end.{json,md}``.
+agree (same statuses, objectives within 0.1 %). For the campaign it also records the phases
+of every run (``timings.phases`` of its campaign.json: planning, figures, cross-check, rollouts,
+report, each a wall-clock span) and the planning share, the JAX campaign's planning span over the
+CasADi campaign's. ``--runs`` picks some of the three runs (``--cache``: a compile cache kept
+from earlier runs, so ``--runs jax-warm`` alone is warm). Writes ``end_to_end.{json,md}``.
 """
 
 from __future__ import annotations
@@ -71,14 +76,42 @@ def _compare_campaigns(a: Path, b: Path) -> dict:
             "max_objective_rel_diff": max(diffs) if diffs else None}
 
 
+PHASES = ("planning", "figures", "crosscheck", "rollouts", "report")
+
+
+def _phases(folder: Path) -> dict | None:
+    """The phases of a campaign's run (campaign.json's ``timings.phases``; None if it has none)."""
+    try:
+        return json.loads((folder / "campaign.json").read_text())["timings"].get("phases")
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _phase_table(r: dict) -> list[str]:
+    """The campaign runs' phases as spans (start-end, wall) and the warm planning share."""
+    if not r.get("phases"):
+        return []
+    lines = ["", "Campaign phases, wall-clock spans from the run's start [s] (start-end: wall):", "",
+             "| run | " + " | ".join(PHASES) + " |", "|---|" + "---|" * len(PHASES)]
+    for tag, ph in r["phases"].items():
+        cells = [(f"{ph[k]['start_s']:.1f}-{ph[k]['end_s']:.1f}: {ph[k]['wall_s']:.1f}" if ph and k in ph else "–")
+                 for k in PHASES]
+        lines.append(f"| {tag} | " + " | ".join(cells) + " |")
+    if "planning_share_warm" in r:
+        lines += ["", f"Planning share (warm JAX planning span / CasADi planning span): {r['planning_share_warm']:.3f}"]
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", default="sweep,campaign")
+    ap.add_argument("--runs", default="jax-cold,jax-warm,casadi", help="which of the three runs of each job")
+    ap.add_argument("--cache", type=Path, default=None, help="compile cache to use and keep (default: a fresh one)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "end_to_end")
     args = ap.parse_args(argv)
     py = sys.executable
     work = Path(tempfile.mkdtemp(prefix="jaxgrasp-e2e-"))
-    cache = work / "cache"
+    cache = args.cache or work / "cache"
     logs = work / "logs"
     logs.mkdir(parents=True)
     jobs = {
@@ -97,31 +130,41 @@ def main(argv=None) -> int:
                                  text=True).stdout.strip(),
         "jobs": {},
     }
+    runs = args.runs.split(",")
     for name in args.jobs.split(","):
         print(f"{name}:", flush=True)
-        shutil.rmtree(cache, ignore_errors=True)
-        cold, rc_cold = _run(jobs[name]("jax-cold", "jax"), cache, logs / f"{name}-jax-cold.log")
-        warm, rc_warm = _run(jobs[name]("jax-warm", "jax"), cache, logs / f"{name}-jax-warm.log")
-        ref, rc_ref = _run(jobs[name]("casadi", "casadi"), cache, logs / f"{name}-casadi.log")
-        compare = (_compare_sweeps if name == "sweep" else _compare_campaigns)(
-            work / f"{name}-jax-warm", work / f"{name}-casadi")
-        result["jobs"][name] = {
-            "jax_cold_s": cold, "jax_warm_s": warm, "casadi_s": ref,
-            "ratio_cold": cold / ref, "ratio_warm": warm / ref,
-            "exit_codes": {"jax_cold": rc_cold, "jax_warm": rc_warm, "casadi": rc_ref},
-            "agreement": compare,
-            "command": " ".join(jobs[name]("TAG", "jax")[1:]),
-        }
-        print(f"  ratios: cold {cold / ref:.3f}, warm {warm / ref:.3f}; agreement {compare}", flush=True)
+        if args.cache is None:
+            shutil.rmtree(cache, ignore_errors=True)
+        times, rcs = {}, {}
+        for tag in ("jax-cold", "jax-warm", "casadi"):
+            if tag in runs:
+                times[tag], rcs[tag] = _run(jobs[name](tag, "casadi" if tag == "casadi" else "jax"), cache,
+                                            logs / f"{name}-{tag}.log")
+        r = {f"{t.replace('-', '_')}_s": v for t, v in times.items()}
+        r.update(exit_codes=rcs, command=" ".join(jobs[name]("TAG", "jax")[1:]))
+        if "casadi" in times:
+            r.update({f"ratio_{t[4:]}": times[t] / times["casadi"] for t in times if t != "casadi"})
+            if "jax-warm" in times:
+                r["agreement"] = (_compare_sweeps if name == "sweep" else _compare_campaigns)(
+                    work / f"{name}-jax-warm", work / f"{name}-casadi")
+        if name == "campaign":
+            r["phases"] = {t: _phases(work / f"campaign-{t}") for t in times}
+            plan = {t: (p or {}).get("planning", {}).get("wall_s") for t, p in r["phases"].items()}
+            if plan.get("jax-warm") and plan.get("casadi"):
+                r["planning_share_warm"] = plan["jax-warm"] / plan["casadi"]
+        result["jobs"][name] = r
+        print(f"  {r}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(result, indent=1))
     lines = [f"# End to end: JAX against CasADi, cold and warm ({result['date']}, {result['machine']}, "
              f"commit {result['commit']})", "",
              "| job | JAX cold [s] | JAX warm [s] | CasADi [s] | cold ratio | warm ratio | agreement |",
              "|---|---|---|---|---|---|---|"]
+    f = lambda v, nd=1: "–" if v is None else f"{v:.{nd}f}"  # noqa: E731
     for name, r in result["jobs"].items():
-        lines.append(f"| {name} | {r['jax_cold_s']:.1f} | {r['jax_warm_s']:.1f} | {r['casadi_s']:.1f} | "
-                     f"{r['ratio_cold']:.3f} | {r['ratio_warm']:.3f} | {r['agreement']} |")
+        lines.append(f"| {name} | {f(r.get('jax_cold_s'))} | {f(r.get('jax_warm_s'))} | {f(r.get('casadi_s'))} | "
+                     f"{f(r.get('ratio_cold'), 3)} | {f(r.get('ratio_warm'), 3)} | {r.get('agreement', '–')} |")
+    lines += _phase_table(result["jobs"].get("campaign", {}))
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print(f"logs in {logs}")
     return 0

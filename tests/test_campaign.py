@@ -146,3 +146,28 @@ def test_small_casadi_campaign_writes_the_report(tmp_path):
     assert (out / "figures" / "plan_3D1_const.png").exists() and (out / "figures" / "fig14_const.png").exists()
     plan = json.loads((out / "plans" / "3D1_const_casadi.json").read_text())
     assert plan["N"] == 20 and plan["solver"] == "casadi"
+
+
+def test_job_pool_runs_the_highest_priority_waiting_job_next():
+    """One worker, one core kept for the main process until release(): the first job starts
+    at once, then the waiting job of the highest priority; the phases span the pool's jobs."""
+    from jaxgrasp.studies.campaign.pool import JobPool, Phases
+
+    pool, phases = JobPool(workers=1), Phases()
+    try:
+        for name, prio in (("first", 0.0), ("low", 1.0), ("high", 5.0)):
+            pool.add(name, prio, dict, [("name", name)])
+        assert len(pool.running) == 1 and len(pool.waiting) == 2
+        pool.release()
+        done = []
+        while pool.busy:
+            done += pool.finished(wait=True)
+    finally:
+        pool.close()
+    ordered = sorted(done, key=lambda kr: kr[1]["start"])
+    assert [k for k, _ in ordered] == ["first", "high", "low"]
+    assert all(r["name"] == k and r["wall_s"] >= 0.0 for k, r in done)
+    for _, r in done:
+        phases.job("rollouts", r)
+    span = phases.record()["rollouts"]
+    assert span["jobs"] == 3 and span["end_s"] >= span["start_s"] and span["wall_s"] == span["end_s"] - span["start_s"]

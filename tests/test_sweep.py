@@ -60,9 +60,16 @@ def test_unknown_key_lists_valid_keys(capsys):
     assert "mu" in valid_keys() and "qdot_max.5" in valid_keys()
 
 
-def test_sweep_crossing_infeasibility_finds_minimal_mu(tmp_path):
-    cfg = parse_args(["scenario=3D1", "mu=0.15,0.3", "N=10", "solver=casadi", "--out", str(tmp_path)])
-    res = sweep(cfg, progress=False)
+@pytest.fixture(scope="module")
+def small_sweep(tmp_path_factory):
+    """A two-point CasADi sweep of 3D1 at N = 10 across infeasibility (mu = 0.15, 0.3): its folder and result."""
+    out = tmp_path_factory.mktemp("small_sweep")
+    cfg = parse_args(["scenario=3D1", "mu=0.15,0.3", "N=10", "solver=casadi", "--out", str(out)])
+    return out, sweep(cfg, progress=False)
+
+
+def test_sweep_crossing_infeasibility_finds_minimal_mu(small_sweep):
+    tmp_path, res = small_sweep
     rows = {r["mu"]: r for r in res["rows"]}
     assert rows[0.15]["status"] == "infeasible"
     assert rows[0.3]["status"] == "converged" and rows[0.3]["t_e"] > 0
@@ -215,3 +222,102 @@ def test_solver_settings_per_device_kind():
     one = _JaxSingleBackend(tuned).describe()
     assert one["execution"] == "single" and one["solver_config"]["linear_solver"] == "cyclic"
     assert one["solver_config"]["model_passes"] == 1 and one["solver_config"]["tol_dual"] == SolverConfig().tol_dual
+
+
+def test_results_json_records_the_timings(small_sweep):
+    """results.json's ``timings``: every phase's seconds (import, programs, certificates and
+    bounds, solve, fine-grid check, reports), none negative, the parts within the process's."""
+    from jaxgrasp.studies.sweep.timings import TIMING_KEYS
+
+    out, res = small_sweep
+    tm = json.loads((out / "results.json").read_text())["timings"]
+    assert set(tm) == set(TIMING_KEYS)
+    for k in TIMING_KEYS:
+        assert tm[k] is None and k in ("import_s", "process_s") or tm[k] >= 0.0, (k, tm[k])
+    assert tm["solve_s"] > 0.0 and tm["reports_s"] > 0.0 and tm["certificates_bounds_s"] > 0.0
+    assert tm["solve_s"] + tm["reports_s"] <= tm["sweep_s"]
+    if tm["process_s"] is not None:
+        assert tm["sweep_s"] <= tm["process_s"]
+
+
+def _many_rows(rows: list[dict], mus) -> list[dict]:
+    """The rows of a real sweep replicated over ``mus``: the infeasible row's below 0.22, the
+    converged row's (t_e stretched a little with mu, so the quantiles differ) above."""
+    bad, good = (next(r for r in rows if r["status"] == s) for s in ("infeasible", "converged"))
+    out = []
+    for i, mu in enumerate(mus):
+        r = dict(bad if mu < 0.22 else good, mu=mu)
+        if r["status"] == "converged":
+            r["t_e"] = good["t_e"] * (1.0 + 0.01 * i)
+        out.append(r)
+    return out
+
+
+def test_summary_of_many_points_holds_quantiles_and_failures(small_sweep, tmp_path):
+    """Over 50 points summary.md holds quantiles per path and variant, the minimal mu and every
+    failed point by name instead of one row per point; results.csv keeps every row."""
+    import csv
+
+    from jaxgrasp.studies.sweep.report import SUMMARY_ROWS_MAX, write_results
+
+    _, res = small_sweep
+    cfg = parse_args(["scenario=3D1", "mu=0.15:0.3:60", "N=10", "solver=casadi", "--out", str(tmp_path)])
+    mus = [p["mu"] for p in cfg.points]
+    rows = _many_rows(res["rows"], mus)
+    assert len(rows) == 60 > SUMMARY_ROWS_MAX
+    write_results(tmp_path, cfg, rows, res["min_mu"], res["min_mu_bound"], {"back_end": "casadi"},
+                  timings=lambda reports_s: {"reports_s": reports_s})
+    md = (tmp_path / "summary.md").read_text()
+    n_bad = sum(m < 0.22 for m in mus)
+    assert "| quantile | t_e [s] |" in md and "| median |" in md and "| 95 % |" in md
+    assert f"{60 - n_bad} of 60 points converged" in md
+    assert f"## Points that did not converge ({n_bad})" in md
+    listed = [ln for ln in md.splitlines() if ln.startswith("| 3D1 | const |")]
+    assert len(listed) == n_bad and all("infeasible" in ln for ln in listed)
+    ok_te = [r["t_e"] for r in rows if r["status"] == "converged"]
+    med = next(ln for ln in md.splitlines() if ln.startswith("| median |"))
+    assert med.split("|")[2].strip() == f"{np.quantile(ok_te, 0.5):.4g}"
+    assert "minimal feasible mu of the plans" in md and "convex bound" in md
+    assert "[sweep_mu.png](sweep_mu.png)" in md and (tmp_path / "sweep_mu.png").stat().st_size > 10_000
+    assert len(md.splitlines()) < 60        # not one line per point
+    with open(tmp_path / "results.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == 60
+    assert json.loads((tmp_path / "results.json").read_text())["timings"]["reports_s"] > 0.0
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+class _Terminal:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+@pytest.mark.parametrize("tty", [True, False])
+def test_progress_bar_redraws_a_few_times_per_second(tty):
+    """4,000 points reported over 2 s (a batch's results arrive at once): a few redraws per
+    second on a terminal, one line per 10 s in a log, and always the last count."""
+    from jaxgrasp.studies.sweep.run import _Progress
+
+    clock, stream = _Clock(), _Terminal(tty)
+    bar = _Progress(4000, stream=stream, clock=clock)
+    for i in range(4000):
+        clock.t += 0.0005
+        bar.step(i % 10 != 0)
+    assert bar.drawn <= (2.0 / 0.25 + 1 if tty else 1)
+    assert "4000/4000 points, 400 infeasible/failed" in stream.text
+    assert stream.text.count("\n") == (1 if tty else bar.drawn)

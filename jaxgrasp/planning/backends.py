@@ -19,11 +19,17 @@ def plan_jax(scn, opts: OCPOptions, cfg=None):
 
 def plan_casadi(scn, opts: OCPOptions):
     """Plan with CasADi + IPOPT (needs ``[reference]``): (checked :class:`Plan`, fine-grid Verification)."""
+    return solve_casadi_plan(scn, opts).checked(scn)
+
+
+def solve_casadi_plan(scn, opts: OCPOptions) -> Plan:
+    """IPOPT's :class:`Plan` before the fine-grid check (a process that plans with JAX too
+    checks it where the check's programs are loaded already)."""
     from jaxgrasp import reference   # the [reference] extra, on first use
 
     cs = reference.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                 substeps=opts.constraint_points)
-    return cs.to_plan(scn, opts, verify=False).checked(scn)
+    return cs.to_plan(scn, opts, verify=False)
 
 
 def run_jax(scn, opts: OCPOptions, cfg=None):

@@ -67,6 +67,8 @@ class CampaignConfig:
     """s, squeeze-up before each rollout's motion (paper: about 3 s)."""
     t_after: float = 0.5
     """s, hold at the end pose after each rollout's motion."""
+    workers: int | None = None
+    """processes of the rollout and cross-check pool (None: one per usable core)."""
 
     def __post_init__(self):
         if self.solver not in ("jax", "casadi"):
@@ -78,6 +80,8 @@ class CampaignConfig:
             raise ValueError("scenarios: none given")
         if self.N < 2:
             raise ValueError(f"N: {self.N} (need >= 2)")
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers: {self.workers} (need >= 1)")
         if self.constraint_points < 1:
             raise ValueError(f"constraint_points: {self.constraint_points} (need >= 1)")
 

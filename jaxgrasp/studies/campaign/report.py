@@ -192,6 +192,28 @@ def _rollout_line(r: dict[str, Any], ro: dict[str, Any]) -> str:
                    f"{ro['wall_s']:.1f} ({ro['where']}) |")
 
 
+PHASES = (("planning", "planning (JAX compile and solves, or IPOPT, with the fine-grid checks), here"),
+          ("figures", "Figs. 8-12, here"),
+          ("crosscheck", "IPOPT cross-checks (re-solves in the pool, fine-grid checks here)"),
+          ("rollouts", "C MuJoCo rollouts, in the pool"),
+          ("report", "Figs. 14-15 and the report, here"))
+"""The phases of ``timings.phases`` in campaign.json, in report.md's words."""
+
+
+def _phase_lines(tm: dict[str, Any]) -> list[str]:
+    """The timing section's lines: the total and every phase's span from the campaign's start."""
+    lines = [f"- total {tm['total_s']:.1f}, with {tm.get('workers', 0)} worker process(es); phases as spans "
+             "from the campaign's start (the pool's overlap the planning):", "",
+             "| phase | start | end | wall | jobs | jobs' wall | jobs' CPU |", "|---|---|---|---|---|---|---|"]
+    for key, text in PHASES:
+        p = tm.get("phases", {}).get(key)
+        if p is None:
+            continue
+        jobs = (f"{p['jobs']} | {p['job_wall_s']:.1f} | {p['job_cpu_s']:.1f}" if "jobs" in p else "| | ")
+        lines.append(f"| {text} | {p['start_s']:.1f} | {p['end_s']:.1f} | {p['wall_s']:.1f} | {jobs} |")
+    return lines + [""]
+
+
 def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     """report.md: the tables, the cross-check, the rollouts, the timings and the figures."""
     L = [f"# Campaign report: {', '.join(cfg.scenarios)} × {', '.join(cfg.variants)}", ""]
@@ -263,13 +285,9 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     else:
         L.append("Not run (`--no-rollout`).")
     tm = summary["timings"]
-    L += ["", "## Timing (wall seconds)", "",
-          f"- total {tm['total_s']:.1f}: planning loop {tm['planning_s']:.1f} (JAX compile and solves, or "
-          f"IPOPT, with the fine-grid checks), Figs. 8-12 {tm.get('figures_8_12_s', 0.0):.1f}, rollouts "
-          f"taken back from the worker {tm.get('rollouts_here_s', 0.0):.1f}, then waiting for the worker "
-          f"{tm.get('waiting_for_worker_s', 0.0):.1f}, Figs. 14-15 and report {tm.get('outputs_s', 0.0):.1f}",
+    L += ["", "## Timing (wall seconds)", ""] + _phase_lines(tm) + [
           f"- CPU seconds (this machine's load moves wall times): this process {tm['main_cpu_s']:.1f}, "
-          f"the worker's jobs {tm['worker_jobs_cpu_s']:.1f}",
+          f"the workers' jobs {tm['worker_jobs_cpu_s']:.1f}",
           "- per plan: " + "; ".join(
               f"{r['scenario']} {r['variant']} plan {r['plan_wall_s']:.1f} (compile {r['compile_time_s']:.1f}, "
               f"solve {r['solve_time_s']:.2f})"

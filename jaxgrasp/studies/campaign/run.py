@@ -13,9 +13,12 @@ analogues of the paper's Tables 1-3 beside the published values, the cross-check
 hold/slip result of each rollout and links to the figures (Figs. 8-12 per plan, Figs. 14-15);
 ``DIR/plans/*.json`` the plans, ``DIR/campaign.json`` the summary.
 
-The IPOPT cross-checks and the rollouts run in one worker process (``spawn``) concurrently
-with the JAX compilations and solves; rollouts still queued when the planning is done are
-taken back and run in this process, so both cores stay busy.
+The IPOPT re-solves and the rollouts run in a pool of worker processes, one per usable core
+(``CampaignConfig.workers``), one fewer while this process plans and draws the figures; the
+pool starts the longest job waiting first (the rollouts, then the re-solves).
+Each IPOPT plan is checked on the fine grid here, where the check's programs are loaded. The
+phases (planning, figures, cross-check, rollouts, report) and their wall-clock spans are in
+``campaign.json``'s ``timings.phases`` and in report.md.
 
 Exit code: 0 iff every plan converged, passed its fine-grid check, matched IPOPT within
 0.1 % (when cross-checked) and held the box (when rolled out); 1 otherwise; 2 for bad input.
@@ -24,11 +27,7 @@ Exit code: 0 iff every plan converged, passed its fine-grid check, matched IPOPT
 
 from __future__ import annotations
 
-import argparse
-import concurrent.futures as cf
-import datetime
 import json
-import multiprocessing
 import sys
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from jaxgrasp.studies.campaign.config import CROSSCHECK_TOL, VARIANTS, CampaignConfig, force_accuracy, verdict
+from jaxgrasp.studies.campaign.pool import JobPool, Phases, usable_cores
 from jaxgrasp.studies.campaign.report import PAPER, TABLE1, TABLE2, TABLE3, figures_14_15, static_fp_bounds, write_outputs
 
 
@@ -67,23 +67,37 @@ def warm_worker() -> float:
     return time.perf_counter() - t0
 
 
-def crosscheck_job(name: str, variant: str, N: int, points: int) -> dict[str, Any]:
-    """IPOPT's plan of one case: its plan JSON (:meth:`jaxgrasp.ocp.plan.Plan.to_json`) and wall time."""
-    from jaxgrasp.planning.backends import plan_casadi
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    plan, ver = plan_casadi(_load(name), _opts(variant, N, points))
-    return {"record": plan.to_json(), "within": bool(ver.within()), "wall_s": time.perf_counter() - t0,
-            "cpu_s": time.process_time() - c0}
+def _scenario(scn):
+    """A loaded scenario, or the bundled name / TOML path of one."""
+    return _load(scn) if isinstance(scn, (str, Path)) else scn
 
 
-def rollout_job(name: str, plan, t_squeeze: float, t_after: float) -> dict[str, Any]:
-    """One C MuJoCo rollout of ``plan`` at the scenario's mu: :mod:`jaxgrasp.sim.metrics`, the
-    eq. 36-37 indices recomputed by :func:`force_accuracy`, and the pad-force traces of
-    Figs. 14-15 (|f_N| and |f_T| per pad, simulated and modelled)."""
+def crosscheck_job(scn, variant: str, N: int, points: int) -> dict[str, Any]:
+    """IPOPT's plan of one case (``scn``: the scenario or its name), before its fine-grid
+    check, which the campaign makes in its main process (:func:`check_crosscheck`)."""
+    from jaxgrasp.planning.backends import solve_casadi_plan
+
+    return {"plan": solve_casadi_plan(_scenario(scn), _opts(variant, N, points))}
+
+
+def check_crosscheck(scn, job: dict[str, Any]) -> dict[str, Any]:
+    """A :func:`crosscheck_job` result with IPOPT's plan checked on the fine grid: its plan
+    JSON (:meth:`jaxgrasp.ocp.plan.Plan.to_json`), ``within`` and the job's wall and CPU time."""
+    if "error" in job:
+        return job
+    plan, ver = job["plan"].checked(scn)
+    return {"record": plan.to_json(), "within": bool(ver.within()), "wall_s": job.get("wall_s"),
+            "cpu_s": job.get("cpu_s")}
+
+
+def rollout_job(scn, plan, t_squeeze: float, t_after: float) -> dict[str, Any]:
+    """One C MuJoCo rollout of ``plan`` at the scenario's mu (``scn``: the scenario or its
+    name): :mod:`jaxgrasp.sim.metrics`, the eq. 36-37 indices recomputed by
+    :func:`force_accuracy`, and the pad-force traces of Figs. 14-15 (|f_N| and |f_T| per
+    pad, simulated and modelled)."""
     from jaxgrasp import sim
 
-    scn = _load(name)
+    scn = _scenario(scn)
     t0, c0 = time.perf_counter(), time.process_time()
     res = sim.rollout(scn, plan, cfg=sim.RolloutConfig(t_squeeze=t_squeeze, t_after=t_after))
     f_loc, _ = sim.local_forces(scn, res.rec)
@@ -162,88 +176,93 @@ def run_campaign(cfg: CampaignConfig, progress_stream=None, scns: dict[str, Any]
     (out / "plans").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(exist_ok=True)
     cases = [(v, n) for v in cfg.variants for n in cfg.scenarios]
-    steps = len(cases) * (1 + int(cfg.crosschecked) + int(cfg.rollout))
-    bar = Progress(steps, progress_stream)
+    bar = Progress(len(cases) * (1 + int(cfg.crosschecked) + int(cfg.rollout)), progress_stream)
     t_start, c_start = time.perf_counter(), time.process_time()
-    timings: dict[str, float] = {}
-    N, P = cfg.N, cfg.constraint_points
+    phases = Phases()
     rows: dict[tuple[str, str], dict[str, Any]] = {}
-    pool = None
-    if cfg.crosschecked or cfg.rollout:
-        pool = cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    workers = cfg.workers or usable_cores()
+    pool = JobPool(workers) if cfg.crosschecked or cfg.rollout else None
     try:
-        if pool is not None:
-            pool.submit(warm_worker)       # its imports overlap with the first plan
-        cc_futs: dict[tuple[str, str], cf.Future] = {}
         if cfg.crosschecked:
-            for v, n in cases:
-                cc_futs[(n, v)] = pool.submit(crosscheck_job, n, v, N, P)
-        ro_futs: dict[tuple[str, str], cf.Future] = {}
-
-        def collect(wait: bool = False):
-            _collect(rows, cc_futs, ro_futs, bar, out, wait)
-
-        t_plan0 = time.perf_counter()
+            for v, n in cases:      # queued at once: the pool starts them while the plans are made
+                pool.add(("crosscheck", (n, v)), 0.0, crosscheck_job, scns[n], v, cfg.N, cfg.constraint_points)
+        held: list = []     # cross-checks done before their JAX plan
+        take = (lambda wait=False: _take(held + pool.finished(wait), held, rows, scns, bar, out, phases)) \
+            if pool else None
+        vers = _plan_all(cfg, cases, scns, rows, bar, phases, pool, take)
+        phases.begin("figures")
         from jaxgrasp.ocp.plots import plot_plan
-        from jaxgrasp.planning.backends import plan_casadi, plan_jax
 
-        compiled = set()     # the programs a plan runs: the variant's solver program, the path shape's set-up
-        vers, plans = {}, {}
-        for v, n in cases:
-            opts = _opts(v, N, P)
-            needed = {("solver", v), ("set-up", scns[n].unlabelled().shape_key())} - compiled
-            if cfg.solver == "jax" and needed:
-                bar.note(_compile_note(needed, v, scns[n].name, N, P))
-            t0 = time.perf_counter()
-            plan, ver = (plan_jax if cfg.solver == "jax" else plan_casadi)(scns[n], opts)
-            wall = time.perf_counter() - t0
-            if cfg.solver == "jax" and needed:
-                compiled |= needed
-                bar.note(f"  ready: compile {plan.compile_time_s:.1f} s")
-            label = scns[n].name
-            stem = f"{label}_{v}_{cfg.solver}"
-            (out / "plans" / f"{stem}.json").write_text(json.dumps(plan.to_json(), indent=1))
-            if cfg.rollout:
-                ro_futs[(n, v)] = pool.submit(rollout_job, n, plan, cfg.t_squeeze, cfg.t_after)
-            vers[(n, v)], plans[(n, v)] = ver, plan
-            rows[(n, v)] = _plan_row(plan, ver, v, stem, wall)
-            bar.step(f"plan {label} {v}: {plan.status}, t_e = {plan.t_e:.3f} s ({wall:.1f} s)")
-            collect()
-        timings["planning_s"] = time.perf_counter() - t_plan0
-        # the figures after the plans: the worker's rollouts run meanwhile
-        t0 = time.perf_counter()
         for (n, v), ver in vers.items():
             r = rows[(n, v)]
-            plot_plan(scns[n], ver, f"{r['scenario']} {v} reduced N = {N} ({cfg.solver})", out / r["figure"])
-            collect()
-        timings["figures_8_12_s"] = time.perf_counter() - t0
-        bar.note(f"Figs. 8-12 of {len(vers)} plans drawn in {timings['figures_8_12_s']:.1f} s")
-        # rollouts still queued in the worker are taken back and run here, last first
+            plot_plan(scns[n], ver, f"{r['scenario']} {v} reduced N = {cfg.N} ({cfg.solver})", out / r["figure"])
+            if take:
+                take()
+        phases.end("figures")
+        bar.note(f"Figs. 8-12 of {len(vers)} plans drawn in {phases.spans['figures']['wall_s']:.1f} s")
         t0 = time.perf_counter()
-        for key in reversed(list(ro_futs)):
-            if ro_futs[key].cancel():
-                t1 = time.perf_counter()
-                r = rows[key]["rollout"] = _guard(rollout_job, key[0], plans[key], cfg.t_squeeze, cfg.t_after)
-                r["where"] = "main"
-                bar.step(f"rollout {rows[key]['scenario']} {key[1]} (here, {time.perf_counter() - t1:.1f} s)")
-                collect()
-        timings["rollouts_here_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        collect(wait=True)
-        timings["waiting_for_worker_s"] = time.perf_counter() - t0
+        if pool is not None:
+            pool.release()
+        while pool is not None and pool.busy:
+            take(wait=True)
+        if take:
+            take()
+        waiting = time.perf_counter() - t0
     finally:
         if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+            pool.close()
     bar.close()
-    t0 = time.perf_counter()
+    phases.begin("report")
     figs = figures_14_15(cfg, [rows[(n, v)] for v, n in cases], out) if cfg.rollout else {}
-    timings["outputs_s"] = time.perf_counter() - t0
-    timings["total_s"] = time.perf_counter() - t_start
-    timings["main_cpu_s"] = time.process_time() - c_start
-    timings["worker_jobs_cpu_s"] = float(sum(
-        r[k]["cpu_s"] for r in rows.values() for k in ("crosscheck", "rollout")
-        if r.get(k) and "cpu_s" in r[k]))
+    phases.end("report")
+    spans = phases.record()
+    timings = {"planning_s": spans["planning"]["wall_s"], "figures_8_12_s": spans["figures"]["wall_s"],
+               "waiting_for_workers_s": waiting, "outputs_s": spans["report"]["wall_s"],
+               "total_s": time.perf_counter() - t_start, "main_cpu_s": time.process_time() - c_start,
+               "workers": workers if pool is not None else 0,
+               "worker_jobs_cpu_s": float(sum(p.get("job_cpu_s", 0.0) for p in spans.values())),
+               "phases": spans}
     return write_outputs(cfg, [rows[(n, v)] for v, n in cases], timings, figs, scns)
+
+
+def _plan_all(cfg: CampaignConfig, cases, scns, rows, bar: Progress, phases: Phases, pool, take) -> dict:
+    """Plan every case here (JAX or IPOPT), write its JSON and queue its rollout; returns the
+    fine-grid Verifications by (scenario, variant)."""
+    phases.begin("planning")
+    from jaxgrasp.planning.backends import plan_casadi, plan_jax
+
+    N, P, out = cfg.N, cfg.constraint_points, cfg.out
+    compiled = set()     # the programs a plan runs: the variant's solver program, the path shape's set-up
+    vers = {}
+    for v, n in cases:
+        opts = _opts(v, N, P)
+        needed = {("solver", v), ("set-up", scns[n].unlabelled().shape_key())} - compiled
+        if cfg.solver == "jax" and needed:
+            bar.note(_compile_note(needed, v, scns[n].name, N, P))
+        t0 = time.perf_counter()
+        plan, ver = (plan_jax if cfg.solver == "jax" else plan_casadi)(scns[n], opts)
+        wall = time.perf_counter() - t0
+        if cfg.solver == "jax" and needed:
+            compiled |= needed
+            bar.note(f"  ready: compile {plan.compile_time_s:.1f} s")
+        label = scns[n].name
+        stem = f"{label}_{v}_{cfg.solver}"
+        (out / "plans" / f"{stem}.json").write_text(json.dumps(plan.to_json(), indent=1))
+        if cfg.rollout:     # the longest simulated rollout first
+            pool.add(("rollout", (n, v)), ROLLOUT_PRIORITY + cfg.t_squeeze + float(plan.t_e) + cfg.t_after,
+                     rollout_job, scns[n], plan, cfg.t_squeeze, cfg.t_after)
+        vers[(n, v)] = ver
+        rows[(n, v)] = _plan_row(plan, ver, v, stem, wall)
+        bar.step(f"plan {label} {v}: {plan.status}, t_e = {plan.t_e:.3f} s ({wall:.1f} s)")
+        if take:
+            take()
+    phases.end("planning")
+    return vers
+
+
+ROLLOUT_PRIORITY = 1000.0
+"""Added to a rollout's simulated seconds, its priority in the pool: the rollouts, the longest
+jobs, start before the IPOPT re-solves (priority 0)."""
 
 
 def _compile_note(needed: set, variant: str, name: str, N: int, P: int) -> str:
@@ -267,34 +286,30 @@ def _plan_row(plan, ver, variant: str, stem: str, wall: float) -> dict[str, Any]
     }
 
 
-def _collect(rows, cc_futs, ro_futs, bar: Progress, out: Path, wait: bool = False) -> None:
-    """Take in the worker's finished jobs (all of them, waiting, if ``wait``) into ``rows``."""
-    for key, fut in cc_futs.items():
-        if key in rows and "crosscheck" not in rows[key] and (wait or fut.done()):
-            c = rows[key]["crosscheck"] = _crosscheck_row(rows[key], _result(fut), out)
-            bar.step(f"cross-check {rows[key]['scenario']} {key[1]}: " + (c.get("error") or
+def _take(done, held: list, rows, scns, bar: Progress, out: Path, phases: Phases) -> None:
+    """Take the pool's finished jobs into ``rows`` (an IPOPT plan checked on the fine grid
+    here); a cross-check whose plan is not made yet goes back to ``held``."""
+    held.clear()
+    for (kind, key), res in done:
+        if key not in rows:
+            held.append(((kind, key), res))
+            continue
+        name = "crosscheck" if kind == "crosscheck" else "rollouts"
+        phases.job(name, res)
+        for k in ("start", "end"):
+            res.pop(k, None)
+        row = rows[key]
+        if kind == "crosscheck":
+            t0 = time.perf_counter()
+            c = row["crosscheck"] = _crosscheck_row(row, check_crosscheck(scns[key[0]], res), out)
+            phases.add(name, "main_check_s", time.perf_counter() - t0)
+            bar.step(f"cross-check {row['scenario']} {key[1]}: " + (c.get("error") or
                      f"objective {c['rel_objective']:+.1e}, t_e {c['rel_t_e']:+.1e}"))
-    for key, fut in ro_futs.items():
-        if "rollout" not in rows[key] and not fut.cancelled() and (wait or fut.done()):
-            r = rows[key]["rollout"] = _result(fut)
-            r["where"] = "worker"
-            bar.step(f"rollout {rows[key]['scenario']} {key[1]}" +
-                     (f": {r['error']}" if "error" in r else f" ({r['wall_s']:.1f} s)"))
-
-
-def _guard(fn, *args) -> dict[str, Any]:
-    """``fn(*args)``, or ``{"error": ...}`` if it raises."""
-    try:
-        return fn(*args)
-    except Exception as exc:  # noqa: BLE001 -- one failed job is reported, not fatal
-        return {"error": f"{type(exc).__name__}: {exc}"}
-
-
-def _result(fut: cf.Future) -> dict[str, Any]:
-    try:
-        return fut.result()
-    except Exception as exc:  # noqa: BLE001
-        return {"error": f"{type(exc).__name__}: {exc}"}
+        else:
+            res["where"] = "worker"
+            row["rollout"] = res
+            bar.step(f"rollout {row['scenario']} {key[1]}" +
+                     (f": {res['error']}" if "error" in res else f" ({res['wall_s']:.1f} s)"))
 
 
 def _crosscheck_row(row: dict[str, Any], cc: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -323,5 +338,5 @@ def _crosscheck_row(row: dict[str, Any], cc: dict[str, Any], out: Path) -> dict[
 
 
 __all__ = ["CROSSCHECK_TOL", "PAPER", "TABLE1", "TABLE2", "TABLE3", "VARIANTS", "CampaignConfig", "Progress",
-           "crosscheck_job", "force_accuracy", "prepare", "rollout_job", "run_campaign",
+           "check_crosscheck", "crosscheck_job", "force_accuracy", "prepare", "rollout_job", "run_campaign",
            "static_fp_bounds", "verdict", "warm_worker"]

@@ -106,6 +106,8 @@ class _JaxSingleBackend:
     def __init__(self, cfg: SweepConfig):
         self.cfg = cfg
         self.solver_cfg = solver_settings(cfg)[0]
+        self.certificates_s = 0.0
+        """seconds of the static certificates checked before the solves (the sweep's timings)."""
 
     def describe(self) -> dict:
         """What solved the sweep's points (results.json's ``solver``)."""
@@ -121,6 +123,7 @@ class _JaxSingleBackend:
         for i, scn in enumerate(scns):
             t0 = time.perf_counter()
             cert = static_certificate(scn, opts.eps)
+            self.certificates_s += time.perf_counter() - t0
             if cert.infeasible:  # no plan exists: nothing to compile or solve
                 out[i] = Plan.certified(scn, opts, "jax", cert, time.perf_counter() - t0)
                 if on_result is not None:

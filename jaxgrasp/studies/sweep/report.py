@@ -34,10 +34,25 @@ def check_output_folder(cfg: SweepConfig) -> None:
                          "choose another folder or pass --overwrite")
 
 
+SUMMARY_ROWS_MAX = 50
+"""Points up to which summary.md holds one row per point; above, quantiles and the failures
+(results.csv keeps every row)."""
+
+QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
+SUMMARY_METRICS = (("t_e", "t_e [s]"), ("f_p0", "f_p(0) [N]"), ("f_p_max", "f_p,max [N]"),
+                   ("f_p_mean", "f_p,med [N]"), ("objective", "objective"))
+FAILURES_LISTED = 200
+"""Failed points listed by name in a many-point summary (the rest are counted)."""
+
+
 def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_bound: dict | None = None,
-                  solver: dict | None = None):
-    """results.csv, results.json, summary.md and the plots of the sweep's rows into ``out``;
-    ``solver``: what solved them (the back end's ``describe()``), recorded in results.json."""
+                  solver: dict | None = None, timings=None):
+    """results.csv, summary.md, the plots and results.json of the sweep's rows into ``out``;
+    ``solver``: what solved them (the back end's ``describe()``); ``timings``: a callable
+    giving results.json's ``timings`` (called last, so the reports' own seconds are in it)."""
+    import time
+
+    t0 = time.perf_counter()
     min_mu_bound = min_mu_bound or {}
     keys = list(cfg.values)
     cols = ["scenario", "variant", *keys, "solver", "status"] + list(ROW_METRICS)
@@ -48,41 +63,94 @@ def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, m
         w.writeheader()
         for r in rows:
             w.writerow({k: r.get(k, "") for k in cols})
-    from jaxgrasp.runtime.provenance import provenance
-
-    (out / "results.json").write_text(json.dumps({"config": {**dataclasses.asdict(cfg), "out": str(out)},
-                                                  "jaxgrasp": provenance(), "solver": solver,
-                                                  "rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound},
-                                                 indent=1, default=str))
     lines = [f"# Sweep over {', '.join(keys)}", "", f"solver {cfg.solver}, formulation {cfg.formulation}, N = {cfg.N}, "
              f"{'node-only' if cfg.node_only else '4 constraint points per interval'}", ""]
+    many = len(rows) > SUMMARY_ROWS_MAX
+    if many:
+        lines += [f"{len(rows)} points: quantiles over the converged points of each path and variant, and the "
+                  "points that did not converge; every point is in results.csv.", ""]
     for scn in dict.fromkeys(r["scenario"] for r in rows):
         for variant in cfg.variants:
             mine = [r for r in rows if r["scenario"] == scn and r["variant"] == variant]
-            lines += [f"## {scn} ({variant})", ""]
-            if min_mu_bound.get(scn) is not None:
-                lines += [f"minimal mu of the convex bound (SOCP, any speed): {min_mu_bound[scn]:.4f} "
-                          "(no plan exists below it)", ""]
-            if f"{scn}/{variant}" in min_mu:
-                m = min_mu[f"{scn}/{variant}"]
-                lines += [f"minimal feasible mu of the plans (bisection to 1e-3): {m:.4f}" if m is not None
-                          else "minimal feasible mu of the plans: not bracketed (every swept mu feasible)", ""]
-            gap = ["t_e_bound", "gap_t_e", "objective_bound", "gap_objective"] if cfg.bound else []
-            heads = ["t_e bound [s]", "t_e gap", "J bound", "J gap"] if cfg.bound else []
-            lines.append("| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]
-                                           + heads) + " |")
-            lines.append("|" + "---|" * (len(keys) + 5 + len(heads)))
-            for r in mine:
-                def f(k):
-                    v = r.get(k)
-                    if isinstance(v, (int, float)) and k.startswith("gap_"):
-                        return f"{100 * v:+.2f} %"
-                    return f"{v:.4g}" if isinstance(v, (int, float)) else "-"
-                lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]
-                                               + [f(k) for k in gap]) + " |")
+            lines += [f"## {scn} ({variant})", ""] + _min_mu_lines(scn, variant, min_mu, min_mu_bound)
+            lines += _quantile_lines(mine) if many else _point_lines(cfg, keys, mine)
             lines.append("")
+    if many:
+        lines += _failure_lines(keys, rows)
+    lines += ["## Plots", ""] + [f"- {key}: [sweep_{key.replace('.', '_')}.png](sweep_{key.replace('.', '_')}.png)"
+                                 for key in cfg.values] + [""]
     (out / "summary.md").write_text("\n".join(lines))
     _plots(out, cfg, rows, min_mu)
+    from jaxgrasp.runtime.provenance import provenance
+
+    record = {"config": {**dataclasses.asdict(cfg), "out": str(out)}, "jaxgrasp": provenance(), "solver": solver,
+              "rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound}
+    if timings is not None:
+        record["timings"] = timings(time.perf_counter() - t0)
+    (out / "results.json").write_text(json.dumps(record, indent=1, default=str))
+
+
+def _min_mu_lines(scn: str, variant: str, min_mu: dict, min_mu_bound: dict) -> list[str]:
+    """The minimal mu of the convex bound and of the plans, where the sweep found them."""
+    lines = []
+    if min_mu_bound.get(scn) is not None:
+        lines += [f"minimal mu of the convex bound (SOCP, any speed): {min_mu_bound[scn]:.4f} "
+                  "(no plan exists below it)", ""]
+    if f"{scn}/{variant}" in min_mu:
+        m = min_mu[f"{scn}/{variant}"]
+        lines += [f"minimal feasible mu of the plans (bisection to 1e-3): {m:.4f}" if m is not None
+                  else "minimal feasible mu of the plans: not bracketed (every swept mu feasible)", ""]
+    return lines
+
+
+def _point_lines(cfg: SweepConfig, keys: list[str], mine: list[dict]) -> list[str]:
+    """One table row per point (a sweep of few points)."""
+    gap = ["t_e_bound", "gap_t_e", "objective_bound", "gap_objective"] if cfg.bound else []
+    heads = ["t_e bound [s]", "t_e gap", "J bound", "J gap"] if cfg.bound else []
+    lines = ["| " + " | ".join(keys + ["status", "t_e [s]", "f_p(0) [N]", "f_p,max [N]", "f_p,med [N]"]
+                               + heads) + " |", "|" + "---|" * (len(keys) + 5 + len(heads))]
+    for r in mine:
+        def f(k):
+            v = r.get(k)
+            if isinstance(v, (int, float)) and k.startswith("gap_"):
+                return f"{100 * v:+.2f} %"
+            return f"{v:.4g}" if isinstance(v, (int, float)) else "-"
+        lines.append("| " + " | ".join([f(k) for k in keys] + [r["status"]] + [f(k) for k in ("t_e", "f_p0", "f_p_max", "f_p_mean")]
+                                       + [f(k) for k in gap]) + " |")
+    return lines
+
+
+def _quantile_lines(mine: list[dict]) -> list[str]:
+    """The quantiles of t_e, f_p and the objective over the converged points of one group."""
+    ok = [r for r in mine if r["status"] == "converged"]
+    lines = [f"{len(ok)} of {len(mine)} points converged.", ""]
+    if not ok:
+        return lines
+    cols = [np.array([float(r.get(k, np.nan)) for r in ok]) for k, _ in SUMMARY_METRICS]
+    lines += ["| quantile | " + " | ".join(lab for _, lab in SUMMARY_METRICS) + " |",
+              "|---|" + "---|" * len(SUMMARY_METRICS)]
+    names = {0.0: "min", 0.5: "median", 1.0: "max"}
+    for q in QUANTILES:
+        vals = [f"{np.nanquantile(c, q):.4g}" if np.any(np.isfinite(c)) else "-" for c in cols]
+        lines.append(f"| {names.get(q, f'{100 * q:g} %')} | " + " | ".join(vals) + " |")
+    return lines
+
+
+def _failure_lines(keys: list[str], rows: list[dict]) -> list[str]:
+    """Every point that did not converge (the first FAILURES_LISTED by name, the rest counted)."""
+    bad = [r for r in rows if r["status"] != "converged"]
+    lines = [f"## Points that did not converge ({len(bad)})", ""]
+    if not bad:
+        return lines + ["None.", ""]
+    lines += ["| scenario | variant | " + " | ".join(keys) + " | status | message |",
+              "|---|---|" + "---|" * (len(keys) + 2)]
+    for r in bad[:FAILURES_LISTED]:
+        vals = [f"{r[k]:.6g}" if isinstance(r.get(k), (int, float)) else str(r.get(k, "-")) for k in keys]
+        msg = str(r.get("message") or "").replace("|", "/").replace("\n", " ")[:120]
+        lines.append(f"| {r['scenario']} | {r['variant']} | " + " | ".join(vals) + f" | {r['status']} | {msg} |")
+    if len(bad) > FAILURES_LISTED:
+        lines.append(f"\n… and {len(bad) - FAILURES_LISTED} more (results.csv).")
+    return lines + [""]
 
 
 def _plots(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict):

@@ -42,8 +42,11 @@ Examples::
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
 f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations;
-results.json's ``solver``: the back end's settings in force), summary.md, and plots of t_e,
-f_p,max and f_p,med against each swept key. When mu is swept, the convex bound
+results.json's ``solver``: the back end's settings in force; its ``timings``: the seconds of
+the imports, the programs' load or compile, the certificates and bounds, the solves, the
+fine-grid checks and the reports), summary.md (one row per point; over 50 points the quantiles
+of t_e, f_p and the objective per path and variant, and the points that failed), and plots of
+t_e, f_p,max and f_p,med against each swept key. When mu is swept, the convex bound
 (:mod:`jaxgrasp.bound`) gives each scenario's minimal mu, below which no plan exists,
 whatever range is swept; where the swept range brackets the plans' own
 minimum, it is found by bisection on feasibility (to 1e-3, starting at the bound's value).
@@ -73,27 +76,39 @@ from jaxgrasp.ocp.plan import Plan
 from jaxgrasp.model.scenario import Scenario, ScenarioError, bundled_path, load_scenario
 from jaxgrasp.studies.sweep.backends import execution_mode, make_backend, min_feasible_mu, sweep_options
 from jaxgrasp.studies.sweep.report import RESULT_FILES, ROW_METRICS, check_output_folder, write_results
+from jaxgrasp.studies.sweep.timings import SweepClock
 from jaxgrasp.studies.sweep.grammar import (DEFAULT_POINTS, FIELD_SHAPES, OPTION_KEYS, PATH_FIELDS, SweepConfig, SweepError,
                                  apply_point, parse_args, parse_values, valid_keys)
 
 
 class _Progress:
-    """A bar over the sweep's points on stderr, with the count that did not converge."""
+    """A bar over the sweep's points on stderr, with the count that did not converge; redrawn
+    at most every ``interval`` seconds (a 4,096-point batch reports its points at once), and
+    on a stream that is no terminal (a log) one line at most every ``log_interval``."""
 
-    def __init__(self, total: int, stream=sys.stderr):
-        self.total, self.done, self.bad, self.t0, self.stream = total, 0, 0, time.perf_counter(), stream
+    def __init__(self, total: int, stream=sys.stderr, interval: float = 0.25, log_interval: float = 10.0,
+                 clock=time.perf_counter):
+        self.total, self.done, self.bad, self.stream, self.clock = total, 0, 0, stream, clock
+        self.t0 = self.last = clock()
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.interval = interval if self.tty else log_interval
+        self.drawn = 0
 
     def step(self, ok: bool):
         self.done += 1
         self.bad += 0 if ok else 1
-        rate = self.done / max(time.perf_counter() - self.t0, 1e-9)
+        now = self.clock()
+        if self.done < self.total and now - self.last < self.interval:
+            return
+        self.last = now
+        rate = self.done / max(now - self.t0, 1e-9)
         width = 30
         fill = int(width * self.done / self.total)
-        self.stream.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} points, "
-                          f"{self.bad} infeasible/failed, {rate:.2f} solves/s")
-        if self.done == self.total:
-            self.stream.write("\n")
+        bar = (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} points, "
+               f"{self.bad} infeasible/failed, {rate:.2f} solves/s")
+        self.stream.write(("\r" + bar if self.tty else bar + "\n") + ("\n" if self.tty and self.done == self.total else ""))
         self.stream.flush()
+        self.drawn += 1
 
 
 def _record(plan: Plan) -> dict[str, Any]:
@@ -120,9 +135,21 @@ def _verify_converged(scns, results: list[Plan], opts) -> list:
     return out
 
 
+_LOADED = {"s": 0.0}
+"""The seconds of the last :func:`load_bases` (a caller's, before :func:`sweep`: its timings)."""
+
+
 def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
     """The sweep's scenarios by name: ``cfg.paths`` (random or a folder) or ``cfg.scenarios``.
     Raises ScenarioError (file, key, value) or SweepError before anything is solved."""
+    t0 = time.perf_counter()
+    try:
+        return _load_bases(cfg)
+    finally:
+        _LOADED["s"] = time.perf_counter() - t0
+
+
+def _load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
     if cfg.paths is None:
         return {name: arms.resolve_ik(load_scenario(bundled_path(name))) for name in cfg.scenarios}
     kind, sep, k = cfg.paths.partition(":")
@@ -144,78 +171,112 @@ def load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
 
 def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str, Scenario] | None = None
           ) -> dict[str, Any]:
-    """Run the sweep; returns {"rows": [...], "min_mu": {...}, "out": folder}.
+    """Run the sweep; returns {"rows": [...], "min_mu": {...}, "out": folder, "timings": {...}}.
 
     ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: all local
     devices — the CPU here, every GPU of a GPU machine). ``bases``: the scenarios, when the
     caller has loaded them already (:func:`load_bases`). Each variant's points of every
     scenario go to the back end at once (one batch, or one chunked stream of batches).
     """
+    clock = SweepClock(loaded_before_s=_LOADED["s"] if bases is not None else 0.0)
     check_output_folder(cfg)
-    bases = load_bases(cfg) if bases is None else bases
+    if bases is None:
+        with clock.span("load_scenarios_s"):
+            bases = load_bases(cfg)
     out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     points = cfg.points
     backend = make_backend(cfg, devices=devices, n_points=len(points) * len(bases))
     prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
     rows, min_mu, min_mu_bound = [], {}, {}
+    mu_only = "mu" in cfg.values and len(cfg.values) == 1
     # on a spare thread while the first solve compiles the solver program: the convex
     # bound's minimal mu of every path and the fine-grid check's programs
     spare = ThreadPoolExecutor(1)
-    bound_mu = {name: spare.submit(_bound_min_mu, base) for name, base in bases.items()} \
-        if "mu" in cfg.values and len(cfg.values) == 1 else {}
+    bound_mu = {name: spare.submit(_timed, clock, "certificates_bounds_s", _bound_min_mu, base)
+                for name, base in bases.items()} if mu_only else {}
     from jaxgrasp.ocp import verify
 
     for variant in cfg.variants:
-        spare.submit(verify.warm_up, list(bases.values()), sweep_options(cfg, variant))
+        spare.submit(_timed, clock, "fine_grid_check_s", verify.warm_up, list(bases.values()),
+                     sweep_options(cfg, variant))
     for variant in cfg.variants:
-        cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
-        for name, base in bases.items():
-            for pt in points:
-                try:
-                    cases.append((name, pt, apply_point(base, pt)))
-                except ScenarioError as exc:
-                    cases.append((name, pt, exc))
-        ok_scns = [c[2] for c in cases if isinstance(c[2], Scenario)]
-        step = prog.step if prog else None
-        results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
-        checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant)))
-        results = iter(results)
-        for name, pt, s in cases:
-            row = {"scenario": name, "variant": variant, "solver": cfg.solver, **pt}
-            if not isinstance(s, Scenario):
-                row.update(status="invalid", message=str(s))
-            else:
-                plan, ver = next(results), next(checks)
-                if ver is not None:
-                    plan = plan.with_verification(ver)
-                row.update(status=plan.status, message=plan.message, iterations=plan.iterations,
-                           solve_time_s=plan.solve_time_s)
-                if plan.metrics is not None:
-                    row.update(_record(plan))
-                    if cfg.bound:
-                        row.update(_bound_gap(s, variant, plan.t_e, plan.objective))
-            rows.append(row)
-            if prog and row["status"] == "invalid":
-                prog.step(False)
-        if "mu" in cfg.values and len(cfg.values) == 1:
+        rows += _grid(cfg, backend, bases, variant, prog, clock)
+        if mu_only:
             for name, base in bases.items():
                 if name not in min_mu_bound:
                     min_mu_bound[name] = bound_mu[name].result()
-                mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
-                feas = [r["mu"] for r in mine if r["status"] == "converged"]
-                infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
-                if feas and infeas:
-                    # no plan exists below the bound's minimum: the bisection starts there
-                    lo, hi = max(max(infeas), min_mu_bound[name] or 0.0), min(feas)
-                    min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
-                elif feas:
-                    min_mu[f"{name}/{variant}"] = None
+                with clock.span("min_mu_search_s"):
+                    _min_mu(backend, name, base, variant, rows, min_mu, min_mu_bound[name])
     spare.shutdown(wait=True)
+    clock.add("certificates_bounds_s", getattr(backend, "certificates_s", 0.0))
     order = {name: i for i, name in enumerate(bases)}
     rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
-    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe())
-    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out}
+
+    def timings(reports_s):
+        clock.add("reports_s", reports_s)
+        return clock.record()
+
+    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe(), timings=timings)
+    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out, "timings": clock.record()}
+
+
+def _timed(clock: SweepClock, key: str, fn, *args):
+    """``fn(*args)``, its wall seconds added to the clock's ``key`` (a spare thread's work)."""
+    with clock.span(key):
+        return fn(*args)
+
+
+def _grid(cfg: SweepConfig, backend, bases: dict[str, Scenario], variant: str, prog, clock: SweepClock) -> list[dict]:
+    """The rows of one variant's grid over every base scenario: solved, then checked on the fine grid."""
+    cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
+    for name, base in bases.items():
+        for pt in cfg.points:
+            try:
+                cases.append((name, pt, apply_point(base, pt)))
+            except ScenarioError as exc:
+                cases.append((name, pt, exc))
+    ok_scns = [c[2] for c in cases if isinstance(c[2], Scenario)]
+    step = prog.step if prog else None
+    with clock.span("solve_s"):
+        results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
+    with clock.span("fine_grid_check_s"):
+        checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant)))
+    results = iter(results)
+    rows = []
+    for name, pt, s in cases:
+        row = {"scenario": name, "variant": variant, "solver": cfg.solver, **pt}
+        if not isinstance(s, Scenario):
+            row.update(status="invalid", message=str(s))
+        else:
+            plan, ver = next(results), next(checks)
+            if ver is not None:
+                plan = plan.with_verification(ver)
+            row.update(status=plan.status, message=plan.message, iterations=plan.iterations,
+                       solve_time_s=plan.solve_time_s)
+            if plan.metrics is not None:
+                row.update(_record(plan))
+                if cfg.bound:
+                    with clock.span("certificates_bounds_s"):
+                        row.update(_bound_gap(s, variant, plan.t_e, plan.objective))
+        rows.append(row)
+        if prog and row["status"] == "invalid":
+            prog.step(False)
+    return rows
+
+
+def _min_mu(backend, name: str, base: Scenario, variant: str, rows: list[dict], min_mu: dict,
+            bound_mu: float | None) -> None:
+    """The plans' minimal mu of one path and variant into ``min_mu``, where the grid brackets it."""
+    mine = [r for r in rows if r["scenario"] == name and r["variant"] == variant]
+    feas = [r["mu"] for r in mine if r["status"] == "converged"]
+    infeas = [r["mu"] for r in mine if r["status"] != "converged" and r["mu"] < min(feas, default=-1)]
+    if feas and infeas:
+        # no plan exists below the bound's minimum: the bisection starts there
+        lo, hi = max(max(infeas), bound_mu or 0.0), min(feas)
+        min_mu[f"{name}/{variant}"] = min_feasible_mu(backend, base, variant, min(lo, hi), hi)
+    elif feas:
+        min_mu[f"{name}/{variant}"] = None
 
 
 def _bound_gap(scn: Scenario, variant: str, t_e, objective) -> dict[str, float]:
