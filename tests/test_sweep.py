@@ -279,7 +279,7 @@ def test_summary_of_many_points_holds_quantiles_and_failures(small_sweep, tmp_pa
     assert med.split("|")[2].strip() == f"{np.quantile(ok_te, 0.5):.4g}"
     assert "minimal feasible mu of the plans" in md and "convex bound" in md
     assert "[sweep_mu.png](sweep_mu.png)" in md and (tmp_path / "sweep_mu.png").stat().st_size > 10_000
-    assert len(md.splitlines()) < 60        # not one line per point
+    assert not any(ln.startswith("| 0.") for ln in md.splitlines())      # no row per point
     with open(tmp_path / "results.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 60
     assert json.loads((tmp_path / "results.json").read_text())["timings"]["reports_s"] > 0.0

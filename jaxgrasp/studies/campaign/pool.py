@@ -109,7 +109,7 @@ class Phases:
 
     def __init__(self):
         self.t0 = time.time()
-        self.spans: dict[str, dict[str, float]] = {}
+        self.spans: dict[str, dict[str, Any]] = {}
 
     def begin(self, name: str) -> None:
         self.spans[name] = {"start_s": time.time() - self.t0}
@@ -135,7 +135,7 @@ class Phases:
         s = self.spans.setdefault(name, {"jobs": 0, "job_wall_s": 0.0, "job_cpu_s": 0.0})
         s[key] = s.get(key, 0.0) + seconds
 
-    def record(self) -> dict[str, dict[str, float]]:
+    def record(self) -> dict[str, dict[str, Any]]:
         return {k: dict(v) for k, v in self.spans.items()}
 
 
