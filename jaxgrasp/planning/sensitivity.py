@@ -1,4 +1,4 @@
-"""The optimal plan as a differentiable function of the scenario (issue 15).
+"""The optimal plan as a differentiable function of the scenario.
 
 t_e*, the objective J*, the node trajectories and the derived figures (f_p(0), f_p,max,
 f_p,med) are functions of every numeric :class:`~jaxgrasp.model.scenario.Scenario` field (mu,

@@ -6,7 +6,7 @@
 - a **pad** body on each flange (frame = DH frame 6): a visual disc of radius
   ``pad_radius`` and thickness ``pad_offset``, and for contact a ring of ``n_spheres``
   small spheres of radius ``sphere_radius`` whose tops lie in the pad plane z = pad_offset
-  (MJX has no cylinder-box or reliable box-box pads: /work/shared/DEPENDENCIES.md). The
+  (MJX has no cylinder-box collision, and its box-box pads returned duplicate contacts and slipped). The
   ring radius defaults to (2/3) R: sliding friction on that ring gives the torsional limit
   (2/3) mu R |f_N| of a uniformly pressed disc (eq. 15), so the torsion capacity of the
   simulated pad is the model's one; the per-contact torsional coefficient is the tiny one

@@ -14,8 +14,7 @@ VARIANTS = ("const", "vary")
 CROSSCHECK_TOL = 1e-3
 """Relative difference of the objective or t_e from IPOPT's beyond which a plan is flagged."""
 
-# The paper's published values (Tables 1-3 of /work/shared/paper/dual-arm-unilateral-
-# grasping.txt, section 5). Table 1 typesets the angular speed and acceleration as
+# The paper's published values (Tables 1-3 of Di Leva et al., section 5). Table 1 typesets the angular speed and acceleration as
 # ||omega_dot||_max [rad/s] and ||omega_ddot||_max [rad/s^2]; by their units they are
 
 

@@ -22,8 +22,7 @@ PAPER_KEYS = ("max_speed", "max_accel", "max_omega", "max_omega_dot", "t_e", "f_
               "eps_l_max", "eps_l_med", "eps_r_max", "eps_r_med")
 """The columns of :data:`PAPER`: Table 1 (m/s, m/s^2, rad/s, rad/s^2), Table 2 (s, N), Table 3 (%)."""
 
-# The paper's published values (Tables 1-3 of /work/shared/paper/dual-arm-unilateral-
-# grasping.txt, section 5). Table 1 typesets the angular speed and acceleration as
+# The paper's published values (Tables 1-3 of Di Leva et al., section 5). Table 1 typesets the angular speed and acceleration as
 # ||omega_dot||_max [rad/s] and ||omega_ddot||_max [rad/s^2]; by their units they are
 # ||omega||_max and ||omega_dot||_max, and are keyed so here.
 PAPER: dict[tuple[str, str], dict[str, float]] = {case: dict(zip(PAPER_KEYS, row)) for case, row in (

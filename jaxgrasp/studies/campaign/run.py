@@ -1,4 +1,4 @@
-"""The paper's campaign in one command: plan, cross-check, roll out and report (issue 18).
+"""The paper's campaign in one command: plan, cross-check, roll out and report.
 
     python -m jaxgrasp.campaign [--out DIR] [--solver jax|casadi] [--scenarios 3D1,3D2,6D1,6D2]
         [--variants const,vary] [--N 100] [--points 4 | --node-only]
