@@ -266,10 +266,8 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, source=source)
 
 
-def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Scenario:
-    """Validate a parsed TOML mapping (same layout as the file) into a :class:`Scenario`
-    (IK branches not chosen yet: :func:`jaxgrasp.model.arms.resolve_ik`)."""
-    rd = _Reader(source)
+def _tables(rd: _Reader, data: Any) -> dict[str, dict[str, Any]]:
+    """The scenario's tables, every key known and every required key present."""
     if not isinstance(data, dict):
         raise rd.fail("<root>", data, "expected a table")
     for key in data:
@@ -296,8 +294,10 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
             if need == "req" and key not in tab:
                 raise rd.fail(f"{table}.{key}", None, "missing key")
         tables[table] = tab
+    return tables
 
-    ob, co, ro, li, cs, pa, ik = (tables[t] for t in _SCHEMA)
+
+def _object_and_contact(rd: _Reader, ob: dict, co: dict) -> dict[str, Any]:
     mass = rd.scalar("object.mass", ob["mass"], lo=0.0, lo_open=True)
     size = rd.array("object.size", ob["size"], (3,))
     if np.any(size <= 0):
@@ -309,7 +309,10 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     if float(np.hypot(*com_offset)) >= 0.5 * float(min(size[1], size[2])):
         raise rd.fail("object.com_offset", ob["com_offset"],
                       "the contact centre must lie on the box face (|offset| < half the face)")
+    return dict(mass=mass, size=size, com_offset=com_offset, mu=mu, safety=safety, pad_radius=pad_radius)
 
+
+def _robots(rd: _Reader, ro: dict) -> dict[str, Any]:
     if ro["model"] != "ur10e":
         raise rd.fail("robots.model", ro["model"], 'only "ur10e" is supported')
     pad_offset = rd.scalar("robots.pad_offset", ro["pad_offset"], lo=0.0)
@@ -332,7 +335,10 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
             if key not in base:
                 raise rd.fail(f"robots.{side}.{key}", None, "missing key")
             bases[f"{side}_{key}"] = rd.array(f"robots.{side}.{key}", base[key], (3,))
+    return dict(pad_offset=pad_offset, qdot_max=qdot_max, **bases)
 
+
+def _limits_and_cost(rd: _Reader, li: dict, cs: dict) -> dict[str, Any]:
     fp_min = rd.scalar("limits.fp_min", li["fp_min"], lo=0.0)
     fp_max = rd.scalar("limits.fp_max", li["fp_max"], lo=0.0)
     if fp_min >= fp_max:
@@ -342,7 +348,10 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
         raise rd.fail("limits.jerk_max", li["jerk_max"], "must be > 0")
     k1 = rd.scalar("cost.k1", cs["k1"], lo=0.0)
     k2 = rd.scalar("cost.k2", cs["k2"], lo=0.0)
+    return dict(fp_min=fp_min, fp_max=fp_max, jerk_max=jerk_max, k1=k1, k2=k2)
 
+
+def _path(rd: _Reader, pa: dict) -> tuple[int, Any, Any]:
     degree = pa["degree"]
     if isinstance(degree, bool) or not isinstance(degree, int):
         raise rd.fail("path.degree", degree, "expected an integer")
@@ -360,26 +369,35 @@ def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Sce
     if np.ptp(position, axis=0).max() == 0.0 and np.ptp(euler, axis=0).max() == 0.0:
         raise rd.fail("path.position", pa["position"],
                       "all control points equal and path.euler_xyz constant: the box does not move")
+    return degree, position, euler
 
+
+def _seeds(rd: _Reader, ik: dict) -> tuple[bool, Any, Any]:
     has_left, has_right = "q0_left" in ik, "q0_right" in ik
     if has_left != has_right:
         missing = "ik.q0_right" if has_left else "ik.q0_left"
         raise rd.fail(missing, None, "missing key (give both seeds or none)")
     q0_left = rd.array("ik.q0_left", ik["q0_left"], (6,)) if has_left else np.zeros(6)
     q0_right = rd.array("ik.q0_right", ik["q0_right"], (6,)) if has_right else np.zeros(6)
+    return has_left, q0_left, q0_right
 
+
+def scenario_from_dict(data: dict[str, Any], *, source: str = "<memory>") -> Scenario:
+    """Validate a parsed TOML mapping (same layout as the file) into a :class:`Scenario`
+    (IK branches not chosen yet: :func:`jaxgrasp.model.arms.resolve_ik`)."""
+    rd = _Reader(source)
+    tables = _tables(rd, data)
+    ob, co, ro, li, cs, pa, ik = (tables[t] for t in _SCHEMA)
+    num = {**_object_and_contact(rd, ob, co), **_robots(rd, ro), **_limits_and_cost(rd, li, cs)}
+    degree, position, euler = _path(rd, pa)
+    has_seeds, q0_left, q0_right = _seeds(rd, ik)
     f = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    scn = Scenario(
-        mass=f(mass), size=f(size), com_offset=f(com_offset), mu=f(mu), safety=f(safety),
-        pad_radius=f(pad_radius), pad_offset=f(pad_offset), qdot_max=f(qdot_max),
-        left_base_xyz=f(bases["left_base_xyz"]), left_base_rpy=f(bases["left_base_rpy"]),
-        right_base_xyz=f(bases["right_base_xyz"]), right_base_rpy=f(bases["right_base_rpy"]),
-        fp_min=f(fp_min), fp_max=f(fp_max), jerk_max=f(jerk_max), k1=f(k1), k2=f(k2),
+    return Scenario(
+        **{k: f(v) for k, v in num.items()},
         position=f(position), euler_xyz=f(euler), q0_left=f(q0_left), q0_right=f(q0_right),
         ik_branch=jnp.zeros(2, dtype=jnp.int32), ik_wrap=jnp.zeros((2, 6), dtype=jnp.float64),
-        name=data["name"], source=source, degree=degree, has_seeds=has_left,
+        name=data["name"], source=source, degree=degree, has_seeds=has_seeds,
     )
-    return scn
 
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "scenarios"
