@@ -202,6 +202,23 @@ def _bar(k: int, total: int, text: str) -> str:
     return f"[{'#' * n}{'.' * (w - n)}] {k:3d}/{total} {text}"
 
 
+def _trials(opt, state, config: PathOptConfig, theta, g, k: int):
+    """(the step's candidate points, in order; the directional derivative along the L-BFGS
+    direction; the optimiser state): Adam's one update, or L-BFGS's backtracking points."""
+    upd, state = opt.update(g, state, theta)
+    if config.optimiser == "adam":
+        return [optax.apply_updates(theta, upd)], 0.0, state
+    d = -upd
+    if k > 1 and float(jnp.vdot(g, d)) >= 0.0:
+        # negative curvature in the pairs (a kink crossed): steepest descent, memory cleared
+        d, state = -g, opt.init(theta)
+        _, state = opt.update(g, state, theta)
+    norm = float(jnp.linalg.norm(d)) + 1e-300
+    if k == 1 or norm > config.max_step:  # the first step has no curvature yet: length lr
+        d = d * ((config.lr if k == 1 else config.max_step) / norm)
+    return [theta + 0.5 ** i * d for i in range(MAX_BACKTRACK + 1)], float(jnp.vdot(g, d)), state
+
+
 def optimise(scn: Scenario, opts: OCPOptions, config: PathOptConfig = PathOptConfig(),
              cfg: SolverConfig = SolverConfig(), log: Callable[[str], None] = print) -> PathOptResult:
     """Minimise t_e* (or J*) plus the reachability penalty over the interior control points.
@@ -248,20 +265,7 @@ def optimise(scn: Scenario, opts: OCPOptions, config: PathOptConfig = PathOptCon
     stop = f"{config.steps} steps"
     for k in range(1, config.steps + 1):
         warm = point
-        upd, state = opt.update(g, state, theta)
-        if config.optimiser == "adam":
-            trials = [optax.apply_updates(theta, upd)]
-        else:
-            d = -upd
-            if k > 1 and float(jnp.vdot(g, d)) >= 0.0:
-                # negative curvature in the pairs (a kink crossed): steepest descent, memory cleared
-                d, state = -g, opt.init(theta)
-                _, state = opt.update(g, state, theta)
-            norm = float(jnp.linalg.norm(d)) + 1e-300
-            if k == 1 or norm > config.max_step:  # the first step has no curvature yet: length lr
-                d = d * ((config.lr if k == 1 else config.max_step) / norm)
-            slope = float(jnp.vdot(g, d))
-            trials = [theta + 0.5 ** i * d for i in range(MAX_BACKTRACK + 1)]
+        trials, slope, state = _trials(opt, state, config, theta, g, k)
         accepted = False
         for i, cand in enumerate(trials):
             why = _branch_problem(scn, base, cand)
