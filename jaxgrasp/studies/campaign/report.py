@@ -213,6 +213,40 @@ def _phase_lines(tm: dict[str, Any]) -> list[str]:
     return lines + [""]
 
 
+def _checks_section(cfg: CampaignConfig, rows) -> list[str]:
+    """report.md's plans, IPOPT cross-check and rollout sections."""
+    L: list[str] = []
+    L += ["## Plans", "",
+          "| motion | variant | status | fine-grid check | worst violation | iterations | solve [s] | compile/build [s] | objective |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['scenario']} | {r['variant']} | {r['status']} | {'pass' if r['within'] else 'FAIL'} | "
+                 f"{r['worst'][0]} {r['worst'][1]:.2e} | {r['iterations']} | {r['solve_time_s']:.2f} | "
+                 f"{r['compile_time_s']:.1f} | {r['metrics']['objective']:.6g} |")
+    L += ["", "## Cross-check against IPOPT", ""]
+    if cfg.crosschecked:
+        L += [f"Relative differences (ours − IPOPT)/IPOPT; flagged beyond {100 * CROSSCHECK_TOL:.1f} %.", "",
+              "| motion | variant | IPOPT status | objective ours | objective IPOPT | Δobjective | t_e ours [s] | t_e IPOPT [s] | Δt_e | IPOPT solve [s] | flag |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        L += [_crosscheck_line(r, r["crosscheck"]) for r in rows]
+    elif cfg.solver == "casadi":
+        L.append("None: the plans are IPOPT's (the reference).")
+    else:
+        L.append("Not run (`--no-crosscheck`).")
+    L += ["", "## Rollouts in the simulated cell (C MuJoCo, true μ = scenario μ)", ""]
+    if cfg.rollout:
+        L += ["Slip: tangential displacement of the box on each pad after the support is released "
+              "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
+              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°); friction use = "
+              "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
+              "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        L += [_rollout_line(r, r["rollout"]) for r in rows]
+    else:
+        L.append("Not run (`--no-rollout`).")
+    return L
+
+
 def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     """report.md: the tables, the cross-check, the rollouts, the timings and the figures."""
     L = [f"# Campaign report: {', '.join(cfg.scenarios)} × {', '.join(cfg.variants)}", ""]
@@ -255,34 +289,7 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
               "noise peaks, is far larger.", ""]
     else:
         L += ["Not computed (`--no-rollout`).", ""]
-    L += ["## Plans", "",
-          "| motion | variant | status | fine-grid check | worst violation | iterations | solve [s] | compile/build [s] | objective |",
-          "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        L.append(f"| {r['scenario']} | {r['variant']} | {r['status']} | {'pass' if r['within'] else 'FAIL'} | "
-                 f"{r['worst'][0]} {r['worst'][1]:.2e} | {r['iterations']} | {r['solve_time_s']:.2f} | "
-                 f"{r['compile_time_s']:.1f} | {r['metrics']['objective']:.6g} |")
-    L += ["", "## Cross-check against IPOPT", ""]
-    if cfg.crosschecked:
-        L += [f"Relative differences (ours − IPOPT)/IPOPT; flagged beyond {100 * CROSSCHECK_TOL:.1f} %.", "",
-              "| motion | variant | IPOPT status | objective ours | objective IPOPT | Δobjective | t_e ours [s] | t_e IPOPT [s] | Δt_e | IPOPT solve [s] | flag |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
-        L += [_crosscheck_line(r, r["crosscheck"]) for r in rows]
-    elif cfg.solver == "casadi":
-        L.append("None: the plans are IPOPT's (the reference).")
-    else:
-        L.append("Not run (`--no-crosscheck`).")
-    L += ["", "## Rollouts in the simulated cell (C MuJoCo, true μ = scenario μ)", ""]
-    if cfg.rollout:
-        L += ["Slip: tangential displacement of the box on each pad after the support is released "
-              "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
-              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°); friction use = "
-              "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
-              "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-        L += [_rollout_line(r, r["rollout"]) for r in rows]
-    else:
-        L.append("Not run (`--no-rollout`).")
+    L += _checks_section(cfg, rows)
     tm = summary["timings"]
     L += ["", "## Timing (wall seconds)", ""] + _phase_lines(tm) + [
           f"- CPU seconds (this machine's load moves wall times): this process {tm['main_cpu_s']:.1f}, "
