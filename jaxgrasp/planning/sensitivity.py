@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections import Counter
 from typing import Any
 
 import jax
@@ -45,6 +46,14 @@ from jaxgrasp.ocp.problem import N_JOINT, N_NOSLIP, OCPOptions, Params, Scales
 from jaxgrasp.model.scenario import NUMERIC_FIELDS, Scenario
 from jaxgrasp.nlp import Multipliers, SolverConfig, Status, solve_nlp
 from jaxgrasp.ocp.verify import fp_mean, sample_trajectory
+from jaxgrasp.planning import compiled
+from jaxgrasp.runtime import programs
+
+try:  # the primal of a tracer whose value is known (eager jax.grad / jax.jvp)
+    from jax._src.core import to_concrete_value as _to_concrete
+except ImportError:  # pragma: no cover (an older or newer JAX: every tracer counts as abstract)
+    def _to_concrete(x):
+        return None
 
 FINE_GRID = 4001
 """Instants of the fine grid f_p,max is taken over (the verification's)."""
@@ -143,9 +152,18 @@ def _at(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig)
 def outputs_at(scn: Scenario, point: PlanPoint, opts: OCPOptions, icfg: ImplicitConfig = ImplicitConfig()
                ) -> DiffPlan:
     """The plan's figures at a solved ``point`` as differentiable functions of ``scn`` (whose
-    values must be those the point was solved for; :func:`plan_point` gives the point)."""
-    nlp, prm, _, w, p = _at(scn, point, opts, icfg)
-    return _figures(nlp, w, p, prm, opts, point.status)
+    values must be those the point was solved for; :func:`plan_point` gives the point).
+
+    One compiled program per options and argument shapes (:func:`outputs_program`): called on
+    concrete values it runs the stored program; under ``jax.grad`` / ``jvp`` / ``vmap`` / ``jit``
+    it is that program's jitted function, so the transformation's own programs are kept too."""
+    check_options(opts)
+    scn = _plain(scn)
+    if not _any_tracer((scn, point, icfg)):
+        return _outputs_stored(opts, scn, point, icfg)
+    if _reverse_only(scn) and not _any_tracer((point, icfg)):
+        return _outputs_reverse(opts, scn, point, icfg)
+    return outputs_program(opts)(scn, point, icfg)
 
 
 def solve_point(scn: Scenario, opts: OCPOptions, cfg: SolverConfig = SolverConfig(),
@@ -178,10 +196,179 @@ def plan_outputs(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConf
     One traceable function (jit it with ``opts`` static; vmap it over stacked scenarios). The
     scenario's IK branches must be chosen (:func:`jaxgrasp.model.arms.resolve_ik`) first.
 
+    Called on concrete values, or under an eager ``jax.grad`` / ``jax.jvp`` (where the solve's
+    input is known: the solve is gradient-stopped), the solve runs the command lines' stored
+    set-up and solver programs and the figures :func:`outputs_at`'s program: a numeric change
+    of ``scn`` compiles nothing. Under ``jax.jit`` / ``jax.vmap`` the solve is one jitted
+    function traced into the caller's program (once per shapes and statics).
+
     >>> dtdmu = jax.grad(lambda mu: plan_outputs(scn.replace(mu=mu), opts).t_e)(scn.mu)
     """
-    point = solve_point(scn, opts, cfg, warm)
+    check_options(opts)
+    scn = _plain(scn)
+    point = _solve(scn, opts, cfg, warm)
     return outputs_at(scn, point, opts, icfg)
+
+
+# ---------------------------------------------------------------------------------------
+# Compiled programs of the differentiable solve (a numeric change of the scenario never
+# retraces: benchmarks/library_calls.py)
+# ---------------------------------------------------------------------------------------
+
+TRACES: Counter = Counter()
+"""Traces of the differentiable solve's own programs by name ("solve", "point", "outputs"):
+each program's Python body adds one when it runs, which is once per trace."""
+
+
+def _any_tracer(tree) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _plain(scn: Scenario) -> Scenario:
+    """``scn`` unlabelled, its concrete leaves as strongly typed arrays (a Python float or a
+    weakly typed value would select a program of its own); tracers as they are."""
+    def leaf(x):
+        if isinstance(x, jax.core.Tracer) or (isinstance(x, jax.Array) and not x.weak_type):
+            return x
+        return jnp.asarray(np.asarray(x))
+
+    return jax.tree_util.tree_map(leaf, scn.unlabelled())
+
+
+def _concrete(tree):
+    """``tree`` with each tracer replaced by its value where that is known (under an eager
+    ``jax.grad`` or ``jax.jvp``), or None where a leaf is abstract (under ``jax.jit``, ``jax.vmap``)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    out = []
+    for x in leaves:
+        if isinstance(x, jax.core.Tracer):
+            v = _to_concrete(x)
+            if v is None:
+                return None
+            x = jnp.asarray(np.asarray(v))
+        out.append(x)
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+PYTREE_TYPES = (PlanPoint, DiffPlan, ImplicitConfig)
+"""Pytree node types of the programs' arguments and results besides the planner's."""
+
+
+def _through_store(name: str, fn, static, args: tuple, opts: OCPOptions, storable: bool = True):
+    programs.register_pytree_types(*PYTREE_TYPES)
+
+    def say():
+        compiled.log.info("compiling the differentiable plan's %s program for N = %d %s (first run only; later "
+                          "runs load it from the cache)", name, opts.N, opts.variant)
+
+    return compiled.through_store(name, fn, static, args, say, storable)
+
+
+@functools.lru_cache(maxsize=None)
+def solve_program(opts: OCPOptions):
+    """:func:`solve_point` jitted for these options ((scn, cfg, warm) -> PlanPoint)."""
+    def run(scn, cfg, warm):
+        TRACES["solve"] += 1
+        return solve_point(scn, opts, cfg, warm)
+
+    return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=None)
+def outputs_program(opts: OCPOptions):
+    """:func:`outputs_at`'s body jitted for these options ((scn, point, icfg) -> DiffPlan)."""
+    def run(scn, point, icfg):
+        TRACES["outputs"] += 1
+        nlp, prm, _, w, p = _at(scn, point, opts, icfg)
+        return _figures(nlp, w, p, prm, opts, point.status)
+
+    return jax.jit(run)
+
+
+FLOAT_FIGURES = ("t_e", "objective", "x", "u", "f_p0", "f_p_max", "f_p_mean")
+"""The differentiable fields of :class:`DiffPlan` (all but the status)."""
+
+
+@functools.lru_cache(maxsize=None)
+def outputs_vjp_program(opts: OCPOptions):
+    """The pullback of :func:`outputs_at` over the scenario's float leaves, jitted
+    ((scn, point, icfg, cotangents of FLOAT_FIGURES) -> cotangents of those leaves)."""
+    def run(scn, point, icfg, cot):
+        TRACES["outputs_vjp"] += 1
+        floats, merge, _ = _float_leaves(scn)
+
+        def figs(fl):
+            nlp, prm, _, w, p = _at(merge(fl), point, opts, icfg)
+            out = _figures(nlp, w, p, prm, opts, point.status)
+            return tuple(getattr(out, k) for k in FLOAT_FIGURES)
+
+        return jax.vjp(figs, floats)[1](tuple(cot))[0]
+
+    return jax.jit(run)
+
+
+def _outputs_stored(opts: OCPOptions, scn: Scenario, point: PlanPoint, icfg: ImplicitConfig) -> DiffPlan:
+    args = (scn, point, icfg)
+    return _through_store("outputs_at", outputs_program(opts), (opts,), args, opts)(*args)
+
+
+def _reverse_only(tree) -> bool:
+    """Whether every tracer in ``tree`` is an eager reverse-mode one (``jax.grad``, ``jax.vjp``)
+    over a known value: the pullback can then be a stored program of its own."""
+    tracers = [x for x in jax.tree_util.tree_leaves(tree) if isinstance(x, jax.core.Tracer)]
+    # one level only: under jax.hessian or grad of grad the primal is itself a tracer
+    return bool(tracers) and all(type(x).__name__ == "LinearizeTracer"
+                                 and not isinstance(getattr(x, "primal", None), jax.core.Tracer)
+                                 for x in tracers) and _concrete(tree) is not None
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _outputs_reverse(opts, scn, point, icfg):
+    """:func:`outputs_at` under an eager reverse pass: the figures and their pullback are both
+    stored programs (no trace of the implicit derivative in a warm process)."""
+    return _outputs_stored(opts, scn, point, icfg)
+
+
+def _outputs_reverse_fwd(opts, scn, point, icfg):
+    return _outputs_stored(opts, scn, point, icfg), (scn, point, icfg)
+
+
+def _outputs_reverse_bwd(opts, res, cot):
+    scn, point, icfg = res
+    cot = tuple(getattr(cot, k) for k in FLOAT_FIGURES)
+    args = (scn, point, icfg, cot)
+    g = _through_store("outputs_vjp", outputs_vjp_program(opts), (opts,), args, opts)(*args)
+    _, _, cot_merge = _float_leaves(scn)
+    return cot_merge(list(g)), None, None
+
+
+_outputs_reverse.defvjp(_outputs_reverse_fwd, _outputs_reverse_bwd)
+
+
+def _point_of(sol) -> PlanPoint:
+    TRACES["point"] += 1
+    return plan_point(sol)
+
+
+_point_program = jax.jit(_point_of)
+
+
+def _solve(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, warm: PlanPoint | None) -> PlanPoint:
+    """The solve of :func:`plan_outputs`: where its inputs are known, the stored programs (the
+    planner's set-up and solver programs from the set-up's guess, :func:`solve_program` from
+    ``warm``); else :func:`solve_program` inside the caller's trace."""
+    known = _concrete((scn, cfg, warm))
+    if known is None:
+        return solve_program(opts)(scn, cfg, warm)
+    scn, cfg, warm = known
+    if warm is None:
+        args = compiled.core_args(scn, opts, cfg, False)
+        sol = compiled.solver_program(opts, cfg, False, args)(*args)
+        return _point_program(sol)
+    args = (scn, cfg, warm)
+    return _through_store("solve_point", solve_program(opts), (opts, compiled.cfg_key(cfg)), args, opts,
+                          not cfg.verbose)(*args)
+
 
 
 def envelope_objective(scn: Scenario, point: PlanPoint, opts: OCPOptions,
@@ -487,4 +674,5 @@ def format_record(rec: dict[str, Any]) -> str:
 
 __all__ = ["DiffPlan", "FIGURES", "ImplicitConfig", "PlanPoint", "contract", "degeneracy", "envelope_objective",
            "check_options", "field_index", "format_record", "gradient_arrays", "gradients_at", "numeric", "outputs_at", "params_tangent", "parse_fields", "plan_outputs", "plan_point",
-           "row_name", "sensitivity_record", "solve_point", "solver_params", "with_numeric"]
+           "outputs_program", "row_name", "sensitivity_record", "solve_point", "solve_program", "solver_params", "TRACES",
+           "with_numeric"]
