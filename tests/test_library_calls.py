@@ -2,7 +2,7 @@
 traces and compiles nothing (JAX's own trace and compile events, and the programs' trace
 counter), and the fast routes (stored programs for plain calls and for an eager reverse
 pass) give the derivatives of the traced route and of central differences. 3D1 vary at N = 20
-(t_e* depends on mu there). Timings: benchmarks/library_calls.py."""
+(t_e* depends on mu there; 4 constraint points, the README's). Timings: benchmarks/library_calls.py."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from jaxgrasp.planning import sensitivity
 from conftest import resolved
 from sens_fd import TIGHT
 
-OPTS = OCPOptions(variant="vary", N=20, constraint_points=1)
+OPTS = OCPOptions(variant="vary", N=20)
 H = 1e-4
 """Step of the central differences (the tight re-solves' error over it stays below 1e-7 relative)."""
 
@@ -75,7 +75,10 @@ def test_grad_against_central_difference(scn):
     g = float(jax.grad(lambda mu: t_e(scn, mu))(mu0))
     g_jit = float(jax.jit(jax.grad(lambda mu: t_e(scn, mu)))(mu0))
     fd = (float(t_e(scn, mu0 + H)) - float(t_e(scn, mu0 - H))) / (2 * H)
-    print(f"dt_e/dmu: eager {g:.10g}, jit {g_jit:.10g}, central difference {fd:.10g}")
+    v_jit = float(jax.jit(lambda mu: t_e(scn, mu))(mu0))
+    print(f"t_e: plain {float(t_e(scn, mu0)):.12g}, jit {v_jit:.12g}; dt_e/dmu: eager {g:.10g}, jit {g_jit:.10g}, "
+          f"central difference {fd:.10g}")
+    assert abs(v_jit - float(t_e(scn, mu0))) <= 1e-9 * v_jit
     assert g != 0.0
     assert abs(g - g_jit) <= 1e-9 * abs(g)
     assert abs(g - fd) <= 1e-4 * abs(fd)
