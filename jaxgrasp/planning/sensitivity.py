@@ -12,6 +12,9 @@ theorem's at the converged KKT point (:mod:`jaxgrasp.nlp.implicit`), never the w
 * :func:`outputs_at` ``(scn, point, opts)``: the same at an already solved point
   (:func:`plan_point` of a :class:`~jaxgrasp.planning.planner.Solution`), so the solver program that
   produced it is not traced again;
+* stored programs: on known values (and under an eager reverse pass) both functions run
+  compiled programs kept per options and shapes, in the process and in the compile cache, so
+  a numeric change of the scenario never retraces (:data:`TRACES` counts the traces);
 * :func:`envelope_objective` : dJ*/dθ = ∂L/∂θ at (x*, λ*), one reverse pass, the check;
 * :func:`degeneracy`: rows active with a zero multiplier or inactive at zero slack, named;
 * :func:`sensitivity_record`: the ``"sensitivity"`` key of ``python -m jaxgrasp.solve
@@ -198,7 +201,7 @@ def plan_outputs(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConf
 
     Called on concrete values, or under an eager ``jax.grad`` / ``jax.jvp`` (where the solve's
     input is known: the solve is gradient-stopped), the solve runs the command lines' stored
-    set-up and solver programs and the figures :func:`outputs_at`'s program: a numeric change
+    set-up and solver programs, and the figures :func:`outputs_at`'s programs: a numeric change
     of ``scn`` compiles nothing. Under ``jax.jit`` / ``jax.vmap`` the solve is one jitted
     function traced into the caller's program (once per shapes and statics).
 
@@ -216,8 +219,9 @@ def plan_outputs(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConf
 # ---------------------------------------------------------------------------------------
 
 TRACES: Counter = Counter()
-"""Traces of the differentiable solve's own programs by name ("solve", "point", "outputs"):
-each program's Python body adds one when it runs, which is once per trace."""
+"""Traces of the differentiable solve's own programs by name ("solve", "point", "outputs",
+"outputs_vjp"): each program's Python body adds one when it runs, which is once per trace (a
+program loaded from the store of exported programs is not traced at all)."""
 
 
 def _any_tracer(tree) -> bool:
