@@ -13,6 +13,7 @@ import numpy as np
 
 from jaxgrasp.ocp import problem
 from jaxgrasp.planning import sensitivity
+from jaxgrasp.planning import sensitivity_report
 from jaxgrasp.nlp import implicit
 from jaxgrasp.nlp.stages import evaluate
 from jaxgrasp.planning.planner import timed_solve
@@ -35,18 +36,18 @@ def solve(scn, cfg=TIGHT, opts=OPTS):
 def base_point(scn, opts=OPTS):
     sol = solve(scn, opts=opts)
     assert sol.converged, sol.message
-    vals, grads, env, deg = jax.device_get(sensitivity.gradients_at(sol))
+    vals, grads, env, deg = jax.device_get(sensitivity_report.gradients_at(sol))
     return scn, sol, vals, grads, env, deg
 
 
 def implicit_grad(base, fig: str, name: str) -> float:
     scn, _, _, grads, _, _ = base
-    i = sensitivity.FIGURES.index(fig)
-    return sensitivity.contract({f: np.asarray(v)[i] for f, v in grads.items()}, name, scn)
+    i = sensitivity_report.FIGURES.index(fig)
+    return sensitivity_report.contract({f: np.asarray(v)[i] for f, v in grads.items()}, name, scn)
 
 
 def perturbed(scn, name: str, value: float):
-    field, idx = sensitivity.field_index(name, scn)
+    field, idx = sensitivity_report.field_index(name, scn)
     arr = np.array(getattr(scn, field), dtype=float)
     if idx is None:
         arr[...] = value
@@ -56,7 +57,7 @@ def perturbed(scn, name: str, value: float):
 
 
 def value(scn, name):
-    field, idx = sensitivity.field_index(name, scn)
+    field, idx = sensitivity_report.field_index(name, scn)
     arr = np.asarray(getattr(scn, field))
     return float(arr if idx is None else arr[idx])
 
@@ -82,7 +83,7 @@ def warm_program(opts):
         same = (jnp.all(ni * (1 - active.node_in) <= 1e-9) & jnp.all(mult.node_in * active.node_in >= 0)
                 & jnp.all(li * (1 - active.link_in) <= 1e-9))
         out = sensitivity._figures(nlp, w, p, prm, opts, point.status)
-        return point.status, res, same, jnp.stack([getattr(out, k) for k in sensitivity.FIGURES])
+        return point.status, res, same, jnp.stack([getattr(out, k) for k in sensitivity_report.FIGURES])
 
     return jax.jit(run)
 
@@ -115,7 +116,7 @@ def central(base, name: str, rel: float, fig: str):
         h /= 10.0
     for sgn, (ok, why, _) in zip((1.0, -1.0), sides):
         assert ok, (name, sgn, h, why)
-    i = sensitivity.FIGURES.index(fig)
+    i = sensitivity_report.FIGURES.index(fig)
     return (float(sides[0][2][i]) - float(sides[1][2][i])) / (2 * h)
 
 

@@ -15,6 +15,7 @@ import pytest
 
 from jaxgrasp.ocp import problem
 from jaxgrasp.planning import sensitivity
+from jaxgrasp.planning import sensitivity_report
 from jaxgrasp.nlp import implicit
 from jaxgrasp.nlp import SolverConfig, Status
 
@@ -44,7 +45,7 @@ def test_envelope_theorem(request, which):
     scn, _, _, _, env, _ = base
     for name in ("mu", "mass", "com_offset.0", "k1", "fp_max", "qdot_max", "jerk_max.0", CP, "path.euler_xyz.3.0"):
         ift = _grad(base, "objective", name)
-        e = sensitivity.contract(env, name, scn)
+        e = sensitivity_report.contract(env, name, scn)
         print(f"{which} dJ/d{name}: implicit {ift:.10g}, envelope {e:.10g}")
         assert abs(ift - e) <= 1e-5 * max(abs(e), 1e-3), (name, ift, e)
 
@@ -62,7 +63,7 @@ def test_forward_and_reverse_agree(base):
     prm = sensitivity.solver_params(scn_u, OPTS, point.scales)
     rng = np.random.default_rng(0)
     tan = {f: rng.normal(size=np.shape(getattr(scn, f))) * 1e-2 for f in NON_GEOMETRIC}
-    dprm = sensitivity.params_tangent(prm, tan)
+    dprm = sensitivity_report.params_tangent(prm, tan)
 
     def figs(prm_):
         nlp = problem.build_nlp(OPTS)
@@ -71,12 +72,12 @@ def test_forward_and_reverse_agree(base):
         active = implicit.active_set(nlp, point.w, point.p, point.mult, data, jax.lax.stop_gradient(prm_))
         w, p = implicit.implicit_point(nlp, point.w, point.p, point.mult, point.status, fixed, data, prm_, active)
         out = sensitivity._figures(nlp, w, p, prm_, OPTS, point.status)
-        return jnp.stack([getattr(out, k) for k in sensitivity.FIGURES])
+        return jnp.stack([getattr(out, k) for k in sensitivity_report.FIGURES])
 
     _, jv = jax.jit(lambda a, b: jax.jvp(figs, (a,), (b,)))(prm, dprm)
-    for i in range(len(sensitivity.FIGURES)):
+    for i in range(len(sensitivity_report.FIGURES)):
         rev = sum(float(np.sum(np.asarray(grads[f])[i] * tan[f])) for f in NON_GEOMETRIC)
-        assert abs(float(jv[i]) - rev) <= 1e-8 * max(abs(rev), 1.0), (sensitivity.FIGURES[i], float(jv[i]), rev)
+        assert abs(float(jv[i]) - rev) <= 1e-8 * max(abs(rev), 1.0), (sensitivity_report.FIGURES[i], float(jv[i]), rev)
 
 
 def test_vmap_over_two_mu(base):
@@ -93,8 +94,8 @@ def test_vmap_over_two_mu(base):
     vals, grads = jax.device_get(jax.jit(jax.vmap(jax.value_and_grad(objective)))(mus))
     for k in range(2):
         sol = _solve(scn.replace(mu=mus[k]), cfg)
-        ref = float(np.asarray(jax.device_get(sensitivity.gradients_at(sol))[1]["mu"])[
-            sensitivity.FIGURES.index("objective")])
+        ref = float(np.asarray(jax.device_get(sensitivity_report.gradients_at(sol))[1]["mu"])[
+            sensitivity_report.FIGURES.index("objective")])
         assert abs(float(vals[k]) - float(sol.objective)) <= 1e-8 * float(sol.objective)
         assert abs(float(grads[k]) - ref) <= 1e-6 * abs(ref), (k, float(grads[k]), ref)
 
@@ -116,7 +117,7 @@ def test_structured_solve_against_dense(base):
         active = implicit.active_set(nlp, point.w, point.p, point.mult, data, prm)
         mult = implicit.active_multipliers(point.mult, active)
         sysk = implicit.kkt_system(nlp, point.w, point.p, mult, fixed, data, prm, active)
-        dprm = sensitivity.params_tangent(prm, {"mu": 1.0, "k1": 0.3})
+        dprm = sensitivity_report.params_tangent(prm, {"mu": 1.0, "k1": 0.3})
         rhs = implicit.parametric_rhs(nlp, point.w, point.p, mult, data, prm, active, dprm)
         return sysk, active, rhs, implicit.solve_kkt(sysk, *rhs, 5), implicit.dense_kkt(sysk)
 
@@ -139,10 +140,10 @@ def test_structured_solve_against_dense(base):
 
 def test_degeneracy_report(base):
     scn, sol, _, _, _, _ = base
-    rep = sensitivity.degeneracy(sol)
+    rep = sensitivity_report.degeneracy(sol)
     assert rep["count"] >= 0 and rep["active_rows"] > 0
     assert isinstance(rep["closest"]["row"], str) and rep["closest"]["margin"] >= 0.0
-    names = {sensitivity.row_name(OPTS, 0, 3, i)["row"] for i in range(OPTS.constraint_points * 34 + 5)}
+    names = {sensitivity_report.row_name(OPTS, 0, 3, i)["row"] for i in range(OPTS.constraint_points * 34 + 5)}
     assert {"cone_left", "joint_right_6_neg", "jerk_s_pos", "t_min"} <= names
 
 
@@ -150,9 +151,9 @@ def test_not_converged_gives_nan_and_status(base):
     scn = base[0]
     sol = _solve(scn, dataclasses.replace(TIGHT, max_outer=1))
     assert sol.status_enum != Status.CONVERGED
-    vals, grads, _, _ = jax.device_get(sensitivity.gradients_at(sol))
+    vals, grads, _, _ = jax.device_get(sensitivity_report.gradients_at(sol))
     assert np.all(np.isnan(np.asarray(grads["mu"])))
-    rec = sensitivity.sensitivity_record(scn, OPTS, ["mu"], sol=sol)
+    rec = sensitivity_report.sensitivity_record(scn, OPTS, ["mu"], sol=sol)
     assert rec["status"] == sol.status_enum.label and np.isnan(rec["t_e"]["mu"])
 
 
@@ -164,11 +165,11 @@ def test_field_names(base):
     for key in sweep.valid_keys():
         if key in sweep.OPTION_KEYS:
             continue
-        sensitivity.field_index(key.replace(".I.J", ".1.2"), scn)
+        sensitivity_report.field_index(key.replace(".I.J", ".1.2"), scn)
     for bad, word in (("N", "static"), ("degree", "static"), ("viscosity", "unknown"), ("mu.3", "mu"),
                       ("path.position.99.0", "out of range")):
         with pytest.raises(ValueError, match=word) as exc:
-            sensitivity.field_index(bad, scn)
+            sensitivity_report.field_index(bad, scn)
         assert bad.split(".")[0] in str(exc.value) and "\n" not in str(exc.value)
 
 

@@ -9,6 +9,8 @@ import pytest
 
 from jaxgrasp.planning import sensitivity
 
+from jaxgrasp.planning import sensitivity_report
+
 from conftest import resolved
 from sens_fd import OPTS, OPTS_VARY, base_point, check_central, implicit_grad
 
@@ -56,5 +58,5 @@ def test_envelope_theorem(bases, variant):
     for name in ("mu", "mass", "com_offset.1", "size.0", "pad_radius",
                  "fp_max", CP, CP_EULER):
         ift = implicit_grad(base, "objective", name)
-        e = sensitivity.contract(env, name, scn)
+        e = sensitivity_report.contract(env, name, scn)
         assert abs(ift - e) <= 1e-5 * max(abs(e), 1e-3), (variant, name, ift, e)

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from jaxgrasp.planning import sensitivity
+
+from jaxgrasp.planning import sensitivity_report
 from jaxgrasp.planning.planner import timed_solve
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.nlp import SolverConfig
@@ -38,7 +40,7 @@ def case(request):
     opts = dataclasses.replace(OPTS, variant=request.param)
     sol, _, _ = timed_solve(scn, opts, TIGHT)
     assert sol.converged, sol.message
-    vals, grads, _, _ = jax.device_get(sensitivity.gradients_at(sol))
+    vals, grads, _, _ = jax.device_get(sensitivity_report.gradients_at(sol))
     built = cr.build_casadi_ocp(scn, opts.variant, "reduced", N, 1)
     ref = cr.solve_casadi(scn, opts.variant, "reduced", N, 1, built=built, tol=IPOPT_TIGHT)
     assert ref.status == "converged", ref.message
@@ -70,7 +72,7 @@ def test_implicit_against_ipopt_differences(case, field, fig):
     """Relative agreement <= 1e-3 (the issue's bound) with IPOPT's central differences; a zero
     derivative (t_e* of const where the joint speeds and jerk alone set it) must be zero on both."""
     scn, opts, _, grads, _, _ = case
-    i = sensitivity.FIGURES.index(fig)
+    i = sensitivity_report.FIGURES.index(fig)
     ift = float(np.asarray(grads[field])[i])
     fd = _ipopt_central(case, field, fig, 1e-4)
     print(f"{opts.variant} d{fig}/d{field}: implicit {ift:.10g}, IPOPT central differences {fd:.10g}")

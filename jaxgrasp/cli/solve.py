@@ -67,11 +67,11 @@ def _inputs(args: argparse.Namespace):
     opts = common.ocp_options(args, formulation=args.formulation)
     names = None
     if args.sensitivity is not None:
-        from jaxgrasp.planning import sensitivity
+        from jaxgrasp.planning import sensitivity_report
 
         if args.solver != "jax":
             raise ValueError("--sensitivity: needs --solver jax (derivatives of the JAX solver's optimum)")
-        names = sensitivity.parse_fields(args.sensitivity, scn, opts)
+        names = sensitivity_report.parse_fields(args.sensitivity, scn, opts)
     spec = None
     if args.robust:
         from jaxgrasp.model import uncertainty as robust
@@ -118,10 +118,10 @@ def main(argv: list[str] | None = None) -> int:
         rec["bound"] = bound.gap_record(bound.bound(scn, opts.variant), rec["t_e"], rec["objective"])
         print(bound.format_gap(rec["bound"]))
     if names is not None:
-        from jaxgrasp.planning import sensitivity
+        from jaxgrasp.planning import sensitivity_report
 
-        rec["sensitivity"] = sensitivity.sensitivity_record(scn, opts, names)
-        print(sensitivity.format_record(rec["sensitivity"]))
+        rec["sensitivity"] = sensitivity_report.sensitivity_record(scn, opts, names)
+        print(sensitivity_report.format_record(rec["sensitivity"]))
     if args.json and not common.write_json(args.json, rec):
         return common.BAD_INPUT
     if args.plot:
