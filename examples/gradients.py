@@ -23,6 +23,8 @@ print(f"t_e* = {float(t_e(scn)):.4f} s")
 print(f"dt_e*/dmu = {float(jax.grad(lambda mu: t_e(scn.replace(mu=mu)))(scn.mu)):.4f} s")
 dP = jax.grad(lambda P: t_e(scn.replace(position=P)))(scn.position)
 print("dt_e*/d(position control points) [s/m]:\n", jax.numpy.round(dP, 3))
+mus = jax.numpy.linspace(0.4, 0.6, 4)                                 # a batch: one vmapped program
+print("dt_e*/dmu at mu =", mus, ":", jax.jit(jax.vmap(jax.grad(lambda mu: t_e(scn.replace(mu=mu)))))(mus))
 
 out = Path(tempfile.mkdtemp()) / "plan.json"
 subprocess.run([sys.executable, "-m", "jaxgrasp.solve", "3D1", "--variant", "vary", "--N", "20", "--node-only",

@@ -5,14 +5,17 @@
 
 import jaxgrasp
 
-sol = jaxgrasp.plan("3D1", "vary", N=20, constraint_points=1)   # JAX solver + fine-grid check
+sol = jaxgrasp.plan("3D1", "vary", N=20)            # JAX solver, 4 constraint points per interval
 print(f"t_e = {float(sol.t_e):.4f} s, J = {float(sol.objective):.4f}, status {sol.status_enum.label}")
 print(f"outer/inner iterations: {int(sol.outer_iterations)}/{int(sol.inner_iterations)}")
-ver = sol.verification                                           # 4001 instants, exact IK and norms
+ver = sol.verification                              # the fine-grid re-check: 4001 instants
 for group, v in ver.violations.items():
     print(f"  {group:15s} worst violation {v:.3g}")
 print("verified:", sol.verified, "| worst:", ver.worst())
 print("f_p(0) = {f_p0:.2f} N, f_p,max = {f_p_max:.2f} N, max joint-speed ratio {max_joint_speed_ratio:.3f}"
       .format(**ver.metrics))
-rec = sol.to_plan().to_json()                                    # what `solve --json` writes
+rec = sol.to_plan().to_json()                       # what `solve --json` writes
 print("JSON keys:", ", ".join(sorted(rec)[:12]), "...")
+
+coarse = jaxgrasp.plan("3D1", "vary", N=20, constraint_points=1)   # the nodes only, as the paper
+print(f"nodes only: status {coarse.status_enum.label}, verified {coarse.verified}, worst {coarse.verification.worst()}")

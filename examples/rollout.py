@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 tmp = Path(tempfile.mkdtemp())
-subprocess.run([sys.executable, "-m", "jaxgrasp.solve", "3D1", "--N", "20", "--node-only", "--json",
+subprocess.run([sys.executable, "-m", "jaxgrasp.solve", "3D1", "--N", "20", "--json",
                 str(tmp / "plan.json")], check=True, capture_output=True)
 for mu in ("0.5", "0.2"):
     cmd = [sys.executable, "-m", "jaxgrasp.rollout", "3D1", "--plan", str(tmp / "plan.json"), "--mu-true", mu]
