@@ -94,6 +94,7 @@ nav:
       - Scenario format: scenario-format.md
       - Robust plans, exact and sampled: robust.md
       - Command line: cli.md
+      - Development, layout and tests: development.md
       - API:
           - jaxgrasp: api/index.md
           - model: api/model.md
