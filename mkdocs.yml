@@ -1,6 +1,9 @@
 # The documentation site: pip install -e '.[docs]' && mkdocs build --strict (or mkdocs serve).
-# Offline-safe: no web fonts, no CDN, no analytics; the offline plugin makes the built site
-# readable from the file system (file://) with its search working.
+# Offline-safe: no web fonts, no CDN, no analytics: the built site loads nothing from the web
+# (tests/test_docs.py checks). Pages are plain .html files (use_directory_urls: false), so the
+# site reads from the file system too; its search needs it served (mkdocs serve, or
+# python -m http.server -d site). Material's offline plugin is left out: it would add a script
+# from unpkg.com for file:// search.
 site_name: jaxgrasp
 site_description: Force- and time-optimal trajectory planning for dual-arm unilateral cooperative grasping, in JAX
 docs_dir: docs
@@ -34,7 +37,6 @@ theme:
 
 plugins:
   - search
-  - offline
   - mkdocstrings:
       default_handler: python
       handlers:

@@ -16,7 +16,7 @@ import jaxgrasp
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
-SLOW = {"pathopt", "rollout", "robust", "sweep", "front"}
+SLOW = {"gradients", "pathopt", "rollout", "robust", "sweep", "front"}
 """Examples that take a minute or more on two cores (several compiled programs or a rollout)."""
 NEEDS = {"rollout": "mujoco"}
 """Examples that need an optional dependency (the ``[sim]`` extra)."""
@@ -106,4 +106,5 @@ def test_site_builds_strict(tmp_path):
     assert "usage: python -m jaxgrasp.solve" in cli and "<!-- cli-reference -->" not in cli
     for page in site.rglob("*.html"):
         html = page.read_text()
-        assert "fonts.googleapis.com" not in html and "cdn.jsdelivr" not in html, f"{page.name} loads from the web"
+        assert not re.search(r'<(?:script|img|iframe)[^>]+src="(?:https?:)?//', html), f"{page.name} loads a script or image from the web"
+        assert not re.search(r'<link[^>]+href="(?:https?:)?//', html), f"{page.name} loads a stylesheet or font from the web"
