@@ -1,20 +1,24 @@
-"""Path optimisation: move the interior control points to lower t_e* (two L-BFGS steps).
+"""Path optimisation: move the interior control points of 3D1 to lower t_e* (two L-BFGS steps
+on the implicit gradients), then draw the path before and after.
 
     python examples/pathopt.py
 """
 
-import json
-import subprocess
-import sys
 import tempfile
 from pathlib import Path
 
-out = Path(tempfile.mkdtemp()) / "pathopt-3D1"
-cmd = [sys.executable, "-m", "jaxgrasp.pathopt", "3D1", "--steps", "2", "--N", "20", "--points", "1", "--out", str(out)]
-print("$ python -m jaxgrasp.pathopt", " ".join(cmd[3:-1]), "--out runs/pathopt-3D1")
-done = subprocess.run(cmd, capture_output=True, text=True)
-print(done.stdout.replace(str(out), "runs/pathopt-3D1").strip())
-assert done.returncode == 0, done.stderr
-print("files:", ", ".join(sorted(p.name for p in out.iterdir())))
-hist = json.loads((out / "history.json").read_text())
-print("history.json keys:", ", ".join(hist))
+import numpy as np
+
+import jaxgrasp
+from jaxgrasp.model import arms
+from jaxgrasp.ocp.problem import OCPOptions
+from jaxgrasp.studies.pathopt import PathOptConfig, optimise, plot
+
+scn = arms.resolve_ik(jaxgrasp.load_scenario("3D1"))
+opts = OCPOptions("const", N=20, constraint_points=1)
+res = optimise(scn, opts, PathOptConfig(steps=2))          # prints one line per solve
+print(f"t_e* {res.t_e_start:.5f} s -> {res.t_e_best:.5f} s; stopped: {res.stop}")
+moved = np.abs(np.asarray(res.scenario.position) - np.asarray(scn.position)).max(axis=1)
+print("largest move of each position control point [mm]:", (1e3 * moved).round(1))
+print("history keys:", ", ".join(res.history[0]))
+plot(scn, res.scenario, res.history, Path(tempfile.mkdtemp()) / "path.png")

@@ -5,7 +5,7 @@
 
 import jaxgrasp
 
-sol = jaxgrasp.plan("3D1", "vary", N=20)            # JAX solver, 4 constraint points per interval
+sol = jaxgrasp.plan("3D1", "vary")                  # JAX solver: N = 100, 4 constraint points per interval
 print(f"t_e = {float(sol.t_e):.4f} s, J = {float(sol.objective):.4f}, status {sol.status_enum.label}")
 print(f"outer/inner iterations: {int(sol.outer_iterations)}/{int(sol.inner_iterations)}")
 ver = sol.verification                              # the fine-grid re-check: 4001 instants
@@ -17,5 +17,5 @@ print("f_p(0) = {f_p0:.2f} N, f_p,max = {f_p_max:.2f} N, max joint-speed ratio {
 rec = sol.to_plan().to_json()                       # what `solve --json` writes
 print("JSON keys:", ", ".join(sorted(rec)[:12]), "...")
 
-coarse = jaxgrasp.plan("3D1", "vary", N=20, constraint_points=1)   # the nodes only, as the paper
+coarse = jaxgrasp.plan("3D1", "vary", N=20, constraint_points=1)   # a coarse grid, the nodes only
 print(f"nodes only: status {coarse.status_enum.label}, verified {coarse.verified}, worst {coarse.verification.worst()}")

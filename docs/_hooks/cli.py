@@ -6,7 +6,8 @@
   ``jaxgrasp.cli.X`` that exposes ``build_parser()`` (returning an ``argparse.ArgumentParser``)
   is read through it; any other is run in-process as ``main(["--help"])`` with its output
   captured (argparse's ``SystemExit`` caught).
-* Sphinx-style roles left in docstrings (``:func:`name```) render as plain code.
+* Sphinx-style roles left in docstrings (``:func:`name```) render as plain code, and a
+  paragraph that ends in reStructuredText's ``::`` before a literal block ends in ``:``.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ def on_page_markdown(markdown, page, config, files, **kwargs):
 
 
 def on_page_content(content, page, config, files, **kwargs):
-    return _ROLE.sub(lambda m: f"<code>{m.group(1)}</code>", content)
+    content = _ROLE.sub(lambda m: f"<code>{m.group(1)}</code>", content)
+    return content.replace("::</p>", ":</p>")
 
 
 if __name__ == "__main__":       # print the reference (a check without mkdocs)
