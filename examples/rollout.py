@@ -16,5 +16,5 @@ for mu in ("0.5", "0.2"):
     cmd = [sys.executable, "-m", "jaxgrasp.rollout", "3D1", "--plan", str(tmp / "plan.json"), "--mu-true", mu]
     print("$ python -m jaxgrasp.rollout 3D1 --plan plan.json --mu-true", mu)
     done = subprocess.run(cmd, capture_output=True, text=True)
-    print(done.stdout.replace(str(tmp) + "/", "").strip())
+    print(done.stdout.replace(str(tmp) + "/", "").strip("\n"))
     print("exit code", done.returncode)
