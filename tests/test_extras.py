@@ -10,7 +10,7 @@ from conftest import run_without
 
 def test_the_core_imports_without_mujoco_and_casadi():
     code = ("import jaxgrasp.planning.planner, jaxgrasp.cli.solve, jaxgrasp.studies.sweep.run, jaxgrasp.studies.campaign.run, "
-            "jaxgrasp.sim, jaxgrasp.ocp.verify, jaxgrasp.ocp.plan\nprint('OK')\n")
+            "jaxgrasp.rollout, jaxgrasp.cli.rollout, jaxgrasp.ocp.verify, jaxgrasp.ocp.plan\nprint('OK')\n")
     p = run_without(("mujoco", "casadi"), code)
     assert p.returncode == 0 and p.stdout.strip() == "OK", p.stderr
 
@@ -36,6 +36,6 @@ def test_casadi_sweep_with_casadi_missing_names_the_extra(tmp_path):
     code = ("from jaxgrasp.cli.sweep import main\n"
             f"raise SystemExit(main(['scenario=3D1', 'mu=0.5', 'N=10', 'solver=casadi', '--out', {str(tmp_path / 's')!r}]))\n")
     p = run_without(("casadi",), code)
-    err = [ln for ln in p.stderr.splitlines() if ln.startswith("jaxgrasp.studies.sweep.run")]
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("error:")]
     assert p.returncode == 2, p.stderr
     assert len(err) == 1 and "pip install 'jaxgrasp[reference]'" in err[0], p.stderr

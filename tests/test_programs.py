@@ -40,7 +40,10 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
     p = subprocess.run([sys.executable, "-c", SCRIPT, name], env=env, capture_output=True, text=True,
                        timeout=1200, cwd=Path(__file__).resolve().parents[1])
     assert p.returncode == 0, p.stderr[-3000:]
-    return dict(json.loads(p.stdout.split("RESULT", 1)[1]), stderr=p.stderr)
+    out = dict(json.loads(p.stdout.split("RESULT", 1)[1]), stderr=p.stderr)
+    # the set-up and solver programs (the model's small programs go through the store too)
+    out["history"] = [h for h in out["history"] if h[0] in ("setup", "solve_ocp")]
+    return out
 
 
 def test_second_process_loads_the_stored_program(tmp_path):
@@ -126,7 +129,7 @@ def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
     import jax
     import jax.numpy as jnp
 
-    from jaxgrasp.planning import planner
+    from jaxgrasp.planning import compiled
 
     def mappings() -> int:
         with open("/proc/self/maps") as fh:

@@ -12,18 +12,29 @@ from jaxgrasp.planning.planner import timed_solve
 
 def plan_jax(scn, opts: OCPOptions, cfg=None):
     """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification)."""
+    from jaxgrasp.model import arms
+    from jaxgrasp.ocp import verify
+
     cfg = SolverConfig() if cfg is None else cfg
-    sol, t_compile, t_solve = timed_solve(scn, opts, cfg)
+    scn = arms.ensure_ik(scn)
+    # the fine-grid check's program loads on a thread beside the solver program's load
+    sol, t_compile, t_solve = timed_solve(scn, opts, cfg, alongside=lambda: verify.warm_up_one(scn, opts))
     return sol.to_plan(cfg, solve_time_s=t_solve, compile_time_s=t_compile).checked(scn)
 
 
 def plan_casadi(scn, opts: OCPOptions):
     """Plan with CasADi + IPOPT (needs ``[reference]``): (checked :class:`Plan`, fine-grid Verification)."""
+    return solve_casadi_plan(scn, opts).checked(scn)
+
+
+def solve_casadi_plan(scn, opts: OCPOptions) -> Plan:
+    """IPOPT's :class:`Plan` before the fine-grid check (a process that plans with JAX too
+    checks it where the check's programs are loaded already)."""
     from jaxgrasp import reference   # the [reference] extra, on first use
 
     cs = reference.solve_casadi(scn, variant=opts.variant, formulation=opts.formulation, N=opts.N,
                                 substeps=opts.constraint_points)
-    return Plan.from_casadi(cs, scn, opts).checked(scn)
+    return cs.to_plan(scn, opts, verify=False)
 
 
 def run_jax(scn, opts: OCPOptions, cfg=None):

@@ -14,8 +14,7 @@ VARIANTS = ("const", "vary")
 CROSSCHECK_TOL = 1e-3
 """Relative difference of the objective or t_e from IPOPT's beyond which a plan is flagged."""
 
-# The paper's published values (Tables 1-3 of /work/shared/paper/dual-arm-unilateral-
-# grasping.txt, section 5). Table 1 typesets the angular speed and acceleration as
+# The paper's published values (Tables 1-3 of Di Leva et al., section 5). Table 1 typesets the angular speed and acceleration as
 # ||omega_dot||_max [rad/s] and ||omega_ddot||_max [rad/s^2]; by their units they are
 
 
@@ -67,6 +66,8 @@ class CampaignConfig:
     """s, squeeze-up before each rollout's motion (paper: about 3 s)."""
     t_after: float = 0.5
     """s, hold at the end pose after each rollout's motion."""
+    workers: int | None = None
+    """processes of the rollout and cross-check pool (None: one per usable core)."""
 
     def __post_init__(self):
         if self.solver not in ("jax", "casadi"):
@@ -78,6 +79,8 @@ class CampaignConfig:
             raise ValueError("scenarios: none given")
         if self.N < 2:
             raise ValueError(f"N: {self.N} (need >= 2)")
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers: {self.workers} (need >= 1)")
         if self.constraint_points < 1:
             raise ValueError(f"constraint_points: {self.constraint_points} (need >= 1)")
 

@@ -22,8 +22,7 @@ PAPER_KEYS = ("max_speed", "max_accel", "max_omega", "max_omega_dot", "t_e", "f_
               "eps_l_max", "eps_l_med", "eps_r_max", "eps_r_med")
 """The columns of :data:`PAPER`: Table 1 (m/s, m/s^2, rad/s, rad/s^2), Table 2 (s, N), Table 3 (%)."""
 
-# The paper's published values (Tables 1-3 of /work/shared/paper/dual-arm-unilateral-
-# grasping.txt, section 5). Table 1 typesets the angular speed and acceleration as
+# The paper's published values (Tables 1-3 of Di Leva et al., section 5). Table 1 typesets the angular speed and acceleration as
 # ||omega_dot||_max [rad/s] and ||omega_ddot||_max [rad/s^2]; by their units they are
 # ||omega||_max and ||omega_dot||_max, and are keyed so here.
 PAPER: dict[tuple[str, str], dict[str, float]] = {case: dict(zip(PAPER_KEYS, row)) for case, row in (
@@ -192,6 +191,62 @@ def _rollout_line(r: dict[str, Any], ro: dict[str, Any]) -> str:
                    f"{ro['wall_s']:.1f} ({ro['where']}) |")
 
 
+PHASES = (("planning", "planning (JAX compile and solves, or IPOPT, with the fine-grid checks), here"),
+          ("figures", "Figs. 8-12, here"),
+          ("crosscheck", "IPOPT cross-checks (re-solves in the pool, fine-grid checks here)"),
+          ("rollouts", "C MuJoCo rollouts, in the pool"),
+          ("report", "Figs. 14-15 and the report, here"))
+"""The phases of ``timings.phases`` in campaign.json, in report.md's words."""
+
+
+def _phase_lines(tm: dict[str, Any]) -> list[str]:
+    """The timing section's lines: the total and every phase's span from the campaign's start."""
+    lines = [f"- total {tm['total_s']:.1f}, with {tm.get('workers', 0)} worker process(es); phases as spans "
+             "from the campaign's start (the pool's overlap the planning):", "",
+             "| phase | start | end | wall | jobs | jobs' wall | jobs' CPU |", "|---|---|---|---|---|---|---|"]
+    for key, text in PHASES:
+        p = tm.get("phases", {}).get(key)
+        if p is None:
+            continue
+        jobs = (f"{p['jobs']} | {p['job_wall_s']:.1f} | {p['job_cpu_s']:.1f}" if "jobs" in p else "| | ")
+        lines.append(f"| {text} | {p['start_s']:.1f} | {p['end_s']:.1f} | {p['wall_s']:.1f} | {jobs} |")
+    return lines + [""]
+
+
+def _checks_section(cfg: CampaignConfig, rows) -> list[str]:
+    """report.md's plans, IPOPT cross-check and rollout sections."""
+    L: list[str] = []
+    L += ["## Plans", "",
+          "| motion | variant | status | fine-grid check | worst violation | iterations | solve [s] | compile/build [s] | objective |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        L.append(f"| {r['scenario']} | {r['variant']} | {r['status']} | {'pass' if r['within'] else 'FAIL'} | "
+                 f"{r['worst'][0]} {r['worst'][1]:.2e} | {r['iterations']} | {r['solve_time_s']:.2f} | "
+                 f"{r['compile_time_s']:.1f} | {r['metrics']['objective']:.6g} |")
+    L += ["", "## Cross-check against IPOPT", ""]
+    if cfg.crosschecked:
+        L += [f"Relative differences (ours − IPOPT)/IPOPT; flagged beyond {100 * CROSSCHECK_TOL:.1f} %.", "",
+              "| motion | variant | IPOPT status | objective ours | objective IPOPT | Δobjective | t_e ours [s] | t_e IPOPT [s] | Δt_e | IPOPT solve [s] | flag |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        L += [_crosscheck_line(r, r["crosscheck"]) for r in rows]
+    elif cfg.solver == "casadi":
+        L.append("None: the plans are IPOPT's (the reference).")
+    else:
+        L.append("Not run (`--no-crosscheck`).")
+    L += ["", "## Rollouts in the simulated cell (C MuJoCo, true μ = scenario μ)", ""]
+    if cfg.rollout:
+        L += ["Slip: tangential displacement of the box on each pad after the support is released "
+              "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
+              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°); friction use = "
+              "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
+              "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+        L += [_rollout_line(r, r["rollout"]) for r in rows]
+    else:
+        L.append("Not run (`--no-rollout`).")
+    return L
+
+
 def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
     """report.md: the tables, the cross-check, the rollouts, the timings and the figures."""
     L = [f"# Campaign report: {', '.join(cfg.scenarios)} × {', '.join(cfg.variants)}", ""]
@@ -234,42 +289,11 @@ def _report(cfg: CampaignConfig, scns, rows, summary) -> str:
               "noise peaks, is far larger.", ""]
     else:
         L += ["Not computed (`--no-rollout`).", ""]
-    L += ["## Plans", "",
-          "| motion | variant | status | fine-grid check | worst violation | iterations | solve [s] | compile/build [s] | objective |",
-          "|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        L.append(f"| {r['scenario']} | {r['variant']} | {r['status']} | {'pass' if r['within'] else 'FAIL'} | "
-                 f"{r['worst'][0]} {r['worst'][1]:.2e} | {r['iterations']} | {r['solve_time_s']:.2f} | "
-                 f"{r['compile_time_s']:.1f} | {r['metrics']['objective']:.6g} |")
-    L += ["", "## Cross-check against IPOPT", ""]
-    if cfg.crosschecked:
-        L += [f"Relative differences (ours − IPOPT)/IPOPT; flagged beyond {100 * CROSSCHECK_TOL:.1f} %.", "",
-              "| motion | variant | IPOPT status | objective ours | objective IPOPT | Δobjective | t_e ours [s] | t_e IPOPT [s] | Δt_e | IPOPT solve [s] | flag |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
-        L += [_crosscheck_line(r, r["crosscheck"]) for r in rows]
-    elif cfg.solver == "casadi":
-        L.append("None: the plans are IPOPT's (the reference).")
-    else:
-        L.append("Not run (`--no-crosscheck`).")
-    L += ["", "## Rollouts in the simulated cell (C MuJoCo, true μ = scenario μ)", ""]
-    if cfg.rollout:
-        L += ["Slip: tangential displacement of the box on each pad after the support is released "
-              "(MuJoCo's soft friction has a μ-independent floor of 0.1–0.6 mm over such a motion); "
-              "held = not dropped and no slip start (slip ≤ 1 mm and rotation ≤ 1°); friction use = "
-              "max |f_T|/(μ |f_N|) sensed during the motion (the plan allows μ*/μ = 0.9).", "",
-              "| motion | variant | held | dropped | slip [mm] | rotation slip [deg] | slip started [s] | tracking [mm] | friction use l/r | wall [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-        L += [_rollout_line(r, r["rollout"]) for r in rows]
-    else:
-        L.append("Not run (`--no-rollout`).")
+    L += _checks_section(cfg, rows)
     tm = summary["timings"]
-    L += ["", "## Timing (wall seconds)", "",
-          f"- total {tm['total_s']:.1f}: planning loop {tm['planning_s']:.1f} (JAX compile and solves, or "
-          f"IPOPT, with the fine-grid checks), Figs. 8-12 {tm.get('figures_8_12_s', 0.0):.1f}, rollouts "
-          f"taken back from the worker {tm.get('rollouts_here_s', 0.0):.1f}, then waiting for the worker "
-          f"{tm.get('waiting_for_worker_s', 0.0):.1f}, Figs. 14-15 and report {tm.get('outputs_s', 0.0):.1f}",
+    L += ["", "## Timing (wall seconds)", ""] + _phase_lines(tm) + [
           f"- CPU seconds (this machine's load moves wall times): this process {tm['main_cpu_s']:.1f}, "
-          f"the worker's jobs {tm['worker_jobs_cpu_s']:.1f}",
+          f"the workers' jobs {tm['worker_jobs_cpu_s']:.1f}",
           "- per plan: " + "; ".join(
               f"{r['scenario']} {r['variant']} plan {r['plan_wall_s']:.1f} (compile {r['compile_time_s']:.1f}, "
               f"solve {r['solve_time_s']:.2f})"
