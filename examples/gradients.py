@@ -9,6 +9,7 @@ import jaxgrasp
 from jaxgrasp.model import arms
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.planning import sensitivity as sens
+from jaxgrasp.planning import sensitivity_report
 
 scn = arms.resolve_ik(jaxgrasp.load_scenario("3D1")).unlabelled()
 opts = OCPOptions("vary", N=20, constraint_points=1)
@@ -19,5 +20,5 @@ dP = jax.grad(lambda P: t_e(scn.replace(position=P)))(scn.position)
 print("dt_e*/d(position control points) [s/m]:\n", dP.round(3))
 
 # what `python -m jaxgrasp.solve 3D1 --variant vary --sensitivity mu,mass,com_offset.0` prints
-rec = sens.sensitivity_record(scn, opts, ["mu", "mass", "com_offset.0", "path.position.3.2"])
-print(sens.format_record(rec))
+rec = sensitivity_report.sensitivity_record(scn, opts, ["mu", "mass", "com_offset.0", "path.position.3.2"])
+print(sensitivity_report.format_record(rec))
