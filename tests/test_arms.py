@@ -75,6 +75,7 @@ def test_bundled_scenarios_resolve(name):
 # Geometry, twists, joint path
 # ---------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_flange_targets_geometry(scn, ev):
     """In F_0 the flanges face each other across the box: p_r - p_l = R [w + 2 pad, 0, 0],
     left z_tool = +x_b, right z_tool = -x_b, both x_tool = +z_b."""
@@ -330,6 +331,7 @@ def test_scenario_copy_untouched():
     assert d == d0
 
 
+@pytest.mark.slow
 def test_solve_small_matches_lapack_with_pivoting():
     """frames.solve_small (the LAPACK-free 6x6 solve behind joint_velocities) against numpy,
     on random systems, systems whose leading pivot is zero, and its gradient by central
@@ -352,6 +354,7 @@ def test_solve_small_matches_lapack_with_pivoting():
     assert abs(g[2, 3] - fd) <= 1e-6 * max(1.0, abs(fd))
 
 
+@pytest.mark.slow
 def test_solve_small_second_derivatives_match_lapack_solve():
     """solve_small's custom JVP (dx = A^-1 (db - dA x), reusing the factors) gives the same
     Jacobians and Hessians, forward and reverse, as jnp.linalg.solve's own rule."""

@@ -72,6 +72,7 @@ def bounds(scenarios, grids):
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["const", "vary"])
 def test_profile_feasible_in_model_rows(scenarios, bounds, variant):
     """The SOCP's (b, a, f_p) meet the no-slip rows and the joint speeds of the independent
@@ -119,6 +120,7 @@ def nlp(scenarios, built):
     return {key: _nlp(scenarios[key[0]], key[1], b) for key, b in built.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCENARIOS)
 @pytest.mark.parametrize("variant", ["const", "vary"])
 def test_bound_below_nlp(bounds, nlp, name, variant):
@@ -130,6 +132,7 @@ def test_bound_below_nlp(bounds, nlp, name, variant):
     assert res.binding                               # something limits the motion
 
 
+@pytest.mark.slow
 def test_bound_below_nlp_perturbed(scenarios, built):
     """20 seeded draws (mass, mu, COM offset) over the four paths: a bound below every
     converged NLP optimum (N = 20), and an NLP that never converges where the bound is
@@ -311,6 +314,7 @@ def test_warm_start_guess_is_consistent(scenarios, bounds, guesses, variant):
     assert bounds[("3D1", variant)].t_e * (1 - 2e-3) <= g.t_bound < g.t_e < 2 * g.t_bound
 
 
+@pytest.mark.slow
 def test_warm_start_same_optimum(scenarios, grids, guesses):
     """From the bound guess the JAX solver reaches the septic guess's optimum (3D1, N = 20,
     both variants; the same scaled NLP, only the starting point differs), which is also the

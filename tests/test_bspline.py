@@ -94,6 +94,7 @@ def test_derivative_wrt_ctrl_and_s_vs_finite_differences():
     np.testing.assert_allclose(jnp.sum(gs * ds), fd, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_jit_vmap_and_batch_shapes():
     degree, n = 5, 10
     ctrl = jnp.asarray(np.random.default_rng(1).normal(size=(n, 3)))

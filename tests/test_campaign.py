@@ -108,6 +108,7 @@ def test_bad_input_exits_2(tmp_path, capsys):
     assert campaign_cli.main(["--variants", "fast", "--out", str(tmp_path / "c")]) == 2
 
 
+@pytest.mark.slow
 def test_small_casadi_campaign_writes_the_report(tmp_path):
     """3D1 const, N = 20 node-only, IPOPT, one short rollout (1.5 s squeeze-up) in the worker."""
     out = tmp_path / "run"

@@ -174,6 +174,7 @@ def test_joint_velocities_jinv_equal_ik_derivative(fns, name):
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ("3D1", "6D2"))
 def test_jax_contact_forces_and_no_slip(fns, name):
     from jaxgrasp.model import friction, grasp, path
@@ -191,6 +192,7 @@ def test_jax_contact_forces_and_no_slip(fns, name):
                                ns_jax[:, :8], atol=TOL, rtol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ("3D1", "6D2"))
 def test_jax_joint_velocities_fk_and_joint_path(fns, name):
     from jaxgrasp.model import arms, kinematics
@@ -418,6 +420,7 @@ def test_layout_matches_the_built_nlp(s3d1, variant, formulation, M):
     assert x[0, 0] == 0.0 and x[-1, 0] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_the_plan_of_a_solve(s3d1, sol_const):
     """CasadiSolution.to_plan: the same motion and numbers, checked on the fine grid."""
     from jaxgrasp.ocp.plan import Plan

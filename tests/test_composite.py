@@ -15,6 +15,7 @@ from jaxgrasp.nlp import Multipliers, stages
 from jaxgrasp.model.scenario import bundled_path, load_scenario
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("M", [2])
 def test_point_derivatives_match_generic(M):
     N = 2

@@ -29,6 +29,7 @@ def _random_spd(rng, K, n, cond):
 
 @pytest.mark.parametrize("K, unrolled", [(K, False) for K in (1, 2, 3, 7, 8, 21, 101)]
                          + [(K, True) for K in (1, 2, 8, 101)])   # unrolled: each size compiles for ~10 s
+@pytest.mark.slow
 @pytest.mark.parametrize("cond", [1e2, 1e10])
 def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond, unrolled):
     rng = np.random.default_rng(K * 7 + int(np.log10(cond)))
@@ -49,6 +50,7 @@ def test_cyclic_reduction_matches_block_cholesky_and_dense(K, cond, unrolled):
     assert resid <= 1e-10 * np.abs(A).max() * scale
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("unrolled", [False, True])
 def test_not_positive_definite_gives_non_finite(unrolled):
     rng = np.random.default_rng(0)
@@ -71,6 +73,7 @@ def test_batched_under_vmap():
                                    rtol=1e-8, atol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cond", [1e3, 1e9])
 def test_bordered_solve_cyclic_equals_sequential(cond):
     """The arrowhead (border on the final time) solve by either method."""

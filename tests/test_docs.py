@@ -41,6 +41,7 @@ def _param(path: Path):
     return pytest.param(path, id=path.stem, marks=marks)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", [_param(p) for p in EXAMPLES])
 def test_example_runs(script, tmp_path):
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=_env(), capture_output=True,
@@ -94,6 +95,7 @@ def test_cli_reference_covers_every_command():
 
 @pytest.mark.skipif(importlib.util.find_spec("mkdocs") is None or importlib.util.find_spec("mkdocstrings") is None,
                     reason="the [docs] extra is not installed (pip install -e '.[docs]')")
+@pytest.mark.slow
 def test_site_builds_strict(tmp_path):
     site = tmp_path / "site"
     done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],

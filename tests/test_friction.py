@@ -29,6 +29,7 @@ def _upright(scn, **kw):
     return scn.replace(euler_xyz=jnp.zeros_like(scn.euler_xyz), **kw)
 
 
+@pytest.mark.slow
 def test_names_and_shapes(scn):
     assert friction.NO_SLIP_NAMES == (
         "normal_left", "normal_right", "cone_left", "cone_right", "torsion_left_pos",
@@ -71,6 +72,7 @@ def test_rest_upright_torsion_from_lateral_com_offset(scn):
     np.testing.assert_allclose(required_fp(up, 0.5, 0.0, 0.0, eps=0.0), want, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_rows_affine_in_fp_and_required_fp(scn):
     rng = np.random.default_rng(0)
     s, sd, sdd = (jnp.asarray(rng.uniform(lo, hi, 20)) for lo, hi in ((0, 1), (-1, 1.5), (-4, 4)))
@@ -105,6 +107,7 @@ def test_report_matches_rows(scn):
     np.testing.assert_allclose(tl, rep["t_N_over_c_left"] - rep["f_N_left"], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_gradients_finite_at_zero_tangential_force(scn):
     # x_b = z_0 (theta_y = -pi/2) at rest: f_b is along z_l and f_T = 0 on both pads
     lying = scn.replace(euler_xyz=jnp.tile(jnp.array([0.0, -jnp.pi / 2, 0.0]), (scn.n_ctrl, 1)),
@@ -127,6 +130,7 @@ def test_gradients_finite_at_zero_tangential_force(scn):
     assert np.isnan(jax.grad(lambda v: jnp.sqrt(jnp.sum(v**2)))(jnp.zeros(2))).any()
 
 
+@pytest.mark.slow
 def test_grad_wrt_motion_law_and_fp_vs_finite_differences(scn):
     rng = np.random.default_rng(2)
     w = jnp.asarray(rng.normal(size=10))
@@ -158,6 +162,7 @@ def test_grad_wrt_scenario_fields_vs_finite_differences(scn):
     assert abs(float(g[0])) > 1e-3 and abs(float(g[1])) > 1e-3  # the fields matter
 
 
+@pytest.mark.slow
 def test_vmap_over_scenario_batch_and_no_retrace(scn):
     mus = jnp.array([0.3, 0.5, 0.8])
     batch = jax.vmap(lambda m: scn.replace(mu=m))(mus)

@@ -22,6 +22,7 @@ def rows():
     return front.pareto_front(scn, [15.0, 24.98, 25.0, 25.02, 40.0], "const", OPTS, grid=200)
 
 
+@pytest.mark.slow
 def test_cap_below_the_rest_force_is_infeasible(rows):
     assert rows[0].status == "infeasible" and math.isnan(rows[0].t_e)
 

@@ -385,6 +385,7 @@ def files(tmp_path_factory):
     return Files(tmp_path_factory.mktemp("fuzz"))
 
 
+@pytest.mark.slow
 @settings(max_examples=40, **_SETTINGS)
 @given(rnd=st.randoms(use_true_random=False))
 def test_scenario_loader_fuzz(rnd, tmp_path_factory):
@@ -427,6 +428,7 @@ PLANNING_CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv,codes", PLANNING_CASES, ids=["solve-3D1", "sweep-certified"])
 def test_planning_cases_in_a_subprocess(argv, codes, tmp_path):
     if argv[1] == "jaxgrasp.sweep":

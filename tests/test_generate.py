@@ -27,6 +27,7 @@ def _arrays(scn):
             if not f.metadata.get("static")}
 
 
+@pytest.mark.slow
 def test_deterministic_per_seed_and_independent_of_n(scns):
     again = generate.random_scenarios(3, SEED)
     for a, b in zip(scns[:3], again):

@@ -23,6 +23,7 @@ def test_jet2_against_analytic_derivatives():
     np.testing.assert_allclose(j, ref, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_interpolant_exact_for_quintic_and_converges_at_sixth_order():
     s = jnp.linspace(0.0, 1.0, 997)
     errs = []
@@ -72,6 +73,7 @@ def test_table_from_span_values_equals_the_jet_table():
     np.testing.assert_allclose(jax.vmap(lambda x: hermite.evaluate(tab, x, 16))(s), jax.vmap(g)(s), atol=1e-7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1", "3D2"])  # the largest errors of the bundled paths (see OCPOptions)
 def test_tabulated_point_features_match_the_exact_ik(name):
     """The planner's default table against the closed-form IK and path geometry, values and
@@ -93,6 +95,7 @@ def test_tabulated_point_features_match_the_exact_ik(name):
     assert err[2] <= 3e-5 * scale[2], (err, scale)
 
 
+@pytest.mark.slow
 def test_point_rows_from_features_equal_the_model_functions():
     """point_fn fed with the exact features gives friction.no_slip_constraints and
     arms.joint_speeds_path (the functions the verifier and CasADi cross-check use)."""
@@ -119,6 +122,7 @@ def test_point_rows_from_features_equal_the_model_functions():
     np.testing.assert_allclose(rows, ref, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_feature_table_setup_memory_per_problem_stays_small():
     """Building the table for a vmapped batch must not hold every IK jet at once (it did:
     ~13 MB per problem, 54 GB at 4,096 problems, an out-of-memory at that batch on a CPU)."""

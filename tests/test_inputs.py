@@ -84,6 +84,7 @@ def test_sweep_records_certified_points_and_goes_on(tmp_path):
     assert (tmp_path / "sw" / "results.json").exists()
 
 
+@pytest.mark.slow
 def test_coarse_grid_that_fails_its_fine_grid_check_is_unverified(tmp_path, capsys):
     """3D1 at N = 3 (CasADi, node-only): IPOPT converges, the fine grid shows newtons of
     friction-cone violation: status converged_unverified, exit 1, a warning about N."""

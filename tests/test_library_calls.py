@@ -55,6 +55,7 @@ def t_e(scn, mu, cfg=TIGHT):
     return sensitivity.plan_outputs(scn.replace(mu=mu), OPTS, cfg).t_e
 
 
+@pytest.mark.slow
 def test_another_mu_traces_nothing(scn):
     """Plain calls and eager gradients at a second and third mu: no trace of the programs'
     bodies, no JAX trace, no compilation (the first call may trace or load them)."""
@@ -71,6 +72,7 @@ def test_another_mu_traces_nothing(scn):
     assert ev == {"traces": 0, "compiles": 0}, ev
 
 
+@pytest.mark.slow
 def test_grad_against_central_difference(scn):
     """The eager jax.grad (stored figures and pullback programs) equals the traced route
     (jax.jit of the same grad) to rounding, and central differences of tight re-solves."""
@@ -87,6 +89,7 @@ def test_grad_against_central_difference(scn):
     assert abs(g - fd) <= 1e-4 * abs(fd)
 
 
+@pytest.mark.slow
 def test_gradient_over_every_field_and_forward_mode(scn):
     """The eager reverse pass over the control points (the feature table's pullback, in the
     stored program) equals the traced route; jax.jvp (the traced route) equals the gradient
@@ -105,6 +108,7 @@ def test_gradient_over_every_field_and_forward_mode(scn):
     assert abs(float(jv) - float(np.sum(g * d))) <= 1e-8 * max(abs(float(jv)), 1.0)
 
 
+@pytest.mark.slow
 def test_vmapped_grad_against_central_difference(scn):
     """jax.jit(jax.vmap(jax.grad(...))) over two mu (the traced route) equals central
     differences at each."""

@@ -90,6 +90,7 @@ def _inside(path: str | Path, folder: Path) -> bool:
     return Path(path).resolve().is_relative_to(folder.resolve())
 
 
+@pytest.mark.slow
 def test_installed_copy_is_imported_with_its_data(installed):
     python, site_dir, work, env = installed
     probe = (
@@ -119,6 +120,7 @@ def test_installed_copy_is_imported_with_its_data(installed):
             ROOT / "jaxgrasp" / "scenarios" / f"{name}.toml").read_bytes()
 
 
+@pytest.mark.slow
 def test_solve_runs_from_a_temporary_folder(installed):
     python, site_dir, work, env = installed
     out = work / "out.json"

@@ -68,6 +68,7 @@ def test_object_motion_vs_time_finite_differences(scenarios, name):
     np.testing.assert_allclose(m.R, rotation_xyz(m.theta), atol=1e-15)
 
 
+@pytest.mark.slow
 def test_broadcasting_batches_and_scenario_vmap(scenarios):
     scn = scenarios["6D1"]
     s = jnp.linspace(0, 1, 12).reshape(3, 4)
@@ -91,6 +92,7 @@ def test_path_rates_match_motion_over_s_dot(scenarios):
     np.testing.assert_allclose(0.8 * dw, m.omega, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_motion_from_geometry_equals_the_chain_rule(scenarios):
     """The s-only geometry (what object_motion and the planner's wrench coefficients are
     built from) rebuilds the motion of eqs. 19-21 written out directly with the time

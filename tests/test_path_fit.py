@@ -45,6 +45,7 @@ def test_recovers_the_bundled_spline(name, tmp_path):
     assert float(back.mass) == float(scn.mass) and np.array_equal(np.asarray(back.q0_left), np.asarray(scn.q0_left))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("param", ["chord", "uniform", "greville"])
 def test_interpolates_and_reports_the_error(param):
     """As many control points as poses: the spline passes through every pose; with fewer, a
@@ -63,6 +64,7 @@ def test_interpolates_and_reports_the_error(param):
     assert rep.position_error[0] <= 1e-12 and rep.position_error[-1] <= 1e-12  # end poses exact
 
 
+@pytest.mark.slow
 def test_end_tangents_and_times():
     scn = load_scenario(bundled_path("6D1"))
     s = np.linspace(0.0, 1.0, 7)
@@ -118,6 +120,7 @@ def test_two_poses_give_the_least_bending_spline():
     assert np.max(rep.position_error) <= 1e-12
 
 
+@pytest.mark.slow
 def test_python_m_jaxgrasp_path_fit(tmp_path):
     """The documented command line: ``python -m jaxgrasp.path fit WAYPOINTS.toml --out SCENARIO.toml``."""
     import os

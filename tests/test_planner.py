@@ -91,6 +91,7 @@ def test_small_mu_is_infeasible(scn, sol):
     assert compiled.setup_program(OPTS, False, bad.unlabelled())._cache_size() == 1
 
 
+@pytest.mark.slow
 def test_cyclic_reduction_solver_takes_the_same_steps(scn, sol):
     """SolverConfig(linear_solver="cyclic") (the GPU batch's Newton solve) reaches the
     sequential sweep's plan in the same number of Newton steps."""
@@ -111,6 +112,7 @@ def test_bounded_factorisation_retries_reach_the_same_plan(scn, sol):
     np.testing.assert_allclose(np.asarray(got.x), np.asarray(sol.x), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_verbose_solve_prints_each_outer_iteration(scn, sol, capfd):
     """SolverConfig(verbose=1) through the planner (its program holds host callbacks, which
     the store of exported programs cannot hold): the same plan, one line per outer iteration."""
@@ -121,6 +123,7 @@ def test_verbose_solve_prints_each_outer_iteration(scn, sol, capfd):
     assert float(loud.objective) == pytest.approx(float(sol.objective), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     """solve_ocp_many: 3D1 (10 control points) and 6D2 (8) in one batch of the solver
     program give the single solves' statuses, iterations and optima."""
@@ -136,6 +139,7 @@ def test_paths_of_different_shapes_solve_as_one_batch(scn, sol):
     assert float(many[1].t_e) != pytest.approx(float(many[0].t_e), rel=1e-3)
 
 
+@pytest.mark.slow
 def test_queue_batch_takes_each_problems_own_steps(scn, sol):
     """solve_ocp_batch(..., slots=2): five problems through two slots (one answered by the
     certificate, the others of different iteration counts) give the single solves'

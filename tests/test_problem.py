@@ -161,6 +161,7 @@ def test_defects_vanish_on_exact_cubics_and_equal_a_perturbation(scn_3d1, varian
         np.testing.assert_allclose(eq2 - eq, expect, rtol=1e-9, atol=1e-13)
 
 
+@pytest.mark.slow
 def test_full_form_q_defect_is_the_rk4_error_along_the_ik_path(scn_3d1):
     """With q at the nodes on the IK path, the q defect is the RK4 error of q_dot = J^-1 xi over
     an interval: small, and about 16 times smaller with twice the steps (fourth order)."""
@@ -189,6 +190,7 @@ def _sample_times(N, M, t_e):
     return np.array([[k * h + j * h / M if k < N else t_e for j in range(M)] for k in range(N + 1)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, feature_pieces, tol", [("6D1", 0, 1e-7), ("3D1", 64, 1e-5)])
 def test_node_rows_are_the_model_at_the_sampled_instants(name, feature_pieces, tol):
     """Point rows at t_k + j h / M: no-slip rows from friction.no_slip_constraints (units of F),
@@ -261,6 +263,7 @@ def test_feature_piece_counts():
     assert problem.feature_pieces(304, 4, opts) == (300, 300)     # more spans than rows: one piece each
 
 
+@pytest.mark.slow
 def test_feature_table_matches_the_features(scn_3d1):
     opts = OCPOptions(feature_pieces=128)
     table, pieces = jax.jit(lambda sc: problem.feature_table(sc, opts))(scn_3d1)
@@ -280,6 +283,7 @@ def test_feature_table_matches_the_features(scn_3d1):
     assert problem.feature_table(scn_3d1, OCPOptions(feature_pieces=0)) is None
 
 
+@pytest.mark.slow
 def test_full_form_feature_table_holds_the_flange_twists_per_unit_s_dot(scn_6d1):
     """The full form's table: the first twelve columns are d(flange pose)/ds in each base
     frame (central differences of the flange targets: v = dp/ds, [omega]x = dR/ds R'), the
@@ -301,6 +305,7 @@ def test_full_form_feature_table_holds_the_flange_twists_per_unit_s_dot(scn_6d1)
     np.testing.assert_allclose(got[:, :12], fd, rtol=0, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["reduced", "full"])
 def test_solver_params_drop_the_path_and_keep_every_row(scn_3d1, formulation):
     # the full form with node-only points (its programs are slow to compile; the RK4 sub-step
@@ -342,6 +347,7 @@ def test_fixed_mask_pins_exactly_the_boundary_conditions(variant, formulation):
     assert {(int(k), names[i]) for k, i in zip(*np.nonzero(mask))} == want
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["reduced", "full"])
 def test_initial_guess_holds_the_boundary_conditions(scn_3d1, formulation):
     opts = OCPOptions(variant="const", formulation=formulation, N=8)
@@ -390,6 +396,7 @@ def test_static_infeasible_is_the_rest_requirement_at_the_ends(scn_3d1):
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_si_multipliers_make_the_si_lagrangian(scn_3d1):
     """With lambda = unscale_multipliers(z), the Lagrangian of the problem written in SI units
     (cost integral, no-slip rows in N, joint-speed ratios, tau-jerks, seconds, tau-state
@@ -448,6 +455,7 @@ def test_si_multipliers_make_the_si_lagrangian(scn_3d1):
     np.testing.assert_allclose(si.link_eq, mult.link_eq * J0 / np.asarray(sc.w[:6]), rtol=1e-14)
 
 
+@pytest.mark.slow
 def test_full_form_with_the_table_matches_the_exact_path_and_its_derivatives(scn_6d1):
     """Full form, M = 2: with the feature table the link defects and node rows agree with the
     exact path's; the link Jacobian (the RK4's custom JVP over its 16 inputs) matches central
@@ -488,6 +496,7 @@ def test_full_form_with_the_table_matches_the_exact_path_and_its_derivatives(scn
     np.testing.assert_allclose(jv, fd_t, rtol=0, atol=1e-7 * float(jnp.abs(fd_t).max()))
 
 
+@pytest.mark.slow
 def test_rk4_sensitivity_recursion_equals_forward_mode_through_the_rk4():
     """The full form's RK4 derivative (the sensitivity recursion with dJ/dq from six directions
     per arm) against jax.jacfwd through the RK4 itself, on a random table of twists and a

@@ -46,6 +46,7 @@ def _solve_in_new_process(name: str, cache: Path) -> dict:
     return out
 
 
+@pytest.mark.slow
 def test_second_process_loads_the_stored_program(tmp_path):
     first = _solve_in_new_process("3D2", tmp_path)
     # the solver program is compiled on a thread of its own beside the set-up program
@@ -70,6 +71,7 @@ def test_second_process_loads_the_stored_program(tmp_path):
     assert len({first["t_e"], second["t_e"], third["t_e"]}) == 3
 
 
+@pytest.mark.slow
 def test_a_world_writable_cache_is_refused_and_the_solve_goes_on(tmp_path):
     shared = tmp_path / "shared"
     shared.mkdir()
@@ -122,6 +124,7 @@ def test_key_depends_on_static_options_and_shapes(static):
     assert k1 == programs._program_key("p", static, (jnp.ones(3),))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="counts Linux memory mappings")
 def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
     """Compiled programs each hold memory mappings until released; release_compiled empties

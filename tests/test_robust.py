@@ -30,6 +30,7 @@ def robust_3d1(scn):
     return robust_plan.solve_robust(scn, robust.parse_spec(SET, scn), OPTS, draws=1000, seed=3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1", "6D1"])
 def test_realised_wrench_components_are_the_models(name):
     """The realisation's pad wrench from the anchor's (mass scaling, COM shift) equals the model's."""
@@ -45,6 +46,7 @@ def test_realised_wrench_components_are_the_models(name):
     assert float(jnp.max(jnp.abs(got - friction.local_coefficients(scn, geo) @ basis))) > 0.01
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1", "6D1"])
 def test_worst_corners_bound_every_realisation(name):
     """Each contact condition's worst value over 500 random realisations is at most its worst
@@ -75,6 +77,7 @@ def test_worst_corners_bound_every_realisation(name):
     assert np.mean(g_imp - g_smp) > 1e-3        # the draws do not all sit on the corners
 
 
+@pytest.mark.slow
 def test_degenerate_set_is_the_nominal_plan(scn):
     """mu_lo = mu_hi (= 0.5, not the scenario's), no mass or COM spread: the nominal plan at mu = 0.5."""
     spec = robust.parse_spec(["mu=0.5:0.5", f"mass={float(scn.mass)}:{float(scn.mass)}"], scn)
@@ -87,6 +90,7 @@ def test_degenerate_set_is_the_nominal_plan(scn):
     assert rp.check.worst <= robust_plan.FRICTION_TOL
 
 
+@pytest.mark.slow
 def test_robust_plan_holds_over_the_set(scn, robust_3d1):
     rp = robust_3d1
     assert rp.solution.converged, rp.message
@@ -127,6 +131,7 @@ def test_bad_specs_name_field_and_value(scn, item, words, capsys):
     assert err.count("\n") == 0 and err.startswith("error:") and words[0] in err
 
 
+@pytest.mark.slow
 def test_cli_writes_the_robust_key(robust_3d1, tmp_path, capsys):
     out = tmp_path / "plan.json"
     rc = solve.main(["3D1", "--N", "20", *[a for s in SET for a in ("--robust", s)], "--robust-seed", "3",

@@ -38,6 +38,7 @@ def base_vary():
     return base_point(resolved("3D1"), OPTS_VARY)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["base", "base_vary"])
 def test_envelope_theorem(request, which):
     """dJ*/dθ = ∂L/∂θ at (x*, λ*) (one reverse pass of the Lagrangian) against the implicit route."""
@@ -54,6 +55,7 @@ NON_GEOMETRIC = ("mu", "safety", "pad_radius", "qdot_max", "fp_min", "fp_max", "
 """Fields the feature table does not read: tangents along them need no derivative of the IK."""
 
 
+@pytest.mark.slow
 def test_forward_and_reverse_agree(base):
     """jvp along a random direction of the non-geometric fields = the reverse gradient dotted
     with it, to 1e-8 (the table's own forward and reverse passes are plain JAX autodiff)."""
@@ -80,6 +82,7 @@ def test_forward_and_reverse_agree(base):
         assert abs(float(jv[i]) - rev) <= 1e-8 * max(abs(rev), 1.0), (sensitivity_report.FIGURES[i], float(jv[i]), rev)
 
 
+@pytest.mark.slow
 def test_vmap_over_two_mu(base):
     """One vmapped program: dJ*/dmu of the whole differentiable solve (set-up, solver, implicit
     derivative) at two mu values, each equal to that of the single plan solved by the planner."""
@@ -100,6 +103,7 @@ def test_vmap_over_two_mu(base):
         assert abs(float(grads[k]) - ref) <= 1e-6 * abs(ref), (k, float(grads[k]), ref)
 
 
+@pytest.mark.slow
 def test_structured_solve_against_dense(base):
     """The refinement on the banded penalty-regularised system solves the same KKT system as a
     dense solve of it (free variables and active rows), to tight tolerance."""
@@ -138,6 +142,7 @@ def test_structured_solve_against_dense(base):
     assert np.max(np.abs(dx - dx_dense)) <= 1e-8 * np.max(np.abs(dx_dense))
 
 
+@pytest.mark.slow
 def test_degeneracy_report(base):
     scn, sol, _, _, _, _ = base
     rep = sensitivity_report.degeneracy(sol)
@@ -173,6 +178,7 @@ def test_field_names(base):
         assert bad.split(".")[0] in str(exc.value) and "\n" not in str(exc.value)
 
 
+@pytest.mark.slow
 def test_command_line(base, tmp_path, capsys):
     from jaxgrasp.cli import solve
 

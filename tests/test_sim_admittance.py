@@ -5,6 +5,7 @@ differences of the forward kinematics, jit and vmap.
 
 from __future__ import annotations
 
+import pytest
 import dataclasses
 
 import jax
@@ -72,6 +73,7 @@ def test_admittance_steady_state_is_compliance():
     assert np.abs(np.asarray(st1.dr - df / g.K_t)).max() < 1e-15
 
 
+@pytest.mark.slow
 def test_joint_command_reproduces_the_commanded_twist(scn_6d1):
     """J(q) q_dot_c = flange twist: finite differences of the forward kinematics along
     q_dot_c give the commanded pad-centre velocity and angular velocity."""
@@ -93,6 +95,7 @@ def test_joint_command_reproduces_the_commanded_twist(scn_6d1):
     assert np.abs(np.asarray(w_fd - w)).max() < 1e-7
 
 
+@pytest.mark.slow
 def test_control_step_jit_vmap(scn_3d1):
     ref, h = _model_reference(scn_3d1, 0.2, 0.5, 0.0, 20.0)
     q = jnp.stack([jnp.asarray(a) for a in arms.joint_path(scn_3d1, jnp.asarray(0.2))])

@@ -67,6 +67,7 @@ def _recorded_inputs(scn, cfg, gains):
     return ref, idx, ins, outs
 
 
+@pytest.mark.slow
 def test_numpy_controller_matches_jax_on_recorded_sensor_data(scn_3d1):
     """Fed the same recorded sensors and joints period after period (squeeze-up, release,
     the whole motion, the hold), both controllers give the same commands, internal-wrench
@@ -96,6 +97,7 @@ def test_numpy_controller_matches_jax_on_recorded_sensor_data(scn_3d1):
     assert np.max(np.abs(np.stack([o[2] for o in outs]))) > 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1"])
 def test_c_rollout_is_the_same_with_either_controller(name, scn_3d1):
     """The C back end's loop with the NumPy controller (its default) and the period of

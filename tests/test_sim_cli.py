@@ -4,6 +4,7 @@ before any simulation, and the one-line error without the [sim] extra.
 
 from __future__ import annotations
 
+import pytest
 import json
 
 import numpy as np
@@ -13,6 +14,7 @@ from jaxgrasp.model.scenario import bundled_path
 
 from conftest import plan_json, run_without
 
+@pytest.mark.slow
 def test_cli_writes_the_json_keys(tmp_path):
     """python -m jaxgrasp.rollout SCENARIO --plan PLAN.json --json OUT.json (short static
     plan: the 3-s squeeze-up, 0.3 s of hold)."""

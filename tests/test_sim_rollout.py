@@ -74,6 +74,7 @@ def _static(scn, mu, hold=2.0):
     return res, fp0
 
 
+@pytest.mark.slow
 def test_static_squeeze_holds_the_box(scn_3d1):
     """Squeeze at f_p(0) = 24.69 N (3D1's plan), true mu = the scenario's 0.53 (>= the
     required m g / (2 f_p) = 0.40): slip < 0.5 mm over the hold (from the release of the

@@ -15,6 +15,7 @@ def _spd(rng, batch, n, cond):
     return np.einsum("...ij,...j,...kj->...ik", Q, ev, Q)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 2, 8, 13])
 @pytest.mark.parametrize("cond", [1e1, 1e10])
 def test_cholesky_and_solves_match_lapack(n, cond):

@@ -64,6 +64,7 @@ def test_small_nlp_equality_kkt():
     np.testing.assert_allclose(np.ravel(r.mult.link_eq), [-1.0], atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("second_order", [True, False])
 @pytest.mark.parametrize("kind", ["ineq", "eq"])
 def test_curved_constraint_kkt_with_and_without_constraint_curvature(kind, second_order):
@@ -88,6 +89,7 @@ def test_curved_constraint_kkt_with_and_without_constraint_curvature(kind, secon
     np.testing.assert_allclose(np.ravel(lam), [0.5 ** 0.5], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_infeasible_nlp_is_reported():
     # x + y <= 1 and x + y >= 2 cannot both hold
     r = _two_var(lambda w, w1, p, d, prm: (w[0] ** 2 + w1[0] ** 2 + p[0] ** 2, jnp.zeros(0),
@@ -130,6 +132,7 @@ def _min_time_chain(order: int, L: float, bound: float, N: int):
     return nlp, jnp.asarray(w0), jnp.array([T0]), jnp.asarray(fixed)
 
 
+@pytest.mark.slow
 def test_min_time_double_integrator_analytic():
     L, a_max, N = 2.0, 1.5, 40
     nlp, w0, p0, fixed = _min_time_chain(2, L, a_max, N)
@@ -138,6 +141,7 @@ def test_min_time_double_integrator_analytic():
     assert float(r.p[0]) == pytest.approx(2 * np.sqrt(L / a_max), rel=1e-7)
 
 
+@pytest.mark.slow
 def test_min_time_triple_integrator_analytic_and_vmapped():
     # bang-bang jerk +J, -J, -J, +J of tau each: L = 2 J tau^3, T = 4 tau
     L, N = 1.0, 40
@@ -151,6 +155,7 @@ def test_min_time_triple_integrator_analytic_and_vmapped():
     np.testing.assert_allclose(np.asarray(r.p[:, 0]), exact, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_acceptable_termination():
     # tol_dual = 1e-13 is out of reach of the double integrator's iterates (their stationarity
     # wanders at 1e-13..1e-9): without the acceptable test the solve runs to max_outer; with
@@ -174,6 +179,7 @@ def test_acceptable_termination():
     assert float(loose.p[0]) == pytest.approx(2 * np.sqrt(L / a_max), rel=1e-7)
 
 
+@pytest.mark.slow
 def test_a_stopped_lane_takes_no_newton_step():
     # Under vmap the outer step of a lane that has stopped is still computed (then discarded);
     # its inner loop must take no step, or every later outer iteration of the batch would pay
@@ -258,6 +264,7 @@ def test_failed_pbm_phase_is_retried_once_then_phr():
     assert int(retried.outer_iterations) > int(direct.outer_iterations)
 
 
+@pytest.mark.slow
 def test_held_out_suite_problem_converges_in_the_fast_phase():
     # A new random 6D path of the held-out suite (jaxgrasp.model.generate, tuning half), node-only
     # N = 20: the planner converges in the PBM phase, its constraints met at the nodes.
@@ -276,6 +283,7 @@ def test_held_out_suite_problem_converges_in_the_fast_phase():
     assert 1.0 < float(sol.t_e) < 10.0
 
 
+@pytest.mark.slow
 def test_penalty_drops_at_the_rounding_floor():
     # A report-half path of the held-out generator at mu = 0.314, reduced, N = 100, 4 points
     # (one of the 23 problems of the held-out 4,096 batch that stopped at MAX_ITERATIONS without
@@ -305,6 +313,7 @@ def test_penalty_drops_at_the_rounding_floor():
     assert float(sol.objective) == pytest.approx(float(ref.objective), rel=1e-7)
 
 
+@pytest.mark.slow
 def test_queue_with_more_ended_slots_than_updates_per_round():
     # Four slots make at most one outer update a round (compact.UPDATE_SHARE = 4); problems
     # with equal parameters end their inner solves in the same round, so slots wait for their
@@ -362,6 +371,7 @@ def test_shift_update_rules():
         SolverConfig(reg_update="nielson")
 
 
+@pytest.mark.slow
 def test_model_passes_is_traced_and_each_lane_solves_as_alone():
     # SolverConfig.model_passes is a while-loop bound, not a static field: one compiled batch
     # solves lanes with 1 and 3 passes, each lane exactly as its own single solve, and every
@@ -397,6 +407,7 @@ def test_solver_config_from_overrides():
         SolverConfig.from_overrides("reg_update=fast")
 
 
+@pytest.mark.slow
 def test_factor_attempts_bound_a_newton_steps_retries():
     # A system with one eigenvalue -5e-3 factorises from a shift of 1e-2 on. Unbounded, the
     # first solve tries 1e-10, 1e-9, ... and returns the step at 1e-2; bounded to two tries at

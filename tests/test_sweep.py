@@ -68,6 +68,7 @@ def small_sweep(tmp_path_factory):
     return out, sweep(cfg, progress=False)
 
 
+@pytest.mark.slow
 def test_sweep_crossing_infeasibility_finds_minimal_mu(small_sweep):
     tmp_path, res = small_sweep
     rows = {r["mu"]: r for r in res["rows"]}
@@ -92,6 +93,7 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(small_sweep):
                               "ipopt_options": json.loads(json.dumps(ipopt_options()))}
 
 
+@pytest.mark.slow
 def test_sweep_bound_gap_of_every_plan(tmp_path):
     """bound=yes: every converged point carries the convex bound at its own scenario (the
     bound module called directly gives the same numbers), the plan lies above it, and the
@@ -135,6 +137,7 @@ def test_paths_and_control_point_keys(tmp_path):
         apply_point(base, {"path.position.40.0": 0.1})
 
 
+@pytest.mark.slow
 def test_sweep_over_a_folder_of_paths_of_two_shapes(tmp_path):
     """paths=FOLDER: every scenario file in it (3D1: 10 control points, 6D2: 8), one row each."""
     import shutil

@@ -83,6 +83,7 @@ def slow_ok(scn, fp_ok):
     return x, u, _check(scn, x, u, SLOW, objective=123.0)
 
 
+@pytest.mark.slow
 def test_a_plan_within_the_constraints_passes(scn, fp_ok, slow_ok, grid_times):
     x, u, ver = slow_ok
     assert ver.within(), ver.violations
@@ -171,6 +172,7 @@ def test_a_fast_plan_reports_joint_speed_and_jerk_with_their_magnitudes(scn, fas
     assert ver.metrics["max_speed"] == pytest.approx(speed.max(), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_the_fine_grid_does_not_depend_on_the_nodes(scn, fast):
     """The same continuous plan on 2N intervals: same instants, same violations and metrics."""
     x, u, ver = fast
@@ -188,6 +190,7 @@ def test_the_fine_grid_does_not_depend_on_the_nodes(scn, fast):
         np.testing.assert_allclose(ver2.samples[k], ver.samples[k], rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_batch_check_equals_the_single_ones(scn, fast, slow_ok):
     x_f, u_f, ver_f = fast
     x_s, u_s, ver_s = slow_ok
@@ -216,6 +219,7 @@ def test_boundary_and_continuity_measure_a_moved_node(scn, slow_ok):
     assert _check(scn, bad, u, SLOW, OCPOptions(variant="vary", N=N)).violations["boundary"] == pytest.approx(0.25)
 
 
+@pytest.mark.slow
 def test_full_form_joint_angles_off_the_ik_path(scn, slow_ok):
     x, u, ver = slow_ok
     ql, qr = joint_path(scn, jnp.asarray(x[:, 0]))
