@@ -53,6 +53,7 @@ def ev(scn):
 # Bundled scenarios
 # ---------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BUNDLED)
 def test_bundled_scenarios_resolve(name):
     scn = arms.resolve_ik(load_scenario(bundled_path(name)))
@@ -173,6 +174,7 @@ def _stack(scns):
     return jax.tree.map(lambda *x: jnp.stack(x), *scns)
 
 
+@pytest.mark.slow
 def test_vmap_over_scenarios_and_jit_once(scn):
     """A batch of scenarios (varied mass and pad thickness) through one vmapped, jitted
     call; a second batch with other numbers (com_offset) reuses the compilation."""

@@ -181,6 +181,7 @@ class _CasadiBackend:
         return [(_nlp(s, variant, self.built).status,) for s in scns]
 
 
+@pytest.mark.slow
 def test_min_mu_matches_sweep(grids, scenarios, built):
     """3D1 const: the SOCP's minimal mu against the sweep's NLP bisection (to 2e-3), and
     never below the static certificate's mu for the ends at rest (exact cone)."""
@@ -286,6 +287,7 @@ def guesses(scenarios, grids):
     return {v: warm_start.bound_guess(scenarios["3D1"], o, grids["3D1"]) for v, o in WARM_OPTS.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", ["const", "vary"])
 def test_warm_start_guess_is_consistent(scenarios, bounds, guesses, variant):
     """The bound guess in the solver's own terms: the exact triple integrator
@@ -335,6 +337,7 @@ def test_warm_start_same_optimum(scenarios, grids, guesses):
         planner.solve_ocp(scn, WARM_OPTS["const"], guess="quintic")
 
 
+@pytest.mark.slow
 def test_package_entry_points():
     """The package keeps the module's names and its ``python -m jaxgrasp.bound`` (bad input:
     one error line, exit 2, before any model evaluation)."""

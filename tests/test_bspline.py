@@ -73,6 +73,7 @@ def test_extrapolation_is_smooth_at_the_ends():
         np.testing.assert_allclose(v[2, 0], v[1, 0] + h * v[1, 1], atol=1e-11)
 
 
+@pytest.mark.slow
 def test_derivative_wrt_ctrl_and_s_vs_finite_differences():
     degree, n = 4, 9
     rng = np.random.default_rng(0)

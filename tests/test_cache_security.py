@@ -65,6 +65,7 @@ def cache(monkeypatch, tmp_path):
     return tmp_path / "cache"
 
 
+@pytest.mark.slow
 def test_a_crafted_pickle_is_not_run_and_the_entry_is_exported_again(cache, tmp_path, capfd):
     sentinel, crafted = tmp_path / "sentinel", tmp_path / "crafted.jaxexport"
     p = subprocess.run([sys.executable, "-c", CRAFT, str(sentinel), str(crafted)], capture_output=True, text=True,

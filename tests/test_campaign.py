@@ -149,6 +149,7 @@ def test_small_casadi_campaign_writes_the_report(tmp_path):
     assert plan["N"] == 20 and plan["solver"] == "casadi"
 
 
+@pytest.mark.slow
 def test_job_pool_runs_the_highest_priority_waiting_job_next():
     """One worker, one core kept for the main process until release(): the first job starts
     at once, then the waiting job of the highest priority; the phases span the pool's jobs."""

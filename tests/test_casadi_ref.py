@@ -257,6 +257,7 @@ def test_solve_3d1_const_and_vary(s3d1, sol_const, sol_vary, fns):
     np.testing.assert_allclose(sol_const.objective, J, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_full_equals_reduced(s3d1, sol_const, fns):
     full = cr.solve_casadi(s3d1, "const", "full", 100, 1)
     assert full.status == "converged", full.message
@@ -270,6 +271,7 @@ def test_full_equals_reduced(s3d1, sol_const, fns):
     assert np.abs(full.x[:, 6:] - q_ik).max() < 1e-4
 
 
+@pytest.mark.slow
 def test_full_equals_reduced_dense_6d():
     """Dense mode (sub-step states lifted in the full formulation), a rotating path."""
     scn = _load("6D2")
@@ -300,6 +302,7 @@ def test_parameters_reuse_one_built_solver(s3d1, built_const, sol_const):
         cr.solve_casadi(s3d1, "vary", "reduced", 100, 1, built=built_const)
 
 
+@pytest.mark.slow
 def test_dense_substeps_tighten(s3d1):
     """Dense mode: constraints also at the interior RK4 points; the nodes' are a subset."""
     node = cr.solve_casadi(s3d1, "vary", "reduced", 40, 1)

@@ -6,6 +6,7 @@ program on separately loaded scenarios. (The CasADi reference's twin test is in
 test_casadi_ref.py.)
 """
 
+import pytest
 import jax
 import numpy as np
 
@@ -16,6 +17,7 @@ from jaxgrasp.model.scenario import bundled_path, load_scenario
 OPTS = OCPOptions(variant="const", formulation="reduced", N=20, constraint_points=1)
 
 
+@pytest.mark.slow
 def test_jax_solve_twice_is_bit_identical():
     sols = [jax.tree_util.tree_map(np.asarray, jax.block_until_ready(
         planner.solve_ocp(load_scenario(bundled_path("3D1")), OPTS))) for _ in range(2)]

@@ -40,6 +40,7 @@ def test_names_and_shapes(scn):
     assert required_fp(scn, s, 0.5, 0.1).shape == (2, 3)
 
 
+@pytest.mark.slow
 def test_rest_upright_cone_active_at_half_weight_over_mu(scn):
     up = _upright(scn, com_offset=jnp.array([0.03, 0.0]))
     mu = float(up.mu_star)
@@ -95,6 +96,7 @@ def test_rows_affine_in_fp_and_required_fp(scn):
     assert np.all(np.asarray(no_slip(scn, s, sd, sdd, req - 1e-6, eps=EPS)[:, :8].max(-1)) > 0)
 
 
+@pytest.mark.slow
 def test_report_matches_rows(scn):
     rng = np.random.default_rng(1)
     s, sd, sdd = (jnp.asarray(rng.uniform(lo, hi, 10)) for lo, hi in ((0, 1), (0, 1), (-2, 2)))
@@ -142,6 +144,7 @@ def test_grad_wrt_motion_law_and_fp_vs_finite_differences(scn):
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_grad_wrt_scenario_fields_vs_finite_differences(scn):
     w = jnp.asarray(np.random.default_rng(3).normal(size=10))
 

@@ -64,6 +64,7 @@ def test_pinv_and_internal_basis_identities():
     assert np.linalg.matrix_rank(np.asarray(V[0])) == 6
 
 
+@pytest.mark.slow
 def test_net_wrench_by_newton_euler_in_body_frame(scn):
     s, sd, sdd, _ = _random_state(2)
     m, (f_b, t_b), *_ = _all(scn, s, sd, sdd, 0.0)
@@ -77,6 +78,7 @@ def test_net_wrench_by_newton_euler_in_body_frame(scn):
     np.testing.assert_allclose(jnp.einsum("...ij,...j->...i", Rt, t_b), tb_body, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_contact_wrench_identities(scn, seed):
     s, sd, sdd, fp = _random_state(seed)

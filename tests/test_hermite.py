@@ -44,6 +44,7 @@ def test_interpolant_exact_for_quintic_and_converges_at_sixth_order():
     assert errs[0][1] <= 5.7e-6 * 729 * (1 / 8) ** 6
 
 
+@pytest.mark.slow
 def test_interpolant_of_a_spline_refining_its_spans():
     """A function smooth on each span but with a jump in its 4th derivative at the span
     ends (like a degree-4 B-spline) is reproduced to the same order when pieces refine the
@@ -59,6 +60,7 @@ def test_interpolant_of_a_spline_refining_its_spans():
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_table_from_span_values_equals_the_jet_table():
     """tabulate_spans (values at Chebyshev points of each span) against tabulate (exact jets)
     for a function analytic on each of its two spans and only C^2 across them."""

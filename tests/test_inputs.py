@@ -74,6 +74,7 @@ def test_sweep_refuses_another_sweeps_results(tmp_path, capsys):
         sweep.check_output_folder(sweep.parse_args(["mu=0.5", "--out", str(out / "results.json")]))
 
 
+@pytest.mark.slow
 def test_sweep_records_certified_points_and_goes_on(tmp_path):
     """A CasADi sweep whose every point is certified infeasible: rows with the reason."""
     low = _mu_file(tmp_path)

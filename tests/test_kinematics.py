@@ -139,6 +139,7 @@ def test_wrap_angle_range():
     assert w[1] == pytest.approx(np.pi) and w[4] == pytest.approx(np.pi)
 
 
+@pytest.mark.slow
 def test_ik_round_trip_batch():
     """2000 random configurations: valid branches reproduce the pose, one equals q."""
     q = np.random.default_rng(4).uniform(-np.pi, np.pi, (2000, 6))

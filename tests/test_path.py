@@ -15,6 +15,7 @@ def scenarios():
     return {n: load_scenario(bundled_path(n)) for n in BUNDLED}
 
 
+@pytest.mark.slow
 def test_path_ends_interpolate_control_points(scenarios):
     for scn in scenarios.values():
         pp = path.path_point(scn, jnp.array([0.0, 1.0]))
@@ -83,6 +84,7 @@ def test_broadcasting_batches_and_scenario_vmap(scenarios):
     np.testing.assert_allclose(rb - rb[0], jnp.broadcast_to(shifts[:, None], (3, 3)), atol=1e-14)
 
 
+@pytest.mark.slow
 def test_path_rates_match_motion_over_s_dot(scenarios):
     scn = scenarios["6D2"]
     s = jnp.linspace(0, 1, 5)

@@ -25,6 +25,7 @@ def _toml_list(a) -> str:
     return "[" + ", ".join(_toml_list(x) for x in a) + "]"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1", "6D1"])
 def test_recovers_the_bundled_spline(name, tmp_path):
     """Poses sampled on the scenario's spline at 31 values of s, fitted with its n and degree

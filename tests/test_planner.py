@@ -179,6 +179,7 @@ def test_3d1_vary_converges_at_least_to_ipopt_optimum(scn):
     np.testing.assert_allclose(x[[0, -1]][:, [3, 5]], 0.0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_stack_scenarios_on_the_host_and_under_jit():
     """The host stack gives the fields jnp.stack gives (values, dtypes, shapes), and traced
     scenarios still stack inside a transformation."""

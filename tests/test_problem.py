@@ -94,6 +94,7 @@ def test_propagate_is_the_exact_solution_of_the_triple_integrator():
     np.testing.assert_array_equal(problem.propagate(xj, uj, 0.0), x)
 
 
+@pytest.mark.slow
 def test_time_scaling_is_the_chain_rule_of_s_of_t_over_T():
     """x(t) = X(t / T): d/dt = (1/T) d/dtau, so s' -> s'/T, s'' -> s''/T^2, v -> v/T^3."""
     rng = np.random.default_rng(1)
@@ -237,6 +238,7 @@ def test_node_rows_are_the_model_at_the_sampled_instants(name, feature_pieces, t
     np.testing.assert_allclose(float(jnp.sum(cost)) * float(prm.scales.J0), J, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_point_rows_fall_with_f_p_at_slope_one(scn_3d1):
     """The eight contact rows are affine in f_p with slope -1 (and the bounds +-1), in units of F."""
     N, M, t_e = 4, 2, 6.0
@@ -383,6 +385,7 @@ def test_scales_follow_the_static_force(scn_3d1):
     np.testing.assert_array_equal(w_full, np.concatenate([np.asarray(sc.w)[:6], np.ones(12), np.asarray(sc.w)[6:]]))
 
 
+@pytest.mark.slow
 def test_static_infeasible_is_the_rest_requirement_at_the_ends(scn_3d1):
     need = float(jax.jit(lambda sc: jnp.maximum(friction.required_fp(sc, 0.0, 0.0, 0.0),
                                                 friction.required_fp(sc, 1.0, 0.0, 0.0)))(scn_3d1))

@@ -33,6 +33,7 @@ def _model_reference(scn, s, s_dot, s_ddot, f_p):
     return ref, h
 
 
+@pytest.mark.slow
 def test_internal_wrench_of_the_model_distribution_is_f_p(scn_6d1):
     """With the model's pad wrenches (eq. 10) the measured internal wrench is exactly
     [f_p z_l; 0] (V^dagger W^dagger = 0, V^dagger V = I), so the error vanishes; a 3 N

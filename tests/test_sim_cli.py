@@ -108,6 +108,7 @@ def test_cli_force_runs_another_scenarios_plan_with_a_warning(tmp_path, capsys):
     assert "warning" in err and "'3D2'" in err
 
 
+@pytest.mark.slow
 def test_cli_without_mujoco_names_the_extra(tmp_path):
     """python -m jaxgrasp.rollout without the [sim] extra: exit 2, one line naming it."""
     code = ("import runpy, sys\n"
@@ -119,6 +120,7 @@ def test_cli_without_mujoco_names_the_extra(tmp_path):
     assert len(err) == 1 and "pip install 'jaxgrasp[sim]'" in err[0], p.stderr
 
 
+@pytest.mark.slow
 def test_library_without_mujoco_names_the_extra():
     """Without MuJoCo, importing jaxgrasp.sim raises MissingExtra naming the extra (the
     command line's entry module still imports)."""

@@ -39,6 +39,7 @@ def test_as_plan_accepts_json_dict_and_objects(tmp_path):
         sim.as_plan(dict(rec, u=np.zeros((N + 1, 2)).tolist()))
 
 
+@pytest.mark.slow
 def test_slip_series_measures_a_known_relative_motion(scn_3d1):
     """Synthetic records: the box slides 3 mm along a pad and turns 2 deg about its
     normal; the pads move rigidly with a common motion that must not count."""

@@ -17,6 +17,7 @@ from jaxgrasp.sim.reference import start_joints
 from conftest import resolved
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["3D1", "6D1"])
 def test_flange_sites_equal_dh_forward_kinematics(name):
     scn = resolved(name)

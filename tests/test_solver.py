@@ -11,6 +11,7 @@ from jaxgrasp.nlp.blocktri import bordered_solve
 from jaxgrasp.nlp import SolverConfig, Status, StagewiseNLP, solve_nlp
 
 
+@pytest.mark.slow
 def test_bordered_solve_matches_dense():
     rng = np.random.default_rng(0)
     K, n, p = 6, 4, 2
@@ -46,6 +47,7 @@ def _two_var(link, l_eq, l_in):
     return f(jnp.zeros((2, 1)), jnp.zeros(1), jnp.zeros((2, 1), bool), jnp.zeros(2), 0.0)
 
 
+@pytest.mark.slow
 def test_small_nlp_inequality_kkt():
     # min (x-2)^2 + (y-1)^2 + p^2  s.t. x + y <= 1  ->  (1, 0), multiplier 2
     r = _two_var(lambda w, w1, p, d, prm: ((w[0] - 2) ** 2 + (w1[0] - 1) ** 2 + p[0] ** 2,
@@ -55,6 +57,7 @@ def test_small_nlp_inequality_kkt():
     np.testing.assert_allclose(np.ravel(r.mult.link_in), [2.0], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_small_nlp_equality_kkt():
     # min x^2 + y^2 s.t. x + y = 1  ->  (1/2, 1/2), multiplier -1
     r = _two_var(lambda w, w1, p, d, prm: (w[0] ** 2 + w1[0] ** 2 + p[0] ** 2,
@@ -211,6 +214,7 @@ def test_a_stopped_lane_takes_no_newton_step():
         np.testing.assert_allclose(np.asarray(batch.p[i]), np.asarray(alone.p), rtol=1e-10)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pbm", [False, True])
 def test_model_along_a_segment_equals_pointwise_model(pbm):
     """model_line (the segment search's parabola + affine rows) against
@@ -241,6 +245,7 @@ def test_model_along_a_segment_equals_pointwise_model(pbm):
     np.testing.assert_allclose(line, np.array(ref), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_failed_pbm_phase_is_retried_once_then_phr():
     # A PBM phase over its Newton budget starts again once from the initial point (penalty
     # pbm_retry_rho0), and only then hands over to PHR; each phase counts its own budget.
