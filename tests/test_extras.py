@@ -5,6 +5,8 @@ were not installed."""
 
 from __future__ import annotations
 
+import pytest
+
 from conftest import run_without
 
 
