@@ -2,7 +2,7 @@
 
     python benchmarks/same_iterates.py --out base.json          # run (one process, 8 solves)
     python benchmarks/same_iterates.py --compare base.json new.json
-    python -m jaxgrasp.model.generate --kind perturbed --n 12 --out /tmp/pert   # H-style perturbed set
+    python -m jaxgrasp.generate --kind perturbed --n 12 --out /tmp/pert   # H-style perturbed set
     python benchmarks/same_iterates.py --scenarios /tmp/pert --repeat 3 --out new_pert.json
     PYTHONPATH=/tmp/old python benchmarks/same_iterates.py ... --out old_pert.json  # tree before
 
