@@ -29,7 +29,7 @@ half; the solver's defaults may be chosen on the tuning half only.
 
 ``write_scenario(scn, path)`` writes a scenario as a TOML file that
 :func:`jaxgrasp.model.scenario.load_scenario` reads back to the same numbers;
-``python -m jaxgrasp.model.generate --n 24 --seed 2026 --out DIR`` writes a whole set.
+``python -m jaxgrasp.generate --n 24 --seed 2026 --out DIR`` writes a whole set.
 """
 
 from __future__ import annotations
