@@ -128,11 +128,7 @@ def through_store(name: str, fn, static, args: tuple, announce, storable: bool =
     (:mod:`jaxgrasp.runtime.programs`), else ``fn`` itself (a plain jit). ``storable`` False: ``fn``
     itself always (a program with host callbacks, e.g. the solver's verbose printing, cannot
     be exported)."""
-    if not storable or programs.enable_persistent_cache() is None:
-        return fn
-    programs.register_pytree_types(*PYTREE_TYPES)
-    call, _ = programs.exported(name, fn, static, args, announce=announce)
-    return call
+    return programs.stored(name, fn, static, args, PYTREE_TYPES, announce) if storable else fn
 
 
 def setup_program(opts: OCPOptions, batched: bool, scn: Scenario):

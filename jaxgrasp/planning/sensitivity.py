@@ -257,13 +257,14 @@ PYTREE_TYPES = (PlanPoint, DiffPlan, ImplicitConfig)
 
 
 def _through_store(name: str, fn, static, args: tuple, opts: OCPOptions, storable: bool = True):
-    programs.register_pytree_types(*PYTREE_TYPES)
-
+    """The planner's store (:func:`compiled.through_store`) with this module's pytree types too."""
     def say():
         compiled.log.info("compiling the differentiable plan's %s program for N = %d %s (first run only; later "
                           "runs load it from the cache)", name, opts.N, opts.variant)
 
-    return compiled.through_store(name, fn, static, args, say, storable)
+    if not storable:
+        return fn
+    return programs.stored(name, fn, static, args, compiled.PYTREE_TYPES + PYTREE_TYPES, say)
 
 
 @functools.lru_cache(maxsize=None)

@@ -466,14 +466,16 @@ def _write_atomic(path: Path, data: bytes | bytearray) -> None:
         print(f"jaxgrasp: could not store the compiled program {path.name} ({exc.strerror})", file=sys.stderr)
 
 
-def stored(name: str, fn: Callable, static: Any, args: tuple, types: tuple[type, ...] = ()) -> Callable:
+def stored(name: str, fn: Callable, static: Any, args: tuple, types: tuple[type, ...] = (),
+           announce: Callable[[], None] | None = None) -> Callable:
     """``fn`` (jitted) for ``args`` from the store of exported programs when the cache is on,
     else ``fn`` itself: a later process neither traces nor lowers it, and its executable comes
     from the compilation cache (the model's small programs, traced in every process otherwise:
     the warm solve of ``benchmarks/end_to_end.py``). ``types``: the pytree node types of
-    ``args`` and of the result (:func:`register_pytree_types`)."""
+    ``args`` and of the result (:func:`register_pytree_types`); ``announce``: called before a
+    compilation (:func:`exported`)."""
     if enable_persistent_cache() is None:
         return fn
     register_pytree_types(*types)
-    call, _ = exported(name, fn, static, args)
+    call, _ = exported(name, fn, static, args, announce=announce)
     return call
