@@ -42,13 +42,7 @@ def _centre_scenario(scenario: str, spec_text: str):
 
     base = arms.resolve_ik(load_scenario(scenario))
     spec = robust.parse_spec(spec_text.split(","), base)
-    centre = {k: 0.5 * (lo + hi) for k, lo, hi in spec.intervals}
-    com = np.asarray(base.com_offset, dtype=float).copy()
-    for i in range(2):
-        com[i] = centre.get(f"com_offset.{i}", com[i])
-    scn = base.replace(mu=centre.get("mu", float(base.mu)), mass=centre.get("mass", float(base.mass)),
-                       com_offset=com, pad_radius=centre.get("pad_radius", float(base.pad_radius)))
-    return arms.resolve_ik(scn), spec
+    return arms.resolve_ik(robust.centre(spec, base)), spec
 
 
 def make_plans(out: Path, scenario: str = "3D1", variant: str = "const", N: int = 100) -> None:

@@ -54,13 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     opts = OCPOptions(variant=a.variant, N=a.N)
     base = arms.resolve_ik(load_scenario(a.scenario))
     spec = robust.parse_spec(a.set.split(","), base)
-    centre = {k: 0.5 * (lo + hi) for k, lo, hi in spec.intervals}
-    com = np.asarray(base.com_offset, dtype=float).copy()
-    for i in range(2):
-        com[i] = centre.get(f"com_offset.{i}", com[i])
-    scn = base.replace(mu=centre.get("mu", float(base.mu)), mass=centre.get("mass", float(base.mass)),
-                       com_offset=com, pad_radius=centre.get("pad_radius", float(base.pad_radius)))
-    scn = arms.resolve_ik(scn)
+    centre = {k: 0.5 * (lo + hi) for k, lo, hi in spec.intervals}   # recorded in the JSON
+    scn = arms.resolve_ik(robust.centre(spec, base))
     nom = planner.solve_ocp(scn, opts)
     rp = robust_plan.solve_robust(scn, spec, opts)
     rob = rp.solution

@@ -200,6 +200,17 @@ def label(row: dict[str, float]) -> str:
             f"{row['com_offset.1']:.6g}] pad_radius={row['pad_radius']:.6g}")
 
 
+def centre(spec: RobustSpec, scn: Scenario) -> Scenario:
+    """``scn`` at the centre of the set's intervals (fields the set leaves alone keep their
+    values; the IK branches are not re-resolved: :func:`jaxgrasp.model.arms.resolve_ik`)."""
+    mid = {k: 0.5 * (lo + hi) for k, lo, hi in spec.intervals}
+    com = np.asarray(scn.com_offset, dtype=float).copy()
+    for i in range(2):
+        com[i] = mid.get(f"com_offset.{i}", com[i])
+    return scn.replace(mu=mid.get("mu", float(scn.mu)), mass=mid.get("mass", float(scn.mass)),
+                       com_offset=com, pad_radius=mid.get("pad_radius", float(scn.pad_radius)))
+
+
 def anchor(spec: RobustSpec, scn: Scenario) -> Scenario:
     """The scenario the robust problem is scaled, guessed and tabulated for: mu_lo, R_lo, the
     heaviest mass (the largest static requirement) and the nominal COM where the set holds it
