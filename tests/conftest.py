@@ -14,6 +14,13 @@ from pathlib import Path
 import dataclasses
 import inspect
 
+# The suite compiles with XLA's backend (LLVM) optimisation level 0: the same HLO, machine code
+# built ~40 % faster in CPU time and run ~2x slower, results equal to rounding; compiling is
+# most of the suite's time (benchmarks/results/compile_time.md). Subprocesses inherit it; set
+# the level in XLA_FLAGS yourself to test another.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
+
 import jax
 import jax.numpy as jnp
 import jaxtyping

@@ -75,7 +75,8 @@ def test_another_mu_traces_nothing(scn):
 @pytest.mark.slow
 def test_grad_against_central_difference(scn):
     """The eager jax.grad (stored figures and pullback programs) equals the traced route
-    (jax.jit of the same grad) to rounding, and central differences of tight re-solves."""
+    (jax.jit of the same grad, and jax.linearize) to rounding, and central differences of
+    tight re-solves."""
     mu0 = MU
     g = float(jax.grad(lambda mu: t_e(scn, mu))(mu0))
     g_jit = float(jax.jit(jax.grad(lambda mu: t_e(scn, mu)))(mu0))
@@ -87,6 +88,11 @@ def test_grad_against_central_difference(scn):
     assert g != 0.0
     assert abs(g - g_jit) <= 1e-6 * abs(g)     # two programs: the KKT solve's rounding differs
     assert abs(g - fd) <= 1e-4 * abs(fd)
+    # jax.linearize (a forward map, evaluated after the trace) takes the traced route: the
+    # eager reverse pass's custom_vjp cannot be evaluated forward
+    y, lin = jax.linearize(lambda mu: t_e(scn, mu), mu0)
+    assert abs(float(y) - v_jit) <= 1e-9 * v_jit
+    assert abs(float(lin(1.0)) - g) <= 1e-6 * abs(g)
 
 
 @pytest.mark.slow

@@ -319,8 +319,11 @@ def _reverse_only(tree) -> bool:
     """Whether every tracer in ``tree`` is an eager reverse-mode one (``jax.grad``, ``jax.vjp``)
     over a known value: the pullback can then be a stored program of its own."""
     tracers = [x for x in jax.tree_util.tree_leaves(tree) if isinstance(x, jax.core.Tracer)]
-    # one level only: under jax.hessian or grad of grad the primal is itself a tracer
+    # one level only: under jax.hessian or grad of grad the primal is itself a tracer; and a
+    # reverse pass only (the trace's is_vjp): jax.linearize's linear map is evaluated forward,
+    # which a custom_vjp cannot do, so it takes the traced route
     return bool(tracers) and all(type(x).__name__ == "LinearizeTracer"
+                                 and getattr(getattr(x, "_trace", None), "is_vjp", False)
                                  and not isinstance(getattr(x, "primal", None), jax.core.Tracer)
                                  for x in tracers) and _concrete(tree) is not None
 
