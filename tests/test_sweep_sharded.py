@@ -35,7 +35,7 @@ SCRIPT = textwrap.dedent("""
 
 def test_sharded_sweep_equals_single_device(tmp_path):
     env = dict(os.environ)
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4 --xla_cpu_multi_thread_eigen=false"
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4").strip()
     env["JAX_PLATFORMS"] = "cpu"
     p = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], env=env, capture_output=True,
                        text=True, timeout=1500, cwd=Path(__file__).resolve().parents[1])

@@ -26,12 +26,11 @@ def usable_cores() -> int:
 
 
 def init_worker() -> None:
-    """A worker's start: XLA on one thread (one worker per core), and the imports the jobs
-    need, so the first job does not pay for them."""
+    """A worker's start: XLA's Eigen kernels on one thread (one worker per core), and the
+    imports the jobs need, so the first job does not pay for them."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if "intra_op_parallelism_threads" not in flags:
-        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_multi_thread_eigen=false "
-                                   "intra_op_parallelism_threads=1").strip()
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_multi_thread_eigen=false").strip()
     import jaxgrasp.ocp.plan  # noqa: F401
     try:
         import jaxgrasp.sim  # noqa: F401
