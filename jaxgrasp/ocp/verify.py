@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgrasp.model import arms, friction, path
+from jaxgrasp.ocp.certify import Certificate, certify_plan
 from jaxgrasp.ocp.problem import propagate
 
 VIOLATION_UNITS = {
@@ -43,10 +44,18 @@ class Verification:
     metrics: dict[str, float]
     n_samples: int
     samples: dict[str, np.ndarray]
+    certificate: Certificate | None = None
+    """the certified bounds of the point rows over the whole motion (:mod:`jaxgrasp.ocp.certify`),
+    None when not asked for."""
 
     def worst(self) -> tuple[str, float]:
         k = max(self.violations, key=lambda k: self.violations[k])
         return k, self.violations[k]
+
+    @property
+    def certified(self) -> bool:
+        """A certificate was made and every family's bound is within its tolerance."""
+        return self.certificate is not None and self.certificate.certified
 
     def within(self, *, friction_N: float = 0.05, joint_speed: float = 0.005, other: float = 1e-6) -> bool:
         v = self.violations
@@ -146,13 +155,15 @@ def _require_finite(who: str, **arrays) -> None:
                              f"{a[first]}): the fine-grid check needs a finite plan")
 
 
-def verify(sol, n_samples: int = 4001) -> Verification:
-    """Re-check a (single, unbatched) :class:`jaxgrasp.planning.planner.Solution` on a fine grid."""
-    return verify_plan(sol.params.scn, sol.options, sol.t_e, sol.x, sol.u, sol.objective, n_samples)
+def verify(sol, n_samples: int = 4001, certify: bool = True) -> Verification:
+    """Re-check a (single, unbatched) :class:`jaxgrasp.planning.planner.Solution` on a fine grid
+    (and, with ``certify``, bound its point rows over the whole motion)."""
+    return verify_plan(sol.params.scn, sol.options, sol.t_e, sol.x, sol.u, sol.objective, n_samples, certify)
 
 
-def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verification:
-    """Re-check any plan given by node states x (N+1, 6 or 18), jerks u (N, 2) and t_e.
+def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001, certify: bool = True) -> Verification:
+    """Re-check any plan given by node states x (N+1, 6 or 18), jerks u (N, 2) and t_e, and
+    (``certify``) attach its :class:`jaxgrasp.ocp.certify.Certificate`.
 
     Used for the JAX solver's plans and for the CasADi reference's alike.
     """
@@ -162,16 +173,26 @@ def verify_plan(scn, opts, t_e, x, u, objective, n_samples: int = 4001) -> Verif
     t_e, x, u = jnp.asarray(t_e), jnp.asarray(x), jnp.asarray(u)
     args = (scn.unlabelled(), t_e, x, u)
     g = jax.device_get(_stored_grid(args, n_samples)(*args))
-    return _report(scn, opts, t_e, x, u, objective, g, n_samples)
+    return _certified(_report(scn, opts, t_e, x, u, objective, g, n_samples), scn, opts, t_e, x, u, certify)
 
 
-def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> list[Verification]:
+def _certified(ver: Verification, scn, opts, t_e, x, u, certify: bool) -> Verification:
+    """``ver`` with the plan's certificate (its sampled values from ``ver``'s fine grid), if asked for."""
+    if not certify:
+        return ver
+    cert = certify_plan(scn, t_e, np.asarray(x), np.asarray(u), feature_pieces=opts.feature_pieces,
+                        samples=ver.samples)
+    return dataclasses.replace(ver, certificate=cert)
+
+
+def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001, certify: bool = True) -> list[Verification]:
     """:func:`verify_plan` for many plans of one shape, the fine grid vmapped over them.
 
     ``scns``: a list of scenarios (one per plan; paths of different shapes go through as
     separate groups); ``t_e``, ``objective`` (B,), ``x`` (B, N+1, n_x), ``u`` (B, N, 2).
     The plans go through in chunks of ``BATCH_WIDTH`` (the last of each group padded with
-    copies), one compiled program per path shape for any B.
+    copies), one compiled program per path shape for any B; each is certified (``certify``)
+    one at a time.
     """
     if n_samples < 2000:
         raise ValueError(f"n_samples = {n_samples}: the fine grid needs at least 2000 instants")
@@ -206,7 +227,8 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001) -> lis
     for (idx, _), g in zip(chunks, grids):
         for k, j in enumerate(idx):
             gk = {key: v[k] for key, v in g.items()}
-            out[j] = _report(scns[j], opts, t_e[j], x[j], u[j], objective[j], gk, n_samples)
+            out[j] = _certified(_report(scns[j], opts, t_e[j], x[j], u[j], objective[j], gk, n_samples),
+                                scns[j], opts, t_e[j], x[j], u[j], certify)
     return out
 
 
