@@ -11,13 +11,13 @@ import tomllib
 import pytest
 
 import jaxgrasp  # noqa: F401  (float64)
+from jaxgrasp import reference as cr
+from jaxgrasp.cli import solve
+from jaxgrasp.cli import sweep as sweep_cli
+from jaxgrasp.model.scenario import ScenarioError, bundled_path, scenario_from_dict
 from jaxgrasp.ocp import outcome
 from jaxgrasp.planning import planner
-from jaxgrasp.cli import solve
 from jaxgrasp.studies.sweep import run as sweep
-from jaxgrasp import reference as cr
-from jaxgrasp.model.scenario import ScenarioError, bundled_path, scenario_from_dict
-from jaxgrasp.cli import sweep as sweep_cli
 
 
 def _data(name="3D1"):
@@ -100,13 +100,22 @@ def test_coarse_grid_that_fails_its_fine_grid_check_is_unverified(tmp_path, caps
 
 
 def test_verified_status_keeps_a_plan_that_passes():
+    import numpy as np
+
+    from jaxgrasp.ocp.certify import TOLERANCE, Certificate
     from jaxgrasp.ocp.verify import Verification
+
+    def cert(cone):
+        bound = {f: -1.0 for f in TOLERANCE} | {"friction_cone": cone}
+        return Certificate(bound=bound, sampled=dict(bound), interval=dict.fromkeys(bound, 7),
+                           rows=np.zeros((10, 34)), spans=10, rounds=0, seconds=0.0)
 
     class V(Verification):       # a stand-in whose check passes or fails as told
         n_samples = 4001
 
-        def __init__(self, ok):
+        def __init__(self, ok, certificate=None):
             self.ok = ok
+            object.__setattr__(self, "certificate", certificate)
 
         def within(self):
             return self.ok
@@ -114,10 +123,16 @@ def test_verified_status_keeps_a_plan_that_passes():
         def worst(self):
             return "torsion", 0.2
 
-    assert outcome.verified_status("converged", "m", V(True)) == ("converged", "m")
+    assert outcome.verified_status("converged", "m", V(True, cert(-1e-3))) == ("converged", "m")
     assert outcome.verified_status("max_iterations", "m", V(False)) == ("max_iterations", "m")
-    st, msg = outcome.verified_status("converged", "m", V(False))
+    st, msg = outcome.verified_status("converged", "m", V(False, cert(-1e-3)))
     assert st == "converged_unverified" and "torsion violated by 0.2 N" in msg
+    # within the fine grid's tolerances, but the bound between the instants is above the limit
+    st, msg = outcome.verified_status("converged", "m", V(True, cert(2e-4)))
+    assert st == outcome.SAMPLED == "converged_sampled"
+    assert "friction_cone bounded by 0.0002 N" in msg and "interval 7" in msg
+    # no certificate made: not certified either
+    assert outcome.verified_status("converged", "m", V(True))[0] == outcome.SAMPLED
     assert outcome.status_line("p", "infeasible", "infeasible: x") == "p: infeasible: x"
     assert outcome.status_line("p", "failed", "IPOPT: y") == "p: failed: IPOPT: y"
 

@@ -5,11 +5,18 @@
         [--sensitivity mu,mass,com_offset.0,path.position.2.1]
         [--robust mu=0.40:0.50 --robust mass=1.82:2.22 --robust com_offset.0=0.02:0.04 ...]
 
-SCENARIO is a TOML file or a bundled name (3D1, 3D2, 6D1, 6D2). The exit code is 0 for a
-converged plan that passes its fine-grid check, 1 for any other status (printed on stderr:
-``converged_unverified`` when the check fails, ``infeasible`` with the static certificate's
-reason when the box cannot be held at rest at an end, then no NLP is solved and --json gets
-the status and reason only), 2 for bad input.
+SCENARIO is a TOML file or a bundled name (3D1, 3D2, 6D1, 6D2). Every plan is re-checked on
+a fine grid and certified: its joint-speed, friction, torsion and f_p rows are bounded over
+the whole motion, not only at sampled instants (the JSON key ``"certificate"``: per family
+the bound, the margin, the interval where it is tightest). In the default mode a plan whose
+certificate fails is re-solved with that interval's rows backed off by the excess, a few
+rounds, and the price in t_e is reported (``--no-certify``: the untightened plan);
+``--node-only`` and ``--solver casadi`` solve the untightened problem, as the paper and
+IPOPT do, and report its certificate. The exit code is 0 for a converged plan that is
+certified, 1 for any other status (printed on stderr: ``converged_sampled`` when it passes the
+fine-grid check but not the certificate, ``converged_unverified`` when the check fails,
+``infeasible`` with the static certificate's reason when the box cannot be held at rest at
+an end, then no NLP is solved and --json gets the status and reason only), 2 for bad input.
 
 ``--sensitivity FIELDS`` (JAX solver) adds the derivatives of t_e*, J*, f_p(0) and f_p,max
 with respect to the named scenario fields (the sweep's names) by the implicit function
@@ -45,6 +52,11 @@ def _parser() -> argparse.ArgumentParser:
     common.add_ocp(ap)
     ap.add_argument("--formulation", choices=("reduced", "full"), default="reduced")
     ap.add_argument("--solver", choices=("jax", "casadi"), default="jax")
+    ap.add_argument("--certify", action=argparse.BooleanOptionalAction, default=True,
+                    help="JAX solver, default mode: re-solve a plan whose certificate (bounds of every "
+                         "constraint over the whole motion) fails, its rows backed off by the excess, until "
+                         "it holds (default on; --node-only and IPOPT solve the untightened problem and only "
+                         "report the certificate)")
     ap.add_argument("--json", help="write the plan and metrics as JSON")
     ap.add_argument("--plot", help="write the paper's figures of the plan (PNG)")
     ap.add_argument("--bound", action="store_true",
@@ -106,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     if warn:
         print(warn, file=sys.stderr)
     try:
-        plan, ver = (plan_jax if args.solver == "jax" else plan_casadi)(scn, opts)
+        if args.solver == "jax":
+            plan, ver = plan_jax(scn, opts, certify=args.certify and opts.constraint_points > 1)
+        else:
+            plan, ver = plan_casadi(scn, opts)
     except MissingExtra as exc:
         return common.bad_input(exc)
     status, message = outcome.verified_status(plan.status, plan.message, ver)

@@ -113,3 +113,7 @@ class Params:
     """() number of pieces of ``features`` (its rows beyond are padding)."""
     robust: rset.RobustSet | None = None
     """The realisations whose contact rows are imposed (``OCPOptions.robust`` > 0), else None."""
+    backoff: Float[Array, "*b N1 m_pt"] | None = None
+    """(N+1, m_pt) amounts the point rows of each stage are tightened by (row + backoff <= 0, in
+    the rows' scaled units), from a certificate's excess between the points
+    (:mod:`jaxgrasp.planning.certified`); None: the rows as they are."""

@@ -2,8 +2,11 @@
 record of a certified-infeasible problem, and a warning for a grid too coarse to trust.
 
 A solver's ``converged`` only says its KKT test passed at the constraint points; the plan is
-also re-checked on a fine grid (jaxgrasp.ocp.verify). A converged plan that fails that check is
-reported as ``converged_unverified`` (nonzero exit), so a too-coarse grid cannot pass as a plan.
+also re-checked on a fine grid (jaxgrasp.ocp.verify) and its point rows are bounded over the
+whole motion (jaxgrasp.ocp.certify). ``converged`` is kept only for a certified plan; a
+converged plan that fails the fine-grid check is ``converged_unverified``, and one that passes
+it but whose certificate does not is ``converged_sampled`` (both a nonzero exit), so neither a
+too-coarse grid nor a peak between the sampled instants can pass as a plan.
 """
 
 from __future__ import annotations
@@ -20,15 +23,30 @@ fine-grid check of 3D1 at N = 3 showed 0.12 N of friction-cone violation)."""
 
 UNVERIFIED = "converged_unverified"
 
+SAMPLED = "converged_sampled"
+"""Converged and within the fine-grid check's tolerances, but not certified between the instants."""
+
 
 def verified_status(status: str, message: str, ver: Verification) -> tuple[str, str]:
-    """(status, message) after the fine-grid check: ``converged`` that fails
-    ``ver.within()`` becomes ``converged_unverified``, naming the worst group."""
-    if status != "converged" or ver.within():
+    """(status, message) after the fine-grid check and the certificate: ``converged`` that
+    fails ``ver.within()`` becomes ``converged_unverified`` (naming the worst group); one that
+    passes it but is not certified (``ver.certified``) becomes ``converged_sampled`` (naming
+    the family whose bound is furthest above its tolerance, and where)."""
+    if status != "converged":
         return status, message
-    key, val = ver.worst()
-    return UNVERIFIED, (f"the solver converged but the fine-grid check ({ver.n_samples} instants) "
-                        f"fails: {key} violated by {val:.3g} {VIOLATION_UNITS.get(key, '')}".rstrip())
+    if not ver.within():
+        key, val = ver.worst()
+        return UNVERIFIED, (f"the solver converged but the fine-grid check ({ver.n_samples} instants) "
+                            f"fails: {key} violated by {val:.3g} {VIOLATION_UNITS.get(key, '')}".rstrip())
+    if ver.certified:
+        return status, message
+    cert = ver.certificate
+    if cert is None:
+        return SAMPLED, "the solver converged and the fine-grid check passes; no certificate was made"
+    key, val = cert.worst()
+    return SAMPLED, (f"the solver converged and the fine-grid check passes, but the certificate does not: "
+                     f"{key} bounded by {val:.3g} {VIOLATION_UNITS.get(key, '')} above its limit on interval "
+                     f"{cert.interval[key]} (sampled worst {cert.sampled[key]:.3g})")
 
 
 def status_line(prog: str, status: str, message: str) -> str:
@@ -69,7 +87,7 @@ def coarse_grid_warning(N: int) -> str | None:
             "hold at the constraint points only; the fine-grid check decides the status")
 
 
-__all__ = ["MIN_SENSIBLE_N", "UNVERIFIED", "verified_status", "status_line", "certified_record",
+__all__ = ["MIN_SENSIBLE_N", "UNVERIFIED", "SAMPLED", "verified_status", "status_line", "certified_record",
            "coarse_grid_warning", "json_safe"]
 
 
@@ -97,6 +115,17 @@ def format_table(rec: dict[str, Any]) -> str:
     lines.append("  fine-grid violations (max over %s instants):" % "4001")
     for k, v in rec["violations"].items():
         lines.append(f"    {k:<34s} {v:12.3g}")
+    cert = rec.get("certificate")
+    if isinstance(cert, dict) and cert.get("kind") == "feasibility":
+        lines.append(f"  certificate ({'certified' if cert['certified'] else 'NOT certified'}; worst row value over "
+                     f"the whole motion, <= 0 within the limit):")
+        lines.append(f"    {'family':<22s} {'bound':>12s} {'sampled':>12s} {'interval':>9s}")
+        for k, f in cert["families"].items():
+            lines.append(f"    {k:<22s} {f['bound']:12.4g} {f['sampled']:12.4g} {f['interval']:9d}  {f['unit']}")
+        if "tightening" in cert:
+            tg = cert["tightening"]
+            lines.append(f"    tightened in {tg['rounds']} round(s): t_e {tg['t_e_untightened']:.6g} -> "
+                         f"{tg['t_e']:.6g} s (+{100 * tg['price']:.3g} %)")
     lines.append(f"  iterations {rec['iterations']}, solve {rec['solve_time_s']:.3f} s, "
                  f"compile/build {rec['compile_time_s']:.2f} s")
     return "\n".join(lines)

@@ -37,6 +37,9 @@ class PlanStatus(str, enum.Enum):
     """IPOPT returned another status (restoration failure, invalid numbers, ...)."""
     CONVERGED_UNVERIFIED = "converged_unverified"
     """converged at the constraint points, but the fine-grid re-check fails (:mod:`jaxgrasp.ocp.outcome`)."""
+    CONVERGED_SAMPLED = "converged_sampled"
+    """converged and within the fine-grid check, but its certificate (bounds over the whole motion,
+    :mod:`jaxgrasp.ocp.certify`) does not hold."""
 
     @classmethod
     def of(cls, status) -> "PlanStatus":
@@ -163,9 +166,13 @@ class Plan:
         return self.with_verification(ver, joints=joints), ver
 
     def with_verification(self, ver, joints: np.ndarray | None = None) -> "Plan":
-        """This plan with the metrics and violations of ``ver`` (and ``joints`` if given)."""
+        """This plan with the metrics and violations of ``ver`` (and ``joints`` if given), and
+        its certificate (``details["certificate"]``, the plan JSON's key) when ``ver`` has one."""
+        details = self.details
+        if getattr(ver, "certificate", None) is not None:
+            details = {**(details or {}), "certificate": ver.certificate.to_json()}
         return dataclasses.replace(self, metrics=dict(ver.metrics), violations=dict(ver.violations),
-                                   joints=self.joints if joints is None else joints)
+                                   joints=self.joints if joints is None else joints, details=details)
 
     def motion(self) -> "Plan":
         """The motion alone, t_e, x[:, :6] and u as JAX arrays: what a rollout runs."""

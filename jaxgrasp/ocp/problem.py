@@ -128,7 +128,10 @@ def build_nlp(opts: OCPOptions) -> StagewiseNLP:
             qd = arms.joint_velocities_from_twists(z[4:10], z[10:16], xi[:6], xi[6:])
         else:      # q_dot = q'(s) s_dot
             qd = phi[:12] * sd
-        return jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, qd)])
+        rows = jnp.concatenate([ns / prm.scales.F, _joint_speed_ineq(scn, qd)])
+        if prm.backoff is not None:   # tightened where a certificate found the rows above their limits
+            rows = rows + prm.backoff[k]
+        return rows
 
     def node_fn(wt, pt, k, prm: Params):
         scn, sc = prm.scn, prm.scales

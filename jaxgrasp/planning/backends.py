@@ -10,8 +10,11 @@ from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.planning.planner import timed_solve
 
 
-def plan_jax(scn, opts: OCPOptions, cfg=None):
-    """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification)."""
+def plan_jax(scn, opts: OCPOptions, cfg=None, certify: bool = False):
+    """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification with its
+    certificate). ``certify``: tighten an uncertified plan until its certificate holds
+    (:func:`jaxgrasp.planning.certified.tighten`; its record under the certificate's
+    ``tightening``, the re-solves' time in ``solve_time_s``)."""
     from jaxgrasp.model import arms
     from jaxgrasp.ocp import verify
 
@@ -19,7 +22,17 @@ def plan_jax(scn, opts: OCPOptions, cfg=None):
     scn = arms.ensure_ik(scn)
     # the fine-grid check's program loads on a thread beside the solver program's load
     sol, t_compile, t_solve = timed_solve(scn, opts, cfg, alongside=lambda: verify.warm_up_one(scn, opts))
-    return sol.to_plan(cfg, solve_time_s=t_solve, compile_time_s=t_compile).checked(scn)
+    if not certify:
+        return sol.to_plan(cfg, solve_time_s=t_solve, compile_time_s=t_compile).checked(scn)
+    from jaxgrasp.ocp.plan import joint_angles
+    from jaxgrasp.planning.certified import tighten
+
+    sol, tight = tighten(sol, cfg)
+    ver = sol.verification
+    plan = sol.to_plan(cfg, solve_time_s=t_solve + tight.solve_time_s, compile_time_s=t_compile)
+    plan = plan.with_verification(ver, joints=joint_angles(scn, opts, plan.x))
+    plan.details["certificate"]["tightening"] = tight.to_json()
+    return plan, ver
 
 
 def plan_casadi(scn, opts: OCPOptions):

@@ -41,7 +41,8 @@ Examples::
 
 Outputs in ``--out`` (default ``runs/sweep-YYYYmmdd-HHMMSS``): results.csv and results.json
 (one row per point: the swept keys, scenario, variant, solver, status, t_e, objective, f_p(0),
-f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio and fine-grid violations;
+f_p,max, f_p,med, max speeds/accelerations, joint-speed ratio, fine-grid violations and the
+certificate's margins over the whole motion, ``certified`` and ``cert_margin_<family>``;
 results.json's ``solver``: the back end's settings in force; its ``timings``: the seconds of
 the imports, the programs' load or compile, the certificates and bounds, the solves, the
 fine-grid checks and the reports), summary.md (one row per point; over 50 points the quantiles
@@ -112,9 +113,15 @@ class _Progress:
 
 
 def _record(plan: Plan) -> dict[str, Any]:
-    """A row's metrics and fine-grid violations from a checked plan."""
+    """A row's metrics, fine-grid violations and certificate from a checked plan: ``certified``
+    and ``cert_margin_<family>``, what the certified bound leaves to each family's limit over
+    the whole motion (negative: the certified violation; N, or a fraction of qdot_max)."""
     out = {k: plan.metrics[k] for k in ROW_METRICS}
     out.update({f"viol_{k}": v for k, v in plan.violations.items()})
+    cert = (plan.details or {}).get("certificate")
+    if isinstance(cert, dict) and cert.get("kind") == "feasibility":
+        out["certified"] = bool(cert["certified"])
+        out.update({f"cert_margin_{k}": f["margin"] for k, f in cert["families"].items()})
     return out
 
 
