@@ -123,8 +123,8 @@ def test_enclosure_contains_dense_samples(name):
 
 @pytest.mark.slow
 def test_enclosure_is_tight_on_smooth_intervals():
-    """Per family, the certified worst value is within GAP (1e-5 N, 1e-6 of qdot_max) of the
-    densest sampled maximum, i.e. within a factor 1 + 1e-6 of the rows' scale (tens of N)."""
+    """Per family, the certified worst value is within twice the stopping gap of the densest
+    sampled maximum: GAP (1e-5 N, 1e-6 of qdot_max) or REL_GAP (1e-4) of the value, the larger."""
     scn = resolved("6D1")
     table, pieces = certify.feature_table(scn)
     t_e, x, u = _random_plan(7)
@@ -136,7 +136,7 @@ def test_enclosure_is_tight_on_smooth_intervals():
                                            jnp.asarray(u[k]), tau)).max(0) for k in range(3)], 0)
     for f, rows in FAMILY_ROWS.items():
         top = dense[list(rows)].max()
-        assert top <= cert.bound[f] <= top + 2 * GAP[f], (f, cert.bound[f] - top)
+        assert top <= cert.bound[f] <= top + 2 * max(GAP[f], enclosure.REL_GAP * abs(top)), (f, cert.bound[f] - top)
 
 
 @pytest.mark.slow

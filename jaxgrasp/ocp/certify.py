@@ -76,7 +76,7 @@ class Certificate:
     spans: int
     """polynomial spans bounded (after the branch and bound)."""
     rounds: int
-    """halvings of the branch and bound."""
+    """rounds of cuts of the branch and bound."""
     seconds: float
     """wall time of the certification (the table's evaluation included)."""
     table_gap: dict[str, float] | None = None

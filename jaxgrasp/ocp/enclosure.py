@@ -23,7 +23,7 @@ cubics; where a root's rounding leaves a span touching two pieces, every piece i
 bounded and the largest kept, which is still an upper bound). Outside [0, 1] the features
 are held at the end values, as the fine-grid check clips s. Spans whose bound is far above
 their sampled value where it matters (a possible violation, or near the family's worst
-value) are halved, a few rounds (branch and bound); the bound stays valid at every round.
+value) are cut in parts, a few rounds (branch and bound); the bound stays valid at every round.
 
 Floating point: every bound is raised by :data:`ROUNDING` times the row's magnitude (the same
 polynomial pipeline run on absolute values of every coefficient, which bounds every partial
@@ -87,8 +87,10 @@ def polymul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def polyadd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Sum of broadcastable polynomial arrays of any degrees."""
     n = max(a.shape[-1], b.shape[-1])
-    pad = lambda c: np.concatenate([c, np.zeros(c.shape[:-1] + (n - c.shape[-1],))], -1)
-    return pad(a) + pad(b)
+    out = np.zeros(np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) + (n,))
+    out[..., :a.shape[-1]] += a
+    out[..., :b.shape[-1]] += b
+    return out
 
 
 def polyval(a: np.ndarray, x):
@@ -258,6 +260,30 @@ def rows_at(P: dict[str, np.ndarray], sigma: np.ndarray, mu_c) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 
 
+def _unit_roots(c: np.ndarray) -> np.ndarray:
+    """(M, 3) the real roots in (0, 1) of the cubics c (M, 4) (lowest coefficient first), NaN
+    where fewer: batched companion eigenvalues, np.roots for a vanishing leading coefficient."""
+    out = np.full((len(c), 3), np.nan)
+    cubic = c[:, 3] != 0.0
+    if cubic.any():
+        m = c[cubic] / c[cubic, 3:4]
+        comp = np.zeros((len(m), 3, 3))
+        comp[:, 0, :] = -m[:, 2::-1]
+        comp[:, 1, 0] = comp[:, 2, 1] = 1.0
+        out[cubic] = _real_unit(np.linalg.eigvals(comp))
+    for i in np.flatnonzero(~cubic):
+        r = np.roots(c[i, ::-1])
+        out[i, :len(r)] = _real_unit(r[None])[0]
+    return out
+
+
+def _real_unit(r: np.ndarray) -> np.ndarray:
+    """The entries of r (M, n) that are real and in (0, 1), NaN for the others."""
+    real = np.abs(r.imag) <= 1e-9 * (1.0 + np.abs(r.real))
+    x = r.real
+    return np.where(real & (x > 0.0) & (x < 1.0), x, np.nan)
+
+
 def plan_spans(t_e: float, x: np.ndarray, u: np.ndarray, pieces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(interval, start, end) of the spans of each interval between the instants where s(t)
     crosses j / pieces (j = 0..pieces: the table's piece ends and the ends of [0, 1])."""
@@ -265,20 +291,24 @@ def plan_spans(t_e: float, x: np.ndarray, u: np.ndarray, pieces: int) -> tuple[n
     h = t_e / N
     mo = motion_polys(x[:-1, :6], u, np.zeros(N), np.full(N, h))
     lo, hi = bernstein_range(mo["s"])
-    ks, a_s, b_s = [], [], []
-    for k in range(N):
-        cuts = [0.0, h]
-        j0, j1 = max(0, int(np.floor(lo[k] * pieces))), min(pieces, int(np.ceil(hi[k] * pieces)))
-        c = mo["s"][k]
-        for j in range(j0, j1 + 1):
-            roots = np.roots([c[3], c[2], c[1], c[0] - j / pieces])
-            real = roots[np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots.real))].real
-            cuts += [h * r for r in real if 0.0 < r < 1.0]
-        cuts = np.unique(cuts)
-        ks += [k] * (len(cuts) - 1)
-        a_s += list(cuts[:-1])
-        b_s += list(cuts[1:])
-    return np.asarray(ks), np.asarray(a_s), np.asarray(b_s)
+    j0 = np.clip(np.floor(lo * pieces), 0, pieces).astype(int)
+    j1 = np.clip(np.ceil(hi * pieces), 0, pieces).astype(int)
+    count = np.maximum(j1 - j0 + 1, 0)
+    ks = np.repeat(np.arange(N), count)
+    js = j0[ks] + np.arange(len(ks)) - np.repeat(np.cumsum(count) - count, count)
+    c = mo["s"][ks].copy()
+    c[:, 0] -= js / pieces
+    roots = _unit_roots(c)                                            # local sigma in (0, 1)
+    kk = np.concatenate([np.arange(N), np.arange(N), np.repeat(ks, 3)])
+    sig = np.concatenate([np.zeros(N), np.ones(N), roots.reshape(-1)])
+    keep = ~np.isnan(sig)
+    kk, sig = kk[keep], sig[keep]
+    order = np.lexsort((sig, kk))
+    kk, sig = kk[order], sig[order]
+    new = np.concatenate([[True], (kk[1:] != kk[:-1]) | (sig[1:] != sig[:-1])])
+    kk, sig = kk[new], sig[new]
+    inner = kk[1:] == kk[:-1]                                          # consecutive cuts of one interval
+    return kk[:-1][inner], h * sig[:-1][inner], h * sig[1:][inner]
 
 
 def span_pieces(x: np.ndarray, u: np.ndarray, k, a, b, pieces: int):
@@ -314,6 +344,16 @@ def bound_spans(table, pieces: int, x, u, k, a, b, piece, qdot_max, mu_c) -> tup
     return rows_upper(P, Pm, mu_c), np.where(own[..., None], vals, -np.inf)
 
 
+SPLIT = 4
+"""Parts a loose span is cut into per round: a Bernstein hull's excess shrinks with the square
+of the width, so quartering gains 16x a round (halving took twice the rounds, each with the
+same fixed cost)."""
+
+REL_GAP = 1e-4
+"""A family's bound may stay this fraction of its worst sampled value above it (or ``gap``,
+whichever is larger) before the spans near it are cut: the certified worst value is tight to a
+factor 1 + 1e-4 (what decides certification, a bound above the tolerance, is cut to ``gap``)."""
+
 FAMILY_ROWS: dict[str, tuple[int, ...]] = {
     "normal_force": (0, 1), "friction_cone": (2, 3), "torsion": (4, 5, 6, 7), "fp_bounds": (8, 9),
     "joint_speed": tuple(range(10, N_ROWS)),
@@ -334,13 +374,13 @@ def enclose(table, pieces: int, t_e: float, x, u, qdot_max, mu_c, tol, gap, roun
 
     ``table`` (R, 6, 44) / ``pieces``: the reduced form's feature table; ``x`` (N+1, >=6),
     ``u`` (N, 2), ``t_e``: the plan in SI units; ``mu_c`` (mu*, c, fp_min, fp_max); ``tol``,
-    ``gap`` (34,): a span is halved while a row's bound there is above ``tol`` (a possible
-    violation) or above its family's largest sampled value, and more than ``gap`` above the
-    row's largest sampled value on the span (at most ``rounds`` times).
+    ``gap`` (34,): a span is cut while a row's bound there is above ``tol`` (a possible
+    violation) or above its family's largest sampled value (by more than ``gap`` and
+    :data:`REL_GAP` of it), and more than ``gap`` above the row's largest sampled value on the span (cut in :data:`SPLIT` parts, at most ``rounds`` times).
 
     Returns ``upper`` (N, 34) the bound of each row on each interval, ``sampled`` (N, 34) the
     largest value found at the spans' sample instants (a lower bound of the same maximum),
-    ``spans`` the final number of spans and ``rounds`` the halvings done.
+    ``spans`` the final number of spans and ``rounds`` the rounds of cuts done.
     """
     table, x, u = np.asarray(table, float), np.asarray(x, float), np.asarray(u, float)
     N = u.shape[0]
@@ -358,8 +398,9 @@ def enclose(table, pieces: int, t_e: float, x, u, qdot_max, mu_c, tol, gap, roun
             np.maximum.at(fam_lb, fam, arr.max(0))
         loose = ub - lb > gap
         split = np.zeros(n_span, bool)
-        if r < rounds:   # a span is halved (for every piece it touches) when any of its copies is loose
-            np.logical_or.at(split, src, np.any(loose & ((ub > tol) | (ub > fam_lb[fam] + gap)), 1))
+        if r < rounds:   # a span is cut (for every piece it touches) when any of its copies is loose
+            near_worst = ub > fam_lb[fam] + np.maximum(gap, REL_GAP * np.abs(fam_lb[fam]))
+            np.logical_or.at(split, src, np.any(loose & ((ub > tol) | near_worst), 1))
         keep = ~split[src]
         done_k.append(k[keep])
         done_ub.append(ub[keep])
@@ -369,8 +410,9 @@ def enclose(table, pieces: int, t_e: float, x, u, qdot_max, mu_c, tol, gap, roun
         used += 1
         first = np.unique(src, return_index=True)[1]          # one copy of each span
         ks, as_, bs = k[first][split], a[first][split], b[first][split]
-        mid = 0.5 * (as_ + bs)
-        k, a, b = np.concatenate([ks, ks]), np.concatenate([as_, mid]), np.concatenate([mid, bs])
+        cut = as_[None, :] + (bs - as_)[None, :] * (np.arange(SPLIT + 1) / SPLIT)[:, None]
+        cut[-1] = bs                                           # the parts cover the span exactly
+        k, a, b = np.tile(ks, SPLIT), cut[:-1].reshape(-1), cut[1:].reshape(-1)
     kk, UB, LB = np.concatenate(done_k), np.concatenate(done_ub), np.concatenate(done_lb)
     upper = np.full((N, N_ROWS), -np.inf)
     sampled = np.full((N, N_ROWS), -np.inf)

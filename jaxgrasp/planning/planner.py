@@ -94,13 +94,18 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
 
 
 def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, constraint_points: int = 4,
-         formulation: str = "reduced", config: SolverConfig = SolverConfig(), verify: bool = True) -> Solution:
-    """Plan one motion with the JAX solver and re-check it on the fine grid.
+         formulation: str = "reduced", config: SolverConfig = SolverConfig(), verify: bool = True,
+         certify: bool = True) -> Solution:
+    """Plan one motion with the JAX solver, re-check it on the fine grid and certify it.
 
     ``scenario``: a :class:`Scenario`, a bundled name ("3D1", "3D2", "6D1", "6D2") or a
     TOML path. Returns the :class:`Solution`; with ``verify`` its ``verification`` (the
-    worst violation of each constraint group over 4001 instants) is already computed, and
-    ``sol.verified`` says whether the plan converged and passed that check.
+    worst violation of each constraint group over 4001 instants, and the certificate: bounds
+    over the whole motion) is already computed, ``sol.verified`` says whether the plan
+    converged and passed that check and ``sol.certified`` whether its certificate holds.
+    ``certify`` (with more than one constraint point per interval): a plan whose certificate
+    fails is re-solved with backed-off rows until it holds
+    (:func:`jaxgrasp.planning.certified.tighten`); node-only plans are returned as solved.
 
     >>> sol = jaxgrasp.plan("3D1", "vary")
     >>> float(sol.t_e), sol.status_enum.label, sol.verification.worst()
@@ -112,6 +117,10 @@ def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, cons
         raise TypeError(f"plan: scenario must be a Scenario, a bundled name or a path, not {type(scn).__name__}")
     opts = OCPOptions(variant=variant, formulation=formulation, N=N, constraint_points=constraint_points)
     sol = jax.block_until_ready(solve_ocp(scn, opts, config))
+    if verify and certify and constraint_points > 1 and sol.converged:
+        from jaxgrasp.planning.certified import tighten
+
+        sol, _ = tighten(sol, config)
     if verify:
         sol.verification  # noqa: B018 (computed now, kept on the object)
     return sol

@@ -97,6 +97,12 @@ class Solution:
         """Converged and within the fine-grid tolerances of :meth:`Verification.within`."""
         return self.converged and self.verification.within()
 
+    @property
+    def certified(self) -> bool:
+        """Verified, and every point row is certified within its limit over the whole motion
+        (:class:`jaxgrasp.ocp.certify.Certificate`): what the status ``converged`` means."""
+        return self.verified and self.verification.certified
+
     def to_plan(self, cfg: SolverConfig | None = None, *, solve_time_s: float = 0.0, compile_time_s: float = 0.0):
         """This (unbatched) solution as the back-end-agnostic :class:`jaxgrasp.ocp.plan.Plan`
         (``cfg``: the SolverConfig it was solved with, recorded in the plan)."""
