@@ -91,13 +91,13 @@ def one(label: str, scn, variant: str, N: int, ipopt: bool) -> dict:
 
 
 def markdown(res: dict) -> str:
-    fmt = lambda x, f: "-" if x is None else format(x, f)  # noqa: E731
-    lines = [f"Certification: commit {res['commit']}, {res['date']}, {res['machine']['cpus']} CPUs "
-             f"(under load: load average {res['machine']['load_average'][0]:.1f}), N = {res['N']}, reduced form.",
-             "", "Worst certified bound over the motion (N; joint speed: fraction of qdot_max above 1); "
-             "price: certified t_e over the untightened default plan / over the node-only optimum.", "",
-             "| problem | variant | node-only cone / joint bound | default cone / joint bound | rounds | "
-             "certified | price vs default | price vs node-only | certify s | solve s | ratio |",
+    fmt = lambda x, f: "-" if x is None else format(x, f)
+    lines = [(f"Certification: commit {res['commit']}, {res['date']}, {res['machine']['cpus']} CPUs "
+             f"(under load: load average {res['machine']['load_average'][0]:.1f}), N = {res['N']}, reduced form."),
+             "", ("Worst certified bound over the motion (N; joint speed: fraction of qdot_max above 1); "
+             "price: certified t_e over the untightened default plan / over the node-only optimum."), "",
+             ("| problem | variant | node-only cone / joint bound | default cone / joint bound | rounds | "
+             "certified | price vs default | price vs node-only | certify s | solve s | ratio |"),
              "|" + "---|" * 11]
     for r in res["rows"]:
         nb, db = r["node_bound"], r["default_bound"]
@@ -107,10 +107,10 @@ def markdown(res: dict) -> str:
                      f"{fmt(r.get('price_vs_node_only'), '.4%')} | {r['certify_s']:.3f} | {r['solve_s']:.3f} | "
                      f"{r['certify_ratio']:.2f} |")
     s = res["summary"]
-    lines += ["", f"{s['certified']}/{s['problems']} certified after tightening; rounds median {s['rounds_median']}, "
+    lines += ["", (f"{s['certified']}/{s['problems']} certified after tightening; rounds median {s['rounds_median']}, "
               f"max {s['rounds_max']}; price vs node-only max {fmt(s['price_vs_node_only_max'], '.4%')}; "
               f"certification / solve time median {s['certify_ratio_median']:.2f}, max {s['certify_ratio_max']:.2f}; "
-              f"node-only plans certified: {s['node_certified']}/{s['problems']}."]
+              f"node-only plans certified: {s['node_certified']}/{s['problems']}.")]
     if any("ipopt_bound" in r for r in res["rows"]):
         lines += ["", "| problem | variant | IPOPT node-only t_e | cone bound | joint bound | certified |", "|" + "---|" * 6]
         for r in res["rows"]:
@@ -149,7 +149,7 @@ def main(argv=None) -> None:
                "price_vs_default_max": max((r["price_vs_default"] for r in done), default=None),
                "certify_ratio_median": statistics.median(r["certify_ratio"] for r in rows),
                "certify_ratio_max": max(r["certify_ratio"] for r in rows)}
-    res = {"commit": commit(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(),
+    res = {"commit": commit(), "date": datetime.datetime.now(datetime.UTC).isoformat(),
            "machine": machine(), "N": a.N, "families": list(FAMILY_ROWS), "rows": rows, "summary": summary}
     out = Path(a.out)
     out.write_text(json.dumps(res, indent=1))

@@ -354,6 +354,10 @@ REL_GAP = 1e-4
 whichever is larger) before the spans near it are cut: the certified worst value is tight to a
 factor 1 + 1e-4 (what decides certification, a bound above the tolerance, is cut to ``gap``)."""
 
+EXCESS_REL = 0.05
+"""A row certainly above its tolerance on a span (its sampled value is) needs its bound only to
+this fraction: the tightening backs off by 1.5x the excess anyway."""
+
 FAMILY_ROWS: dict[str, tuple[int, ...]] = {
     "normal_force": (0, 1), "friction_cone": (2, 3), "torsion": (4, 5, 6, 7), "fp_bounds": (8, 9),
     "joint_speed": tuple(range(10, N_ROWS)),
@@ -400,7 +404,10 @@ def enclose(table, pieces: int, t_e: float, x, u, qdot_max, mu_c, tol, gap, roun
         split = np.zeros(n_span, bool)
         if r < rounds:   # a span is cut (for every piece it touches) when any of its copies is loose
             near_worst = ub > fam_lb[fam] + np.maximum(gap, REL_GAP * np.abs(fam_lb[fam]))
-            np.logical_or.at(split, src, np.any(loose & ((ub > tol) | near_worst), 1))
+            # above the tolerance: cut until decided, and a certain violation until its excess is
+            # known to EXCESS_REL (what tightening backs off by)
+            open_ = (ub > tol) & ((lb <= tol) | (ub - lb > EXCESS_REL * ub))
+            np.logical_or.at(split, src, np.any(loose & (open_ | near_worst), 1))
         keep = ~split[src]
         done_k.append(k[keep])
         done_ub.append(ub[keep])
