@@ -128,9 +128,12 @@ def test_solve_runs_from_a_temporary_folder(installed):
         [str(python), "-m", "jaxgrasp.solve", "3D1", "--solver", "casadi", "--json", str(out.name)],
         cwd=work, capture_output=True, text=True, env=env, timeout=SOLVE_TIMEOUT_S,
     )
-    assert res.returncode == 0, f"{res.stdout[-3000:]}\n{res.stderr[-4000:]}"
     rec = json.loads(out.read_text())
-    assert rec["status"] == "converged"
+    # IPOPT solves the untightened problem: converged and certified (exit 0), or converged on
+    # the fine grid but not certified between its instants (converged_sampled, exit 1)
+    assert rec["status"] in ("converged", "converged_sampled"), f"{res.stdout[-3000:]}\n{res.stderr[-4000:]}"
+    assert res.returncode == (0 if rec["status"] == "converged" else 1), res.stderr[-4000:]
+    assert (rec["status"] == "converged") == rec["certificate"]["certified"]
     assert rec["solver"] == "casadi" and rec["scenario"] == "3D1"
     # the scenario file came from the installed package
     assert _inside(rec["source"], site_dir), rec["source"]

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jaxgrasp.model.scenario import GRAVITY
+from jaxgrasp.ocp.certify import TOLERANCE
 from jaxgrasp.cli.sweep import main
 from jaxgrasp.studies.sweep.run import SweepError, load_bases, parse_args, parse_values, sweep, valid_keys
 
@@ -74,6 +75,14 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(small_sweep):
     rows = {r["mu"]: r for r in res["rows"]}
     assert rows[0.15]["status"] == "infeasible"
     assert rows[0.3]["status"] == "converged" and rows[0.3]["t_e"] > 0
+    # the certified margin columns: IPOPT's N = 10 plan, certified by the same code as the JAX plans
+    cert = [k for k in rows[0.3] if k.startswith("cert_margin_")]
+    assert sorted(cert) == sorted(f"cert_margin_{f}" for f in
+                                  ("normal_force", "friction_cone", "torsion", "fp_bounds", "joint_speed"))
+    assert rows[0.3]["certified"] == all(rows[0.3][k] >= -TOLERANCE[k[len("cert_margin_"):]] for k in cert)
+    # the bound is above what the fine grid sampled
+    for f in ("friction_cone", "joint_speed"):
+        assert rows[0.3][f"viol_{f}"] <= max(0.0, -rows[0.3][f"cert_margin_{f}"]) + 1e-9, f
     m = res["min_mu"]["3D1/const"]
     # the path is upright: holding the box at rest needs f_p = m g / (2 safety mu) <= fp_max
     mu_static = 2.022 * GRAVITY / (2 * 0.9 * 50.0)

@@ -68,7 +68,10 @@ def bernstein_matrix(n: int) -> np.ndarray:
 def bernstein_range(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) bounds of the polynomials ``a`` (..., n+1) over [0, 1]: the least and
     largest Bernstein coefficient (exact arithmetic; see :data:`ROUNDING` for floats)."""
-    b = a @ bernstein_matrix(a.shape[-1] - 1).T
+    B = bernstein_matrix(a.shape[-1] - 1)
+    # a 2-D product goes to BLAS, whose threads cost ~30x the product here (OpenBLAS, 2 cores);
+    # einsum's own loop does not, nor does matmul's over a stack
+    b = np.einsum("...i,ji->...j", a, B) if a.ndim <= 2 else a @ B.T
     return np.asarray(b.min(-1)), np.asarray(b.max(-1))
 
 
@@ -150,7 +153,13 @@ def feature_polys(table: np.ndarray, pieces: int, piece: np.ndarray, s_poly: np.
     t_loc = np.where((below | above)[:, None], end, t_loc)
     if magnitude:   # as a constant: every term's magnitude on [0, 1] (see bound_spans)
         c, t_loc = np.abs(c), np.abs(t_loc).sum(-1, keepdims=True)
-    return compose(c, t_loc)
+    # sum_k c_k t^k with the powers of t(sigma) formed once: one contraction for all features
+    powers = [np.ones(t_loc.shape[:-1] + (1,))]
+    for _ in range(c.shape[-1] - 1):
+        powers.append(polymul(powers[-1], t_loc))
+    n = powers[-1].shape[-1]
+    stack = np.stack([polyadd(p, np.zeros(p.shape[:-1] + (n,))) for p in powers], -2)   # (T, 6, n)
+    return np.einsum("tmk,tkd->tmd", c, stack)
 
 
 def row_polys(F: np.ndarray, mo: dict[str, np.ndarray], qdot_max: np.ndarray) -> dict[str, np.ndarray]:

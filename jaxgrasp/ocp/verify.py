@@ -227,8 +227,10 @@ def verify_batch(scns, opts, t_e, x, u, objective, n_samples: int = 4001, certif
     for (idx, _), g in zip(chunks, grids):
         for k, j in enumerate(idx):
             gk = {key: v[k] for key, v in g.items()}
-            out[j] = _certified(_report(scns[j], opts, t_e[j], x[j], u[j], objective[j], gk, n_samples),
-                                scns[j], opts, t_e[j], x[j], u[j], certify)
+            out[j] = _report(scns[j], opts, t_e[j], x[j], u[j], objective[j], gk, n_samples)
+    if certify:   # numpy for the most part: one plan per core at a time
+        with ThreadPoolExecutor(_workers()) as ex:
+            out = list(ex.map(lambda j: _certified(out[j], scns[j], opts, t_e[j], x[j], u[j], True), range(len(out))))
     return out
 
 
