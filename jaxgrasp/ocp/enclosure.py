@@ -105,13 +105,14 @@ def polyval(a: np.ndarray, x):
 
 
 def compose(c: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """c(t(sigma)) for c (..., m, d+1) polynomials in t and t (..., q+1) a polynomial in sigma
-    (Horner); returns (..., m, d q + 1)."""
-    t = t[..., None, :]
-    out = c[..., -1:]
-    for k in range(c.shape[-1] - 2, -1, -1):
-        out = polyadd(polymul(out, t), c[..., k:k + 1])
-    return out
+    """c(t(sigma)) for c (T, m, d+1) polynomials in t and t (T, q+1) a polynomial in sigma;
+    returns (T, m, d q + 1): the powers of t formed once, then one contraction for all m."""
+    powers = [np.ones(t.shape[:-1] + (1,))]
+    for _ in range(c.shape[-1] - 1):
+        powers.append(polymul(powers[-1], t))
+    n = powers[-1].shape[-1]
+    stack = np.stack([polyadd(p, np.zeros(p.shape[:-1] + (n,))) for p in powers], -2)   # (T, d+1, n)
+    return np.einsum("tmk,tkd->tmd", c, stack)
 
 
 # ---------------------------------------------------------------------------------------
@@ -153,13 +154,7 @@ def feature_polys(table: np.ndarray, pieces: int, piece: np.ndarray, s_poly: np.
     t_loc = np.where((below | above)[:, None], end, t_loc)
     if magnitude:   # as a constant: every term's magnitude on [0, 1] (see bound_spans)
         c, t_loc = np.abs(c), np.abs(t_loc).sum(-1, keepdims=True)
-    # sum_k c_k t^k with the powers of t(sigma) formed once: one contraction for all features
-    powers = [np.ones(t_loc.shape[:-1] + (1,))]
-    for _ in range(c.shape[-1] - 1):
-        powers.append(polymul(powers[-1], t_loc))
-    n = powers[-1].shape[-1]
-    stack = np.stack([polyadd(p, np.zeros(p.shape[:-1] + (n,))) for p in powers], -2)   # (T, 6, n)
-    return np.einsum("tmk,tkd->tmd", c, stack)
+    return compose(c, t_loc)
 
 
 def row_polys(F: np.ndarray, mo: dict[str, np.ndarray], qdot_max: np.ndarray) -> dict[str, np.ndarray]:

@@ -5,7 +5,9 @@ cubics of the piecewise-constant jerks, the joint angles come from the closed-fo
 s(t), and the joint speeds from q_dot = J(q)^-1 xi (not the q'(s) route the reduced
 formulation uses). Every constraint group is re-evaluated at ``n_samples`` instants
 (default 4001) and its largest violation reported, together with the paper's metrics
-(Tables 1-2). Friction rows are evaluated with exact norms (no smoothing).
+(Tables 1-2). Friction rows are evaluated with exact norms (no smoothing). Beside the sampled
+worst values, ``Verification.certificate`` bounds the same point rows over every instant
+(:mod:`jaxgrasp.ocp.certify`).
 """
 
 from __future__ import annotations
