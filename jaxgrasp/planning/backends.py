@@ -14,7 +14,8 @@ def plan_jax(scn, opts: OCPOptions, cfg=None, certify: bool = False):
     """Plan with the JAX solver: (checked :class:`Plan`, fine-grid Verification with its
     certificate). ``certify``: tighten an uncertified plan until its certificate holds
     (:func:`jaxgrasp.planning.certified.tighten`; its record under the certificate's
-    ``tightening``, the re-solves' time in ``solve_time_s``)."""
+    ``tightening``, the re-solves' time in ``solve_time_s``, their program's compile or load in
+    ``compile_time_s``)."""
     from jaxgrasp.model import arms
     from jaxgrasp.ocp import verify
 
@@ -29,7 +30,7 @@ def plan_jax(scn, opts: OCPOptions, cfg=None, certify: bool = False):
 
     sol, tight = tighten(sol, cfg)
     ver = sol.verification
-    plan = sol.to_plan(cfg, solve_time_s=t_solve + tight.solve_time_s, compile_time_s=t_compile)
+    plan = sol.to_plan(cfg, solve_time_s=t_solve + tight.solve_time_s, compile_time_s=t_compile + tight.compile_time_s)
     plan = plan.with_verification(ver, joints=joint_angles(scn, opts, plan.x))
     plan.details["certificate"]["tightening"] = tight.to_json()
     return plan, ver

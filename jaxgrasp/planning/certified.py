@@ -59,6 +59,8 @@ class Tightening:
     """per plan (the first, then each re-solve): t_e, status, the certified bound per family."""
     solve_time_s: float = 0.0
     """s, the re-solves (the first solve not included)."""
+    compile_time_s: float = 0.0
+    """s, compiling or loading the backed-off solver program (first use per options only)."""
 
     @property
     def price(self) -> float:
@@ -68,6 +70,7 @@ class Tightening:
     def to_json(self) -> dict:
         return {"rounds": self.rounds, "t_e_untightened": self.t_e_untightened, "t_e": self.t_e,
                 "price": self.price, "certified": self.certified, "solve_time_s": self.solve_time_s,
+                "compile_time_s": self.compile_time_s,
                 "history": self.history}
 
 
@@ -103,15 +106,20 @@ def step_backoff(backoff: np.ndarray, cert: Certificate) -> np.ndarray:
     return out
 
 
-def solve_backed_off(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, backoff: np.ndarray, start) -> Solution:
+def solve_backed_off(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, backoff: np.ndarray,
+                     start) -> tuple[Solution, float, float]:
     """One solve with the point rows tightened by ``backoff`` (N+1, 34; rows' units), from the
-    primal ``start`` (t_e, x, u). One solver program per options (compiled or loaded once)."""
+    primal ``start`` (t_e, x, u): (solution, seconds compiling or loading the backed-off
+    solver program now (0 once kept: one per options), seconds solving)."""
     plain = scn.unlabelled()
     w0, p0, prm, cert, cfg_ = compiled.core_args(plain, opts, cfg, False, start)
     prm = dataclasses.replace(prm, backoff=jnp.asarray(backoff * _row_scale(prm)[None, :]))
     args = (w0, p0, prm, cert, cfg_)
-    sol = compiled.solver_program(opts, cfg, False, args)(*args)
-    return solution.with_scenario(jax.block_until_ready(sol), scn)
+    exe, t_compile = compiled.executable(compiled.solver_program(opts, cfg, False, args),
+                                         ("core_backoff", opts, compiled.cfg_key(cfg)), args)
+    t0 = time.perf_counter()
+    sol = jax.block_until_ready(exe(*args))
+    return solution.with_scenario(sol, scn), t_compile, time.perf_counter() - t0
 
 
 def _record(sol: Solution) -> dict:
@@ -132,14 +140,13 @@ def tighten(sol: Solution, cfg: SolverConfig | None = None, rounds: int = ROUNDS
     first_t = float(sol.t_e)
     backoff = np.zeros((opts.N + 1, N_ROWS))
     history = [_record(sol)]
-    best, done, spent = sol, 0, 0.0
+    best, done, spent, compiling = sol, 0, 0.0, 0.0
     while done < rounds and best.converged and not best.verification.certified:
         cert = best.verification.certificate
         trial = step_backoff(backoff, cert)
-        t0 = time.perf_counter()
-        nxt = solve_backed_off(scn, opts, cfg, trial, _Start(float(best.t_e), np.asarray(best.x)[:, :6],
-                                                              np.asarray(best.u)))
-        spent += time.perf_counter() - t0
+        nxt, t_c, t_s = solve_backed_off(scn, opts, cfg, trial, _Start(float(best.t_e), np.asarray(best.x)[:, :6],
+                                                                        np.asarray(best.u)))
+        spent, compiling = spent + t_s, compiling + t_c
         done += 1
         history.append(_record(nxt))
         if not nxt.converged:
@@ -147,7 +154,7 @@ def tighten(sol: Solution, cfg: SolverConfig | None = None, rounds: int = ROUNDS
         best, backoff = nxt, trial
     return best, Tightening(rounds=done, t_e_untightened=first_t, t_e=float(best.t_e),
                             certified=bool(best.converged and best.verification.certified), backoff=backoff,
-                            history=history, solve_time_s=spent)
+                            history=history, solve_time_s=spent, compile_time_s=compiling)
 
 
 __all__ = ["ROUNDS", "Tightening", "solve_backed_off", "step_backoff", "tighten"]
