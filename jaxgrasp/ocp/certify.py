@@ -12,7 +12,11 @@ worst value; a plan is *certified* when every family's bound is within :data:`TO
 (the solver's own primal tolerance, in the rows' units, with room to spare).
 
 What is proven and what is not: the bound is rigorous for the tabulated model, the one the
-reduced solver constrains. The table's error against the closed-form IK and path geometry is
+reduced solver constrains (floating-point rounding through an allowance on each coefficient's
+magnitude, :data:`jaxgrasp.ocp.enclosure.ROUNDING`, not directed rounding). For a full-form
+plan the joint speeds bounded are the IK path's q'(s) s_dot, as the fine-grid check samples
+them, not J(q)^-1 xi along the plan's integrated joint states (which follow the IK path to the
+``joint_path`` violation the check reports). The table's error against the closed-form IK and path geometry is
 not enclosed (that would need an enclosure of the IK's trigonometric closed form); it is
 reported as ``table_gap``, the largest difference of each family's rows between the table
 and the exact kinematics at the fine grid's instants (~1e-10 on the bundled paths, six

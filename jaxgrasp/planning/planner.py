@@ -103,7 +103,7 @@ def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, cons
     worst violation of each constraint group over 4001 instants, and the certificate: bounds
     over the whole motion) is already computed, ``sol.verified`` says whether the plan
     converged and passed that check and ``sol.certified`` whether its certificate holds.
-    ``certify`` (with more than one constraint point per interval): a plan whose certificate
+    ``certify`` (with ``verify`` and more than one constraint point per interval): a plan whose certificate
     fails is re-solved with backed-off rows until it holds
     (:func:`jaxgrasp.planning.certified.tighten`); node-only plans are returned as solved.
 
