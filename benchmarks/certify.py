@@ -2,7 +2,7 @@
 price in t_e, on the bundled problems and the held-out suite.
 
     python -m benchmarks.certify [--bundled] [--suite N] [--seed 2026] [--variants const,vary]
-        [--N 100] [--ipopt] [--out benchmarks/results/certify.json]
+        [--N 100] [--ipopt] [--overshoot 1.5] [--no-neighbours] [--out benchmarks/results/certify.json]
 
 Per problem (scenario x variant, reduced form): the node-only plan (the paper's form,
 constraint_points = 1) and the default plan (4 points per interval) are solved; each is
@@ -34,6 +34,7 @@ from jaxgrasp.ocp import certify
 from jaxgrasp.ocp.enclosure import FAMILY_ROWS
 from jaxgrasp.ocp.problem import OCPOptions
 from jaxgrasp.planning import planner
+from jaxgrasp.planning import certified
 from jaxgrasp.planning.certified import tighten
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -93,7 +94,8 @@ def one(label: str, scn, variant: str, N: int, ipopt: bool) -> dict:
 def markdown(res: dict) -> str:
     fmt = lambda x, f: "-" if x is None else format(x, f)
     lines = [(f"Certification: commit {res['commit']}, {res['date']}, {res['machine']['cpus']} CPUs "
-             f"(under load: load average {res['machine']['load_average'][0]:.1f}), N = {res['N']}, reduced form."),
+             f"(under load: load average {res['machine']['load_average'][0]:.1f}), N = {res['N']}, reduced form; "
+             f"backoff {res['overshoot']}x the excess{', with the neighbours' if res['neighbours'] else ''}."),
              "", ("Worst certified bound over the motion (N; joint speed: fraction of qdot_max above 1); "
              "price: certified t_e over the untightened default plan / over the node-only optimum."), "",
              ("| problem | variant | node-only cone / joint bound | default cone / joint bound | rounds | "
@@ -129,8 +131,12 @@ def main(argv=None) -> None:
     ap.add_argument("--variants", default="const,vary")
     ap.add_argument("--N", type=int, default=100)
     ap.add_argument("--ipopt", action="store_true", help="also certify IPOPT's node-only plans")
+    ap.add_argument("--overshoot", type=float, default=certified.OVERSHOOT,
+                    help=f"factor on each round's excess (default {certified.OVERSHOOT})")
+    ap.add_argument("--no-neighbours", action="store_true", help="back off the offending interval only")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "certify.json"))
     a = ap.parse_args(argv)
+    certified.OVERSHOOT, certified.NEIGHBOURS = a.overshoot, not a.no_neighbours
     rows = []
     for label, scn in cases(a):
         for v in a.variants.split(","):
@@ -150,7 +156,8 @@ def main(argv=None) -> None:
                "certify_ratio_median": statistics.median(r["certify_ratio"] for r in rows),
                "certify_ratio_max": max(r["certify_ratio"] for r in rows)}
     res = {"commit": commit(), "date": datetime.datetime.now(datetime.UTC).isoformat(),
-           "machine": machine(), "N": a.N, "families": list(FAMILY_ROWS), "rows": rows, "summary": summary}
+           "machine": machine(), "N": a.N, "overshoot": a.overshoot, "neighbours": not a.no_neighbours,
+           "families": list(FAMILY_ROWS), "rows": rows, "summary": summary}
     out = Path(a.out)
     out.write_text(json.dumps(res, indent=1))
     out.with_suffix(".md").write_text(markdown(res))

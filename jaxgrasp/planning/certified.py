@@ -84,22 +84,28 @@ def _row_scale(prm) -> np.ndarray:
 
 OVERSHOOT = 1.5
 """Factor on each round's excess: the peak between the points rises a little as the points are
-pushed down and the optimum moves along a saturated arc, so backing off by the bare excess
-takes many rounds (3D1: six, still uncertified), 1.5 x with the neighbours' one
-(benchmarks/certify.py)."""
+pushed down and the optimum moves along a saturated arc, so backing off by the bare excess on
+its own interval takes many rounds (3D1 const: still uncertified after four); 1.5x, with the
+neighbours', certifies every bundled and held-out problem in one or two
+(``benchmarks/certify.py --overshoot 1 --no-neighbours`` against the default)."""
+
+NEIGHBOURS = True
+"""Whether an interval's excess also backs off its two neighbouring intervals."""
 
 
 def step_backoff(backoff: np.ndarray, cert: Certificate) -> np.ndarray:
     """The next round's (N+1, 34) backoff (rows' units): each interval's stage raised by
-    :data:`OVERSHOOT` times the largest excess of that row on it and its two neighbouring
-    intervals (the peak moves to a neighbour as the arc shifts), plus the tolerance; the
-    last node as the last interval."""
+    :data:`OVERSHOOT` times the largest excess of that row on it and (:data:`NEIGHBOURS`) its
+    two neighbouring intervals (the peak moves to a neighbour as the arc shifts), plus the
+    tolerance; the last node as the last interval."""
     tol = np.zeros(N_ROWS)
     for f, rows in FAMILY_ROWS.items():
         tol[list(rows)] = TOLERANCE[f]
-    ex = np.where(cert.rows > 0.0, OVERSHOOT * cert.rows + tol, 0.0)
-    ex[1:] = np.maximum(ex[1:], ex[:-1].copy())
-    ex[:-1] = np.maximum(ex[:-1], np.where(cert.rows[1:] > 0.0, OVERSHOOT * cert.rows[1:] + tol, 0.0))
+    own = np.where(cert.rows > 0.0, OVERSHOOT * cert.rows + tol, 0.0)
+    ex = own.copy()
+    if NEIGHBOURS:
+        ex[1:] = np.maximum(ex[1:], own[:-1])
+        ex[:-1] = np.maximum(ex[:-1], own[1:])
     out = backoff.copy()
     out[:-1] += ex
     out[-1] += ex[-1]
