@@ -33,8 +33,7 @@ from jaxgrasp.nlp import SolverConfig
 from jaxgrasp.ocp import certify
 from jaxgrasp.ocp.enclosure import FAMILY_ROWS
 from jaxgrasp.ocp.problem import OCPOptions
-from jaxgrasp.planning import planner
-from jaxgrasp.planning import certified
+from jaxgrasp.planning import certified, planner
 from jaxgrasp.planning.certified import tighten
 
 ROOT = Path(__file__).resolve().parent.parent
