@@ -25,6 +25,9 @@ def test_cartesian_product_and_options():
     assert cfg.points[0] == {"mu": 0.4, "mass": 1.0, "com_offset.0": 0.01}
     assert cfg.scenarios == ("3D1", "6D2") and cfg.variants == ("const", "vary")
     assert cfg.N == 40 and cfg.node_only and cfg.solver == "jax" and str(cfg.out) == "x"
+    assert cfg.certify and not parse_args(["mu=0.4", "certify=no"]).certify
+    with pytest.raises(SweepError, match="certify=maybe"):
+        parse_args(["mu=0.4", "certify=maybe"])
 
 
 @pytest.mark.parametrize("args,match", [
@@ -333,3 +336,12 @@ def test_progress_bar_redraws_a_few_times_per_second(tty):
     assert bar.drawn <= (2.0 / 0.25 + 1 if tty else 1)
     assert "4000/4000 points, 400 infeasible/failed" in stream.text
     assert stream.text.count("\n") == (1 if tty else bar.drawn)
+
+
+@pytest.mark.slow
+def test_sweep_without_certificates_has_no_margin_columns(tmp_path):
+    res = sweep(parse_args(["scenario=3D1", "mu=0.3", "N=10", "solver=casadi", "certify=no", "--out", str(tmp_path)]),
+                progress=False)
+    row = res["rows"][0]
+    assert row["status"] == "converged" and "viol_friction_cone" in row
+    assert "certified" not in row and not [k for k in row if k.startswith("cert_margin_")]

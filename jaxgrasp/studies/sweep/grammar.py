@@ -27,7 +27,7 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
 OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
-               "bound", "solver_options")
+               "bound", "certify", "solver_options")
 PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
@@ -86,6 +86,10 @@ class SweepConfig:
     bound: bool = False
     """Also the convex bound of every converged plan's point and the plan's gap to it
     (:func:`jaxgrasp.bound.bound`: one SOCP per point, ~0.1-1 s each, hence off by default)."""
+    certify: bool = True
+    """Certify every converged plan (:mod:`jaxgrasp.ocp.certify`: the rows' ``certified`` and
+    ``cert_margin_<family>`` columns; ~0.05-0.1 s a plan on a CPU core, benchmarks/certify.py);
+    ``certify=no`` leaves them out of a large sweep."""
     out: Path | None = None
     """Output folder (default runs/sweep-YYYYmmdd-HHMMSS)."""
     overwrite: bool = False
@@ -247,6 +251,8 @@ def _solver_options(opts: dict[str, str]) -> dict[str, Any]:
         cfg["node_only"] = _yes_no("node_only", opts["node_only"], "true or false")
     if "bound" in opts:
         cfg["bound"] = _yes_no("bound", opts["bound"], "yes or no")
+    if "certify" in opts:
+        cfg["certify"] = _yes_no("certify", opts["certify"], "yes or no")
     if "solver" in opts:
         cfg["solver"] = _choice(opts, "solver", ("casadi", "jax"), "casadi or jax")
     if "execution" in opts:

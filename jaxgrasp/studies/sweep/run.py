@@ -125,8 +125,9 @@ def _record(plan: Plan) -> dict[str, Any]:
     return out
 
 
-def _verify_converged(scns, results: list[Plan], opts) -> list:
-    """Fine-grid Verification of every converged plan (None for the others), vmapped."""
+def _verify_converged(scns, results: list[Plan], opts, certify: bool = True) -> list:
+    """Fine-grid Verification of every converged plan (None for the others), vmapped, with
+    its certificate (``certify``)."""
     from jaxgrasp.ocp.verify import verify_batch
 
     idx = [i for i, r in enumerate(results) if r.converged]
@@ -136,7 +137,7 @@ def _verify_converged(scns, results: list[Plan], opts) -> list:
     vers = verify_batch([scns[i] for i in idx], opts, np.array([float(results[i].t_e) for i in idx]),
                         np.stack([np.asarray(results[i].x) for i in idx]),
                         np.stack([np.asarray(results[i].u) for i in idx]),
-                        np.array([float(results[i].objective) for i in idx]))
+                        np.array([float(results[i].objective) for i in idx]), certify=certify)
     for i, v in zip(idx, vers):
         out[i] = v
     return out
@@ -248,7 +249,7 @@ def _grid(cfg: SweepConfig, backend, bases: dict[str, Scenario], variant: str, p
     with clock.span("solve_s"):
         results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
     with clock.span("fine_grid_check_s"):
-        checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant)))
+        checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant), cfg.certify))
     results = iter(results)
     rows = []
     for name, pt, s in cases:
