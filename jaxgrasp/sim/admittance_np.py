@@ -159,7 +159,6 @@ class NumpyAdmittance:
         self.Q0 = np.stack([z, -ca, sa, z], -1)
         self.P1 = np.stack([z, ca, -sa, z], -1)
         self.Q1 = np.stack([o, z, z, a], -1)
-        self.dh = np.stack([a, d, ca, sa])
         self.A = np.zeros((2, 6, 4, 4))
         self.A[:, :, 2] = np.stack([z, sa, ca, d], -1)
         self.A[:, :, 3, 3] = 1.0
@@ -177,18 +176,6 @@ class NumpyAdmittance:
         self.q_ref = np.array(q0, dtype=np.float64).reshape(2, 6)
 
     # ---------------------------------------------------------------------------------------
-
-    def tables(self) -> tuple[np.ndarray, ...]:
-        """The law's tables and constants in the argument order of
-        :func:`jaxgrasp.sim.admittance_nb.control` (from ``sens_ft`` to ``p_base``)."""
-        c = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-        gk = np.stack([np.broadcast_to(a, (3,)) for a in (
-            self.M_t, self.K_t, self.den_t, self.M_r, self.K_r, self.den_r)])
-        sc = np.array([self.h, self.pose_gain, self.w_ik, self.pad_offset])
-        return (np.ascontiguousarray(self.sens_ft, dtype=np.int64),
-                np.ascontiguousarray(self.sens_acc, dtype=np.int64), c(self.acc_mass),
-                c(self.h_pd), c(self.Vd), c(self.G), c(self.R_d), c(self.p_d), c(self.v_d),
-                c(self.w_d), c(gk), sc, c(self.dh), c(self.R_base), c(self.p_base))
 
     def read_wrench(self, sens: np.ndarray, site_mat: np.ndarray) -> np.ndarray:
         """(2, 3, 2) pad-on-box wrenches in F_0, [pad, axis, (force, torque)], from the

@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from jaxgrasp.sim import admittance, admittance_nb
+from jaxgrasp.sim import admittance
 from jaxgrasp.model.scenario import GRAVITY
 from jaxgrasp.sim.admittance import AdmittanceGains, AdmittanceState, ControlReference, Robots
 from jaxgrasp.sim.admittance_np import NumpyAdmittance
@@ -93,25 +93,19 @@ def rollout(scn, plan, mu_true: float | None = None, *, mass: float | None = Non
             com_offset=None, gains: AdmittanceGains = AdmittanceGains(),
             cfg: RolloutConfig = RolloutConfig(), keep_qpos: bool = False,
             progress: Callable[[int, int], None] | None = None,
-            controller: str | None = None) -> RolloutResult:
+            controller: str = "numpy") -> RolloutResult:
     """Run ``plan`` in C MuJoCo (true friction ``mu_true``, default the scenario's mu; true
     ``mass`` and ``com_offset`` default the scenario's); returns a :class:`RolloutResult`.
     ``progress(k, n)`` is called every 250 control periods (and at the end). ``controller``:
-    the admittance law of :mod:`~jaxgrasp.sim.admittance_np` compiled by numba
-    (``"numba"``, the default where numba is installed), the same in NumPy (``"numpy"``, the
-    default without numba) or the jitted JAX one (``"jax"``, the same law, as MJX runs it)."""
-    if controller is None:
-        controller = "numba" if admittance_nb.available() else "numpy"
-    if controller not in ("numba", "numpy", "jax"):
-        raise ValueError(f"controller must be 'numba', 'numpy' or 'jax', got {controller!r}")
-    if controller == "numba" and not admittance_nb.available():
-        raise ValueError("controller='numba' needs numba (pip install 'jaxgrasp[sim]')")
+    the admittance law in NumPy (default) or the jitted JAX one (the same law, as MJX runs it)."""
+    if controller not in ("numpy", "jax"):
+        raise ValueError(f"controller must be 'numpy' or 'jax', got {controller!r}")
     plan = as_plan(plan)
     mu, m_true, com = true_parameters(scn, mu_true, mass, com_offset)
     n = cfg.n_steps(float(plan.t_e))
     ref = jax.jit(reference, static_argnums=(2, 3))(scn, plan, n, cfg)
     model, idx, data = placed_cell(scn, cfg, mu, m_true, com)
-    run = {"numba": _loop_numba, "numpy": _loop_numpy, "jax": _loop_jax}[controller]
+    run = _loop_numpy if controller == "numpy" else _loop_jax
     rec, qpos_hist, wall = run(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, progress)
     records = Records(**{k: jnp.asarray(v) for k, v in rec.items()})
     return RolloutResult(scn=scn, plan=plan, mu_true=mu, ref=ref, rec=records,
@@ -222,64 +216,6 @@ def _loop_numpy(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, pr
             progress(k + 1, n)
     wall = time.perf_counter() - t0
     # the recorded pad-on-box wrenches, all periods at once (pad_wrenches of jaxgrasp.sim.period)
-    W = r_pad_mat @ (sens_hist[:, ctl.sens_ft] - ctl.acc_mass * sens_hist[:, ctl.sens_acc])
-    rec["wrench"] = np.swapaxes(W, -1, -2).reshape(n, 2, 6)
-    return rec, qpos_hist, wall
-
-
-def _loop_numba(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, progress):
-    """The periods of :func:`_loop_numpy`, the controller and the per-step glue in the
-    compiled kernels of :mod:`jaxgrasp.sim.admittance_nb` (the tables those of
-    :class:`NumpyAdmittance`): per period one ``control`` call, then per sub-step
-    ``mj_mulM``, ``servo`` and ``mj_step``, and after the first ``record``."""
-    q0 = data.qpos[idx.qpos_arm.ravel()].reshape(2, 6)
-    ctl = NumpyAdmittance(gains, Robots.from_scenario(scn), ref.ctrl, idx.sensor_adr, idx.pad_mass, q0)
-    t = ctl.tables()
-    ivec = lambda a: np.ascontiguousarray(np.asarray(a).ravel(), dtype=np.int64)  # noqa: E731
-    qa, act, da, tcp = ivec(idx.qpos_arm), ivec(idx.actuator), ivec(idx.dof_arm), ivec(idx.tcp_site)
-    b = int(idx.box_body)
-    box_wrench = (np.asarray([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])[None]
-                  * (m_true * GRAVITY * np.asarray(ref.support, dtype=np.float64))[:, None])
-    qdd = np.asarray(ref.qdd_d, dtype=np.float64).reshape(n, 12)
-    ratio = np.asarray(cfg.scene.kv) / np.asarray(cfg.scene.kp)
-    coef = [np.ascontiguousarray(np.broadcast_to(ratio + j * cfg.scene.timestep, (2, 6)))
-            for j in range(cfg.substeps)]
-    qpos, sens, site_xmat, site_xpos = data.qpos, data.sensordata, data.site_xmat, data.site_xpos
-    ctrl, xfrc, qfrc_applied = data.ctrl, data.xfrc_applied, data.qfrc_applied
-    qfrc_bias, qfrc_passive, xpos, xquat = data.qfrc_bias, data.qfrc_passive, data.xpos, data.xquat
-    acc, tau, u0 = np.zeros(model.nv), np.zeros(model.nv), np.zeros((2, 6))
-    S, q_cd, q_ref = ctl.S, ctl.q_cd, ctl.q_ref
-    step, mulM, control, servo, record = (mujoco.mj_step, mujoco.mj_mulM, admittance_nb.control,
-                                          admittance_nb.servo, admittance_nb.record)
-    feedforward = bool(cfg.feedforward)
-    rec = _empty_records(n)
-    r_q, r_box_pos, r_box_quat = rec["q"], rec["box_pos"], rec["box_quat"]
-    r_pad_pos, r_pad_mat, r_qd, r_dh_p = rec["pad_pos"], rec["pad_mat"], rec["qd_c"], rec["dh_p"]
-    sens_hist = np.zeros((n, sens.shape[0]))
-    qpos_hist = np.zeros((n, model.nq)) if keep_qpos else None
-
-    t0 = time.perf_counter()
-    for k in range(n):
-        # control from the sensors of the last forward pass (one simulation step old)
-        control(k, qpos, qa, sens, site_xmat, tcp, *t, S, q_cd, q_ref, u0, r_q, r_qd, r_dh_p)
-        xfrc[b] = box_wrench[k]
-        acc[da] = qdd[k]
-        for j in range(len(coef)):
-            if feedforward:
-                # M(q) q_ddot_d + bias - passive, from the last forward pass (as CPhysics)
-                mulM(model, data, tau, acc)
-            servo(k, coef[j], u0, r_qd, act, ctrl, feedforward, da, tau, qfrc_bias, qfrc_passive,
-                  qfrc_applied)
-            step(model, data)
-            if j == 0:
-                # the first sub-step's forward pass ran at t_k: these are of t_k
-                record(k, b, tcp, xpos, xquat, sens, site_xpos, site_xmat, r_box_pos, r_box_quat,
-                       sens_hist, r_pad_pos, r_pad_mat)
-        if keep_qpos:
-            qpos_hist[k] = qpos
-        if progress is not None and (k % 250 == 0 or k == n - 1):
-            progress(k + 1, n)
-    wall = time.perf_counter() - t0
     W = r_pad_mat @ (sens_hist[:, ctl.sens_ft] - ctl.acc_mass * sens_hist[:, ctl.sens_acc])
     rec["wrench"] = np.swapaxes(W, -1, -2).reshape(n, 2, 6)
     return rec, qpos_hist, wall
