@@ -16,6 +16,8 @@ and returns the joint velocity command. The JAX version stays for MJX.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from jaxtyping import Float
 
@@ -40,33 +42,9 @@ def _bilinear(terms: dict[tuple[int, int, int], int], n_a: int, n_b: int, n_out:
     return C
 
 
-_HAMILTON = _bilinear({
-    (0, 0, 0): 1, (0, 1, 1): -1, (0, 2, 2): -1, (0, 3, 3): -1,
-    (1, 0, 1): 1, (1, 1, 0): 1, (1, 2, 3): 1, (1, 3, 2): -1,
-    (2, 0, 2): 1, (2, 2, 0): 1, (2, 3, 1): 1, (2, 1, 3): -1,
-    (3, 0, 3): 1, (3, 3, 0): 1, (3, 1, 2): 1, (3, 2, 1): -1}, 4, 4, 4)
-"""a (x) b = outer(a, b) @ _HAMILTON (quaternions w, x, y, z)."""
-
-_QUAT_MAT = _bilinear({
-    (0, 2, 2): -2, (0, 3, 3): -2, (1, 1, 2): 2, (1, 0, 3): -2, (2, 1, 3): 2, (2, 0, 2): 2,
-    (3, 1, 2): 2, (3, 0, 3): 2, (4, 1, 1): -2, (4, 3, 3): -2, (5, 2, 3): 2, (5, 0, 1): -2,
-    (6, 1, 3): 2, (6, 0, 2): -2, (7, 2, 3): 2, (7, 0, 1): 2, (8, 1, 1): -2, (8, 2, 2): -2}, 4, 4, 9)
-_QUAT_MAT0 = np.eye(3).reshape(9)
-"""R(q).reshape(9) = outer(q, q) @ _QUAT_MAT + _QUAT_MAT0 for a unit quaternion q."""
-
-_LOG = np.zeros((9, 4))
-_LOG[[0, 4, 8], 0] = 1.0
-_LOG[7, 1], _LOG[5, 1], _LOG[2, 2], _LOG[6, 2], _LOG[3, 3], _LOG[1, 3] = 0.5, -0.5, 0.5, -0.5, 0.5, -0.5
-"""R.reshape(9) @ _LOG = [trace R, vee(R - R^T) / 2]."""
-
-
-_I1 = np.array([1, 2, 0], dtype=np.intp)
-_I2 = np.array([2, 0, 1], dtype=np.intp)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (as ``jnp.cross``: a1 b2 - a2 b1, ...)."""
-    return a.take(_I1, -1) * b.take(_I2, -1) - a.take(_I2, -1) * b.take(_I1, -1)
+_CROSS = _bilinear({(0, 1, 2): 1, (0, 2, 1): -1, (1, 2, 0): 1, (1, 0, 2): -1,
+                    (2, 0, 1): 1, (2, 1, 0): -1}, 3, 3, 3)
+"""a x b = outer(a, b).reshape(9) @ _CROSS."""
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -76,6 +54,25 @@ def _skew(v: np.ndarray) -> np.ndarray:
     S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
     S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
     return S
+
+
+def index_view(a: np.ndarray, idx) -> np.ndarray | None:
+    """``a[idx]`` as a view of ``a`` where the integer array ``idx`` is an arithmetic
+    progression along each of its axes (e.g. the rows of both arms' joints in ``qpos``), else
+    None. The view follows ``a`` (an ``MjData`` array read every period without a gather);
+    its zero strides, where ``idx`` repeats, make it read-only in effect."""
+    idx = np.asarray(idx, dtype=np.intp)
+    if idx.size == 0 or a.ndim == 0:
+        return None
+    i0 = int(idx.flat[0])
+    steps = [int(idx[(0,) * d + (1,) + (0,) * (idx.ndim - d - 1)]) - i0 if idx.shape[d] > 1 else 0
+             for d in range(idx.ndim)]
+    grid = i0 + sum(st * np.arange(n).reshape((-1,) + (1,) * (idx.ndim - d - 1))
+                    for d, (st, n) in enumerate(zip(steps, idx.shape)))
+    if not np.array_equal(grid, idx) or idx.min() < 0 or idx.max() >= a.shape[0]:
+        return None
+    return np.lib.stride_tricks.as_strided(
+        a[i0:], idx.shape + a.shape[1:], tuple(st * a.strides[0] for st in steps) + a.strides[1:])
 
 
 def internal_tables(r_BE: Float[np.ndarray, "n 2 3"]) -> tuple[np.ndarray, np.ndarray]:
@@ -150,49 +147,77 @@ class NumpyAdmittance:
         self.sens_ft = np.stack([adr[:, 0, None] + ax, adr[:, 1, None] + ax], -1)
         self.sens_acc = np.stack([adr[:, 2, None] + ax, adr[:, 2, None] + ax], -1)
         self.acc_mass = np.stack([np.broadcast_to(pm[:, None], (2, 3)), np.zeros((2, 3))], -1)
+        self._bound = self._ft_v = self._acc_v = None
 
-        # -- DH constants of both arms: row 0 of T_i = c P0 + s Q0, row 1 = c P1 + s Q1 ------
+        # -- DH constants of both arms: rows 0, 1 of T_i = c P + s Q -------------------------
         a, d = np.asarray(UR10E_A), np.asarray(UR10E_D)
         ca, sa = np.asarray(_CA), np.asarray(_SA)
         z, o = np.zeros(6), np.ones(6)
-        self.P0 = np.stack([o, z, z, a], -1)
-        self.Q0 = np.stack([z, -ca, sa, z], -1)
-        self.P1 = np.stack([z, ca, -sa, z], -1)
-        self.Q1 = np.stack([o, z, z, a], -1)
+        self.P = np.stack([np.stack([o, z, z, a], -1), np.stack([z, ca, -sa, z], -1)], 1)
+        self.Q = np.stack([np.stack([z, -ca, sa, z], -1), np.stack([o, z, z, a], -1)], 1)
         self.A = np.zeros((2, 6, 4, 4))
         self.A[:, :, 2] = np.stack([z, sa, ca, d], -1)
         self.A[:, :, 3, 3] = 1.0
         self.F = np.zeros((2, 7, 4, 4))
         self.F[:, 0] = np.eye(4)
+        # views of the buffers, made once (a view costs as much as a small operation)
+        self._A01 = self.A[:, :, :2]
+        self._chain = [(self.F[:, i], self.A[:, i], self.F[:, i + 1]) for i in range(1, 6)]
+        self._F1, self._A0 = self.F[:, 1], self.A[:, 0]
+        self._F6 = self.F[:, 6, :3]
+        self._z, self._p = self.F[:, :6, :3, 2], self.F[:, :6, :3, 3]
+        self._p6 = self.F[:, 6, None, :3, 3]
         self.J = np.zeros((2, 6, 6))
-        self.U = np.zeros((2, 3, 2))
-        self.qe = np.zeros((2, 4))
+        self._JtT, self._JbT = self.J[:, :3].swapaxes(-1, -2), self.J[:, 3:].swapaxes(-1, -2)
+        self._dp = np.zeros((2, 6, 3))
+        self._outer = np.zeros((2, 6, 3, 3))
+        self._outer9 = self._outer.reshape(2, 6, 9)
+        self._zx, self._dpx = self._z[..., :, None], self._dp[..., None, :]
 
-        # -- the state ([left, right] leading) -------------------------------------------------
-        self.S = np.zeros((2, 3, 3))
-        """columns dr (m), dr' (m/s), dw (rad/s) of both robots, in their desired tool frames."""
-        self.q_cd = np.zeros((2, 4))
-        self.q_cd[:, 0] = 1.0
+        # -- scalars of the period in plain floats: a NumPy call per 3-vector costs more than
+        # the arithmetic (benchmarks/rollout_speed.py) ---------------------------------------
+        t3 = lambda v: tuple(float(x) for x in np.broadcast_to(v, (3,)))
+        self._gains = tuple(t3(v) for v in (self.M_t, self.K_t, self.den_t, self.M_r, self.K_r, self.den_r))
+        self._Rd = self.R_d.reshape(n, 2, 9).tolist()
+        self._pd, self._vd, self._wd = (x.tolist() for x in (self.p_d, self.v_d, self.w_d))
+        self._Rb = self.R_base.reshape(2, 9).tolist()
+        self._pb = self.p_base.tolist()
+
+        # -- the state ([left, right]): dr (m), dr' (m/s), dw (rad/s) in the desired tool
+        # frames, q_cd, as tuples of floats; q_ref (2, 6) rad ---------------------------------
+        self._S = [((0.0,) * 3,) * 3, ((0.0,) * 3,) * 3]
+        self._q_cd = [(1.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)]
         self.q_ref = np.array(q0, dtype=np.float64).reshape(2, 6)
 
     # ---------------------------------------------------------------------------------------
 
+    def bind_sensors(self, sens: np.ndarray) -> None:
+        """Read the sensors of this sensordata array (the one ``step`` will be given every
+        period) through views instead of gathers, where their addresses allow."""
+        ft, acc = index_view(sens, self.sens_ft), index_view(sens, self.sens_acc)
+        if ft is not None and acc is not None:
+            self._bound, self._ft_v, self._acc_v = sens, ft, acc
+
     def read_wrench(self, sens: np.ndarray, site_mat: np.ndarray) -> np.ndarray:
         """(2, 3, 2) pad-on-box wrenches in F_0, [pad, axis, (force, torque)], from the
-        sensordata and the (2, 9) pad site axes (:func:`jaxgrasp.sim.period.pad_wrenches`)."""
-        Y = sens[self.sens_ft] - self.acc_mass * sens[self.sens_acc]
+        sensordata and the (2, 9) or (2, 3, 3) pad site axes
+        (:func:`jaxgrasp.sim.period.pad_wrenches`)."""
+        if sens is self._bound:
+            Y = self._ft_v - self.acc_mass * self._acc_v
+        else:
+            Y = sens[self.sens_ft] - self.acc_mass * sens[self.sens_acc]
         return site_mat.reshape(2, 3, 3) @ Y
 
     def link_frames(self, q: np.ndarray) -> np.ndarray:
         """(2, 7, 4, 4) poses of DH frames 0..6 of both arms in their base frames for the
         joints q (2, 6) (kept in a buffer: valid until the next call)."""
-        c, s = np.cos(q)[..., None], np.sin(q)[..., None]
-        A, F = self.A, self.F
-        A[:, :, 0] = c * self.P0 + s * self.Q0
-        A[:, :, 1] = c * self.P1 + s * self.Q1
-        F[:, 1] = A[:, 0]
-        for i in range(1, 6):
-            np.matmul(F[:, i], A[:, i], out=F[:, i + 1])
+        c, s = np.cos(q)[..., None, None], np.sin(q)[..., None, None]
+        self._A01[...] = c * self.P + s * self.Q
+        F = self.F
+        self._F1[...] = self._A0
+        matmul = np.matmul
+        for Fi, Ai, Fo in self._chain:
+            matmul(Fi, Ai, out=Fo)
         return F
 
     def step(self, k: int, sens: np.ndarray, site_mat: np.ndarray,
@@ -205,71 +230,28 @@ class NumpyAdmittance:
         # internal-wrench error (eq. 9) and its share, in the desired tool frames
         W = self.read_wrench(sens, site_mat)
         dh_p = self.h_pd[k] - self.Vd[k] @ W.reshape(12)
-        g = (self.G[k] @ dh_p).reshape(2, 2, 3)
-        df, dt_ = g[:, 0], g[:, 1]
-
-        # admittance (eqs. 31-32); S holds the columns dr, dr', dw of both robots
-        S = self.S
-        dr, dr_dot, dw = S[..., 0], S[..., 1], S[..., 2]
-        v1 = (self.M_t * dr_dot + h * (df - self.K_t * dr)) / self.den_t
-        x1 = dr + h * v1
-        qc = self.q_cd
-        eta, eps = qc[:, :1], qc[:, 1:]
-        Ke = self.K_r * eps
-        k_eps = 2.0 * (eta * Ke + _cross(eps, Ke))
-        w1 = (self.M_r * dw + h * (dt_ - k_eps)) / self.den_r
-        # q_cd <- quat_exp(h w1) (x) q_cd, normalised
-        phi = h * w1
-        th2 = (phi * phi).sum(-1)
-        qe = self.qe
-        if th2[0] >= 1e-16 and th2[1] >= 1e-16:
-            th = np.sqrt(th2)
-            half = 0.5 * th
-            qe[:, 0] = np.cos(half)
-            qe[:, 1:] = (np.sin(half) / th)[:, None] * phi
-        else:   # the series of quat_exp near phi = 0, per robot
-            small = th2 < 1e-16
-            th = np.sqrt(np.where(small, 1.0, th2))
-            half = 0.5 * th
-            qe[:, 0] = np.where(small, 1.0 - th2 / 8.0, np.cos(half))
-            qe[:, 1:] = np.where(small, 0.5 - th2 / 48.0, np.sin(half) / th)[:, None] * phi
-        q1 = (qe[:, :, None] * qc[:, None, :]).reshape(2, 16) @ _HAMILTON
-        q1 /= np.sqrt((q1 * q1).sum(-1))[:, None]
-        S[..., 0], S[..., 1], S[..., 2] = x1, v1, w1
-        self.q_cd = q1
-
-        # commanded pad pose and twist in F_0
-        R_d = self.R_d[k]
-        RS = R_d @ S
-        off, Rdv, Rdw = RS[..., 0], RS[..., 1], RS[..., 2]
-        p_c = self.p_d[k] + off
-        Rq = ((q1[:, :, None] * q1[:, None, :]).reshape(2, 16) @ _QUAT_MAT + _QUAT_MAT0).reshape(2, 3, 3)
-        R_c = R_d @ Rq
-        w_d = self.w_d[k]
-        v_c = self.v_d[k] + _cross(w_d, off) + Rdv
-        w_c = w_d + Rdw
+        g = (self.G[k] @ dh_p).tolist()
+        # admittance (eqs. 31-32) and the commanded pad pose and twist in F_0, per robot
+        cmd = []
+        for j in (0, 1):
+            S1, q1 = _admittance(self._gains, h, self._S[j], self._q_cd[j], g[6 * j:6 * j + 3],
+                                 g[6 * j + 3:6 * j + 6])
+            self._S[j], self._q_cd[j] = S1, q1
+            cmd.append(_commanded(self._Rd[k][j], self._pd[k][j], self._vd[k][j], self._wd[k][j], S1, q1))
 
         # joint velocities (eq. 34) at the servo reference (or the measured joints)
         wi = self.w_ik
         q_ik = self.q_ref if wi == 1.0 else wi * self.q_ref + (1.0 - wi) * np.asarray(q).reshape(2, 6)
-        F = self.link_frames(q_ik)
-        Tb = self.R_base @ F[:, 6, :3]                          # [R_f | R_base p_6]
-        R_f = Tb[..., :3]
-        p_f = Tb[..., 3] + self.p_base
-        p_tcp = p_f + self.pad_offset * R_f[..., 2]
-        gain = self.pose_gain
-        v = v_c + gain * (p_c - p_tcp)
-        w = w_c + gain * _rotation_log(R_c @ np.swapaxes(R_f, -1, -2))
-        U = self.U
-        U[..., 0] = v + _cross(w, p_f - p_tcp)
-        U[..., 1] = w
-        xi = np.swapaxes(self.R_base_T @ U, -1, -2).reshape(2, 6, 1)   # [v_f; w] in the bases
+        self.link_frames(q_ik)
+        F6 = self._F6.tolist()
+        xi = np.array([_twist(self._Rb[j], self._pb[j], self.pad_offset, self.pose_gain, F6[j], *cmd[j])
+                       for j in (0, 1)])[..., None]
         # geometric Jacobian in the base frames: column i = [z_i x (p_6 - p_i); z_i]
-        z, p = F[:, :6, :3, 2], F[:, :6, :3, 3]
-        J = self.J
-        J[:, :3] = np.swapaxes(_cross(z, F[:, 6, None, :3, 3] - p), -1, -2)
-        J[:, 3:] = np.swapaxes(z, -1, -2)
-        qd = _solve(J, xi)[..., 0]
+        np.subtract(self._p6, self._p, out=self._dp)
+        np.multiply(self._zx, self._dpx, out=self._outer)
+        np.matmul(self._outer9, _CROSS, out=self._JtT)
+        np.copyto(self._JbT, self._z)
+        qd = _solve(self.J, xi)[..., 0]
 
         q_ref = self.q_ref
         self.q_ref = q_ref + h * qd
@@ -278,30 +260,130 @@ class NumpyAdmittance:
     @property
     def dr(self) -> np.ndarray:
         """(2, 3) m, r_Ec - r_Ed in the desired tool frames."""
-        return self.S[..., 0].copy()
+        return np.array([S[0] for S in self._S])
 
     @property
     def dr_dot(self) -> np.ndarray:
         """(2, 3) m/s, its rate."""
-        return self.S[..., 1].copy()
+        return np.array([S[1] for S in self._S])
 
     @property
     def dw(self) -> np.ndarray:
         """(2, 3) rad/s, omega_c - omega_d in the desired tool frames."""
-        return self.S[..., 2].copy()
+        return np.array([S[2] for S in self._S])
+
+    @property
+    def q_cd(self) -> np.ndarray:
+        """(2, 4) unit quaternions (w, x, y, z) of R_d^T R_c."""
+        return np.array(self._q_cd)
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """(2, 3) rotation vectors (rad) of R (2, 3, 3), as :func:`jaxgrasp.sim.admittance.rotation_log`."""
-    u = R.reshape(2, 9) @ _LOG
-    c = np.minimum(np.maximum(0.5 * (u[:, 0] - 1.0), -1.0), 1.0)
-    vee = u[:, 1:]
-    s = np.sqrt((vee * vee).sum(-1))
-    th = np.arctan2(s, c)
-    if s[0] >= 1e-9 and s[1] >= 1e-9:
-        return (th / s)[:, None] * vee
-    small = s < 1e-9
-    return np.where(small, 1.0, th / np.where(small, 1.0, s))[:, None] * vee
+# -- the law on one robot's 3-vectors (tuples), 3x3 matrices (row-major 9-tuples) --------------
+
+def _mv(R, x):
+    """R x."""
+    return (R[0] * x[0] + R[1] * x[1] + R[2] * x[2], R[3] * x[0] + R[4] * x[1] + R[5] * x[2],
+            R[6] * x[0] + R[7] * x[1] + R[8] * x[2])
+
+
+def _mtv(R, x):
+    """R^T x."""
+    return (R[0] * x[0] + R[3] * x[1] + R[6] * x[2], R[1] * x[0] + R[4] * x[1] + R[7] * x[2],
+            R[2] * x[0] + R[5] * x[1] + R[8] * x[2])
+
+
+def _mm(A, B):
+    """A B."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def _mmt(A, B):
+    """A B^T."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return (a0 * b0 + a1 * b1 + a2 * b2, a0 * b3 + a1 * b4 + a2 * b5, a0 * b6 + a1 * b7 + a2 * b8,
+            a3 * b0 + a4 * b1 + a5 * b2, a3 * b3 + a4 * b4 + a5 * b5, a3 * b6 + a4 * b7 + a5 * b8,
+            a6 * b0 + a7 * b1 + a8 * b2, a6 * b3 + a7 * b4 + a8 * b5, a6 * b6 + a7 * b7 + a8 * b8)
+
+
+def _vcross(a, b):
+    """a x b."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _admittance(gains, h, S, qc, df, dt_):
+    """One step of eqs. 31-32 for one robot: ((dr, dr', dw), q_cd) after, from those before
+    and the force and torque errors df, dt_ in its desired tool frame."""
+    (Mt0, Mt1, Mt2), (Kt0, Kt1, Kt2), (nt0, nt1, nt2), (Mr0, Mr1, Mr2), K_r, (nr0, nr1, nr2) = gains
+    (x0, x1, x2), (u0, u1, u2), (o0, o1, o2) = S
+    v = ((Mt0 * u0 + h * (df[0] - Kt0 * x0)) / nt0, (Mt1 * u1 + h * (df[1] - Kt1 * x1)) / nt1,
+         (Mt2 * u2 + h * (df[2] - Kt2 * x2)) / nt2)
+    x = (x0 + h * v[0], x1 + h * v[1], x2 + h * v[2])
+    b0, b1, b2, b3 = qc
+    k0, k1, k2 = K_r[0] * b1, K_r[1] * b2, K_r[2] * b3
+    c0, c1, c2 = b2 * k2 - b3 * k1, b3 * k0 - b1 * k2, b1 * k1 - b2 * k0
+    w1 = ((Mr0 * o0 + h * (dt_[0] - 2.0 * (b0 * k0 + c0))) / nr0,
+          (Mr1 * o1 + h * (dt_[1] - 2.0 * (b0 * k1 + c1))) / nr1,
+          (Mr2 * o2 + h * (dt_[2] - 2.0 * (b0 * k2 + c2))) / nr2)
+    # q_cd <- quat_exp(h w1) (x) q_cd, normalised (the series of quat_exp near phi = 0)
+    p0, p1, p2 = h * w1[0], h * w1[1], h * w1[2]
+    th2 = p0 * p0 + p1 * p1 + p2 * p2
+    if th2 >= 1e-16:
+        th = math.sqrt(th2)
+        a0, f = math.cos(0.5 * th), math.sin(0.5 * th) / th
+    else:
+        a0, f = 1.0 - th2 / 8.0, 0.5 - th2 / 48.0
+    a1, a2, a3 = f * p0, f * p1, f * p2
+    w = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    q1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    y = a0 * b2 + a2 * b0 + a3 * b1 - a1 * b3
+    z = a0 * b3 + a3 * b0 + a1 * b2 - a2 * b1
+    nrm = math.sqrt(w * w + q1 * q1 + y * y + z * z)
+    return (x, v, w1), (w / nrm, q1 / nrm, y / nrm, z / nrm)
+
+
+def _commanded(R_d, p_d, v_d, w_d, S, q):
+    """(p_c, R_c, v_c, w_c): the commanded pad pose and twist in F_0 of one robot."""
+    off, Rdv, Rdw = _mv(R_d, S[0]), _mv(R_d, S[1]), _mv(R_d, S[2])
+    p_c = (p_d[0] + off[0], p_d[1] + off[1], p_d[2] + off[2])
+    q0, q1, q2, q3 = q
+    Rq = (1.0 - 2.0 * (q2 * q2 + q3 * q3), 2.0 * (q1 * q2 - q0 * q3), 2.0 * (q1 * q3 + q0 * q2),
+          2.0 * (q1 * q2 + q0 * q3), 1.0 - 2.0 * (q1 * q1 + q3 * q3), 2.0 * (q2 * q3 - q0 * q1),
+          2.0 * (q1 * q3 - q0 * q2), 2.0 * (q2 * q3 + q0 * q1), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    c = _vcross(w_d, off)
+    v_c = (v_d[0] + c[0] + Rdv[0], v_d[1] + c[1] + Rdv[1], v_d[2] + c[2] + Rdv[2])
+    w_c = (w_d[0] + Rdw[0], w_d[1] + Rdw[1], w_d[2] + Rdw[2])
+    return p_c, _mm(R_d, Rq), v_c, w_c
+
+
+def _twist(Rb, pb, pad_offset, gain, F6, p_c, R_c, v_c, w_c):
+    """[v_f; w] (6,) of one flange in its base frame: the commanded pad twist plus the
+    closed-loop pose correction, from the flange frame F6 (3 rows [R_6 | p_6]) of the IK joints."""
+    R6 = (F6[0][0], F6[0][1], F6[0][2], F6[1][0], F6[1][1], F6[1][2], F6[2][0], F6[2][1], F6[2][2])
+    R_f = _mm(Rb, R6)
+    t = _mv(Rb, (F6[0][3], F6[1][3], F6[2][3]))
+    p_f = (t[0] + pb[0], t[1] + pb[1], t[2] + pb[2])
+    p_tcp = (p_f[0] + pad_offset * R_f[2], p_f[1] + pad_offset * R_f[5], p_f[2] + pad_offset * R_f[8])
+    lg = _rotation_log3(_mmt(R_c, R_f))
+    w = (w_c[0] + gain * lg[0], w_c[1] + gain * lg[1], w_c[2] + gain * lg[2])
+    c = _vcross(w, (p_f[0] - p_tcp[0], p_f[1] - p_tcp[1], p_f[2] - p_tcp[2]))
+    U = (v_c[0] + gain * (p_c[0] - p_tcp[0]) + c[0], v_c[1] + gain * (p_c[1] - p_tcp[1]) + c[1],
+         v_c[2] + gain * (p_c[2] - p_tcp[2]) + c[2])
+    return _mtv(Rb, U) + _mtv(Rb, w)
+
+
+def _rotation_log3(R):
+    """(3,) rotation vector (rad) of R (a row-major 9-tuple), as
+    :func:`jaxgrasp.sim.admittance.rotation_log`."""
+    c = min(max(0.5 * (R[0] + R[4] + R[8] - 1.0), -1.0), 1.0)
+    v0, v1, v2 = 0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])
+    s = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    f = 1.0 if s < 1e-9 else math.atan2(s, c) / s
+    return (f * v0, f * v1, f * v2)
 
 
 __all__ = ["NumpyAdmittance", "internal_tables"]

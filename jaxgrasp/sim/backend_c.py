@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from functools import partial
+from types import SimpleNamespace
 from typing import Callable
 
 import jax
@@ -25,7 +26,7 @@ from jax.flatten_util import ravel_pytree
 from jaxgrasp.sim import admittance
 from jaxgrasp.model.scenario import GRAVITY
 from jaxgrasp.sim.admittance import AdmittanceGains, AdmittanceState, ControlReference, Robots
-from jaxgrasp.sim.admittance_np import NumpyAdmittance
+from jaxgrasp.sim.admittance_np import NumpyAdmittance, index_view
 from jaxgrasp.sim.config import RolloutConfig
 from jaxgrasp.sim.metrics import metrics_json
 from jaxgrasp.sim.period import control_period, pad_wrenches, support_wrench
@@ -154,31 +155,26 @@ def _loop_numpy(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, pr
     """The periods of :func:`control_period` for an in-place ``MjData`` and the NumPy
     controller: per period the controller, then ``cfg.substeps`` times the feed-forward
     torque, the servo input and ``mj_step``; the poses and raw sensors after the first
-    sub-step are stored, the recorded wrenches computed from them after the loop."""
+    sub-step are stored, the recorded wrenches computed from them after the loop. The
+    ``MjData`` arrays are read and written through views made once (:func:`_views`): a
+    gather or a scatter per period costs as much as the arithmetic it feeds."""
+    v = _views(model, idx, data)
     ctl = NumpyAdmittance(gains, Robots.from_scenario(scn), ref.ctrl, idx.sensor_adr, idx.pad_mass,
-                          data.qpos[idx.qpos_arm.ravel()].reshape(2, 6))
-    qa, act, da = idx.qpos_arm.ravel(), idx.actuator.ravel(), idx.dof_arm.ravel()
-    b, tcp = idx.box_body, idx.tcp_site
+                          v.q.copy())
+    sens = data.sensordata
+    ctl.bind_sensors(sens)
     # per-period inputs, vectorised once (support_wrench and servo_ctrl of jaxgrasp.sim.period)
     box_wrench = (np.asarray([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])[None]
                   * (m_true * GRAVITY * np.asarray(ref.support, dtype=np.float64))[:, None])
-    qdd = np.asarray(ref.qdd_d, dtype=np.float64).reshape(n, 12)
+    qdd = np.asarray(ref.qdd_d, dtype=np.float64).reshape(n, 2, 6)
     ratio = np.asarray(cfg.scene.kv) / np.asarray(cfg.scene.kp)
-    coef = [ratio + j * cfg.scene.timestep for j in range(cfg.substeps)]
-    # MjData's arrays are views of its buffers: bound once
-    qpos, sens, site_xmat, ctrl = data.qpos, data.sensordata, data.site_xmat, data.ctrl
-    xfrc, qfrc_applied = data.xfrc_applied, data.qfrc_applied
-    qfrc_bias, qfrc_passive = data.qfrc_bias, data.qfrc_passive
-    xpos, xquat, site_xpos = data.xpos, data.xquat, data.site_xpos
-    acc, tau = np.zeros(model.nv), np.zeros(model.nv)
-    # the feed-forward acts on the arm joints only: the full-length sum times this mask
-    arm_mask = np.zeros(model.nv)
-    arm_mask[da] = 1.0
-    # the servo inputs in place when the actuators are 0..11 in arm-joint order
-    ctrl2 = ctrl.reshape(2, 6) if np.array_equal(act, np.arange(ctrl.shape[0])) else None
-    du = np.zeros((2, 6))
-    step, mulM = mujoco.mj_step, mujoco.mj_mulM
-    feedforward = cfg.feedforward
+    coef = np.stack([np.broadcast_to(ratio + j * cfg.scene.timestep, (2, 6)) for j in range(cfg.substeps)])
+    u = np.zeros_like(coef)
+    q_v, site_mat, ctrl_v, acc, acc_v, box_w = v.q, v.site_mat, v.ctrl, v.acc, v.acc_arm, v.box_wrench
+    tau, tau_a, bias_a, passive_a, applied_a = v.tau, v.tau_arm, v.bias_arm, v.passive_arm, v.applied_arm
+    box_pos, box_quat, pad_pos, pad_mat, qpos = v.box_pos, v.box_quat, v.pad_pos, v.site_mat, data.qpos
+    step, mulM, add, subtract, multiply = mujoco.mj_step, mujoco.mj_mulM, np.add, np.subtract, np.multiply
+    feedforward, substeps = cfg.feedforward, range(cfg.substeps)
     rec = _empty_records(n)
     r_q, r_box_pos, r_box_quat = rec["q"], rec["box_pos"], rec["box_quat"]
     r_pad_pos, r_pad_mat, r_qd, r_dh_p = rec["pad_pos"], rec["pad_mat"], rec["qd_c"], rec["dh_p"]
@@ -187,29 +183,25 @@ def _loop_numpy(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, pr
 
     t0 = time.perf_counter()
     for k in range(n):
-        q = qpos[qa].reshape(2, 6)
+        r_q[k] = q_v
         # control from the sensors of the last forward pass (one simulation step old)
-        q_ref, qd, dh_p = ctl.step(k, sens, site_xmat[tcp], q)
-        r_q[k], r_qd[k], r_dh_p[k] = q, qd, dh_p
-        xfrc[b] = box_wrench[k]
-        acc[da] = qdd[k]
-        for j in range(len(coef)):
+        q_ref, qd, dh_p = ctl.step(k, sens, site_mat, r_q[k])
+        r_qd[k], r_dh_p[k] = qd, dh_p
+        box_w[...] = box_wrench[k]
+        acc_v[...] = qdd[k]
+        add(q_ref, multiply(coef, qd, out=u), out=u)     # the servo input of every sub-step
+        for j in substeps:
             if feedforward:
-                # M(q) q_ddot_d + bias - passive, from the last forward pass (as CPhysics)
+                # M(q) q_ddot_d + bias - passive on the arm dofs, from the last forward pass
                 mulM(model, data, tau, acc)
-                np.add(tau, qfrc_bias, out=tau)
-                np.subtract(tau, qfrc_passive, out=tau)
-                np.multiply(tau, arm_mask, out=qfrc_applied)
-            np.multiply(coef[j], qd, out=du)
-            if ctrl2 is not None:
-                np.add(q_ref, du, out=ctrl2)
-            else:
-                ctrl[act] = (q_ref + du).reshape(12)
+                add(tau_a, bias_a, out=applied_a)
+                subtract(applied_a, passive_a, out=applied_a)
+            ctrl_v[...] = u[j]
             step(model, data)
             if j == 0:
                 # the first sub-step's forward pass ran at t_k: these are of t_k
-                r_box_pos[k], r_box_quat[k], sens_hist[k] = xpos[b], xquat[b], sens
-                r_pad_pos[k], r_pad_mat[k] = site_xpos[tcp], site_xmat[tcp].reshape(2, 3, 3)
+                r_box_pos[k], r_box_quat[k], sens_hist[k] = box_pos, box_quat, sens
+                r_pad_pos[k], r_pad_mat[k] = pad_pos, pad_mat
         if keep_qpos:
             qpos_hist[k] = qpos
         if progress is not None and (k % 250 == 0 or k == n - 1):
@@ -219,6 +211,28 @@ def _loop_numpy(model, idx, data, scn, ref, n, m_true, gains, cfg, keep_qpos, pr
     W = r_pad_mat @ (sens_hist[:, ctl.sens_ft] - ctl.acc_mass * sens_hist[:, ctl.sens_acc])
     rec["wrench"] = np.swapaxes(W, -1, -2).reshape(n, 2, 6)
     return rec, qpos_hist, wall
+
+
+def _views(model, idx: SceneIndex, data) -> SimpleNamespace:
+    """Views, made once, of what the NumPy loop reads and writes in ``data`` every period
+    (the cell's index layout makes each an arithmetic progression: :func:`index_view`), and
+    of the feed-forward buffers ``acc`` and ``tau`` (nv,)."""
+    acc, tau = np.zeros(model.nv), np.zeros(model.nv)
+    want = {"q": (data.qpos, idx.qpos_arm), "ctrl": (data.ctrl, idx.actuator),
+            "acc_arm": (acc, idx.dof_arm), "tau_arm": (tau, idx.dof_arm),
+            "bias_arm": (data.qfrc_bias, idx.dof_arm), "passive_arm": (data.qfrc_passive, idx.dof_arm),
+            "applied_arm": (data.qfrc_applied, idx.dof_arm), "pad_pos": (data.site_xpos, idx.tcp_site),
+            "site_mat": (data.site_xmat, idx.tcp_site)}
+    out = {}
+    for name, (a, i) in want.items():
+        out[name] = index_view(a, i)
+        if out[name] is None:
+            raise ValueError(f"the cell's {name} indices {np.asarray(i).tolist()} are not evenly "
+                             "spaced: the C back end's loop reads and writes through views")
+    out["site_mat"] = out["site_mat"].reshape(2, 3, 3)
+    b = int(idx.box_body)
+    return SimpleNamespace(**out, acc=acc, tau=tau, box_wrench=data.xfrc_applied[b],
+                           box_pos=data.xpos[b], box_quat=data.xquat[b])
 
 
 __all__ = ["CPhysics", "rollout"]
