@@ -265,6 +265,33 @@ def test_resolve_memo_keys_on_the_numbers():
                                [-2 * np.pi, 0, 0, 0, 0, 0], atol=1e-12)
 
 
+def test_a_later_process_recalls_the_branch_choice_and_checks_it(monkeypatch, tmp_path):
+    """The choice is stored as a record (the compile cache on): resolved again without the
+    in-process memo it is read back, the same; a record that is not a choice is ignored."""
+    from jaxgrasp.runtime import programs
+
+    monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path))
+    d = _data("3D1")
+    d["ik"]["q0_left"][0] -= 2 * np.pi          # numbers no other test resolves here
+    monkeypatch.setattr(arms, "_IK_MEMO", type(arms._IK_MEMO)())
+    a = arms.resolve_ik(scenario_from_dict(d, source="a.toml"))
+    (record,) = (tmp_path / "records").glob("ik_branches-*.json")
+    monkeypatch.setattr(arms, "_IK_MEMO", type(arms._IK_MEMO)())
+    n = programs.STATS["recalled"]
+    monkeypatch.setattr(arms, "choose_ik_branches", lambda *a, **k: pytest.fail("recomputed"))
+    b = arms.resolve_ik(scenario_from_dict(copy.deepcopy(d), source="b.toml"))
+    assert programs.STATS["recalled"] == n + 1
+    assert list(np.asarray(b.ik_branch)) == list(np.asarray(a.ik_branch))
+    np.testing.assert_array_equal(np.asarray(b.ik_wrap), np.asarray(a.ik_wrap))
+    monkeypatch.undo()
+    monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(arms, "_IK_MEMO", type(arms._IK_MEMO)())
+    record.write_text('{"branch": [9, 0], "wrap": [[0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]], "notes": ["x", "y"]}')
+    c = arms.resolve_ik(scenario_from_dict(copy.deepcopy(d), source="c.toml"))
+    assert list(np.asarray(c.ik_branch)) == list(np.asarray(a.ik_branch))
+    np.testing.assert_array_equal(np.asarray(c.ik_wrap), np.asarray(a.ik_wrap))
+
+
 def _moved(dy: float) -> dict:
     d = _data("3D1")
     for k in (4, 5):

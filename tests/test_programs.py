@@ -114,6 +114,24 @@ def test_a_corrupt_stored_program_is_exported_again(monkeypatch, tmp_path):
     assert found and jnp.allclose(call(*args), 2.0 * jnp.sin(args[0]))
 
 
+def test_records_come_back_as_stored_and_bad_ones_are_none(monkeypatch, tmp_path):
+    monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path))
+    assert programs.recall("toy", "k") is None
+    programs.remember("toy", "k", {"a": [1, 2.5], "b": "x"})
+    assert programs.recall("toy", "k") == {"a": [1, 2.5], "b": "x"}
+    assert programs.recall("toy", "other key") is None
+    (path,) = (tmp_path / "records").glob("toy-*.json")
+    path.write_text("{not json")
+    assert programs.recall("toy", "k") is None
+    path.unlink()
+    path.symlink_to(tmp_path / "elsewhere.json")     # a link is never followed
+    (tmp_path / "elsewhere.json").write_text("{}")
+    assert programs.recall("toy", "k") is None
+    monkeypatch.setenv(programs.CACHE_ENV, "")
+    programs.remember("toy", "k", 1)                 # the cache off: nothing stored, nothing recalled
+    assert programs.recall("toy", "k") is None
+
+
 @pytest.mark.parametrize("static", [("a", 1), ("a", 2)])
 def test_key_depends_on_static_options_and_shapes(static):
     import jax.numpy as jnp

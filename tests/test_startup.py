@@ -36,5 +36,10 @@ def test_a_second_process_compiles_nothing(tmp_path):
     # jaxgrasp program from the store of exported programs (no trace)
     assert second["compiled"] == [], second["compiled"]
     assert second["exported"] == 0, second
-    assert second["loaded"] == first["exported"], (first, second)
+    # the same programs, but the IK grid's: the branch choice is recalled, not recomputed
+    made = [name for name, how in first["programs"] if how == "exported"]
+    assert sorted(name for name, _ in second["programs"]) == sorted(n for n in made if n != "grid_targets"), \
+        (first, second)
+    assert {how for _, how in second["programs"]} == {"loaded"}, second
+    assert first["recalled"] == 0 and second["recalled"] == 1, (first, second)
     assert second["cache_hits"] >= len(first["compiled"]) - 5, (first, second)

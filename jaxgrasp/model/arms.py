@@ -284,19 +284,46 @@ def _ik_memo_key(scn: Scenario, n_grid: int) -> tuple | None:
     return (n_grid, scn.degree, scn.has_seeds, tuple(parts))
 
 
+def _key_text(key: tuple) -> str:
+    return repr(key[:3]) + "".join(f"{n}:{d}:{sh}:{b.hex()}" for n, d, sh, b in key[3])
+
+
+def _recalled(key: tuple) -> IKBranches | None:
+    """The branch choice an earlier process made for these numbers with this source
+    (:func:`jaxgrasp.runtime.programs.recall`: the path check costs ~0.4 s of a warm
+    ``solve``, benchmarks/end_to_end.py), checked as input; None when there is none."""
+    rec = programs.recall("ik_branches", _key_text(key))
+    try:
+        branch = tuple(int(b) for b in rec["branch"])
+        wrap = np.asarray(rec["wrap"], dtype=np.float64)
+        notes = tuple(str(n) for n in rec["notes"])
+    except (TypeError, KeyError, ValueError):
+        return None
+    if (len(branch) != 2 or not all(0 <= b < kinematics.N_BRANCHES for b in branch)
+            or wrap.shape != (2, 6) or not np.all(np.isfinite(wrap)) or len(notes) != 2):
+        return None
+    return IKBranches(branch=branch, wrap=wrap, notes=notes)
+
+
 def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
     """``scn`` with its IK branches chosen and its path checked (:func:`choose_ik_branches`);
     the step between :func:`jaxgrasp.model.scenario.load_scenario` and anything that needs the
     joint path. Raises :class:`ScenarioError` naming the s of the first path problem.
-    A scenario of the same numbers as one resolved before reuses that choice."""
+    A scenario of the same numbers as one resolved before (in this process, or in an earlier
+    one with the compile cache on) reuses that choice."""
     key = _ik_memo_key(scn, n_grid)
     with _IK_MEMO_LOCK:
         res = _IK_MEMO.get(key) if key is not None else None
         if res is not None:
             _IK_MEMO.move_to_end(key)
+    if res is None and key is not None:
+        res = _recalled(key)
     if res is None:
         res = choose_ik_branches(scn, n_grid=n_grid)
         log.info("%s: IK %s", scn.name, "; ".join(res.notes))
+        if key is not None:
+            programs.remember("ik_branches", _key_text(key), {
+                "branch": list(res.branch), "wrap": res.wrap.tolist(), "notes": list(res.notes)})
         if key is not None:
             with _IK_MEMO_LOCK:
                 _IK_MEMO[key] = res

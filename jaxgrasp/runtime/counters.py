@@ -9,7 +9,9 @@ compilation) writes, at the process's exit, a JSON object to FILE:
 * ``cache_hits``: executables loaded from the persistent compilation cache;
 * ``traced``: jaxprs traced (jitted functions and eager operations alike);
 * ``exported``, ``loaded``: jaxgrasp's programs traced and stored, or taken from the store
-  of exported programs (:data:`jaxgrasp.runtime.programs.STATS`).
+  of exported programs (:data:`jaxgrasp.runtime.programs.STATS`); ``programs``: their
+  names, each with "exported" or "loaded", in order; ``recalled``: results taken from the
+  store of records (:func:`jaxgrasp.runtime.programs.recall`).
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ def report() -> dict:
     with _LOCK:
         out = {"compiled": list(COUNTS["compiled"]), "cache_hits": COUNTS["cache_hits"],
                "traced": COUNTS["traced"]}
-    out.update(exported=programs.STATS["exported"], loaded=programs.STATS["loaded"])
+    out.update(exported=programs.STATS["exported"], loaded=programs.STATS["loaded"],
+               recalled=programs.STATS["recalled"], programs=[list(h) for h in programs.HISTORY])
     return out
 
 
