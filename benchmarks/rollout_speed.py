@@ -17,8 +17,10 @@ end's first call (it compiles the jitted parts) and repeats (the fastest is repo
 back end runs with each controller (``controller="numpy"``, its default, and ``"jax"``), and
 beside it a bare ``mujoco.mj_step`` loop of the same cell in the same run: as many steps from
 the rollout's last pose (the box squeezed, the pad contacts active), at rest, the servos
-holding that pose; the C rows' ``vs_bare`` is their rate over the bare one. The C rows also
-give the loop's CPU time (``time.thread_time``), steadier than wall time on a shared machine.
+holding that pose, once right after each repeat of a C rollout; the C rows' ``vs_bare`` is
+their fastest rate over the bare loop's fastest, ``vs_bare_pairs`` the median over the
+repeats of the ratio within each (rollout, bare loop) pair, the steadier figure where other
+jobs load the machine. The C rows also give the loop's CPU time (``time.thread_time``).
 MJX batches return only the metrics (:func:`jaxgrasp.sim.batch_metrics_fn`), as the robustness
 study does. Writes the JSON and a Markdown table next to it (same stem, .md).
 """
@@ -97,21 +99,32 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
                  "simulated_s": sim_s, **_machine(), "rows": []}
 
     if not skip_c:
-        # C MuJoCo: the first call compiles the jitted parts; the fastest repeat is steady state
-        c_rows, qpos_end = [], None
+        # C MuJoCo: the first call compiles the jitted parts; then each repeat runs the rollout
+        # and, right after it, the bare mj_step loop (a shared machine's load changes between
+        # repeats: a ratio is taken within a pair, and the fastest of each is reported too)
+        c_rows, bare_runs, qpos_end = [], [], None
         for controller in ("numpy", "jax"):
             t0 = time.perf_counter()
-            r0 = ro.rollout(scn, plan, cfg=cfg, controller=controller)
+            r0 = ro.rollout(scn, plan, cfg=cfg, controller=controller, keep_qpos=True)
             first = time.perf_counter() - t0
-            runs = [ro.rollout(scn, plan, cfg=cfg, controller=controller, keep_qpos=True)
-                    for _ in range(repeats)]
-            cpus = [_c_rollout(scn, plan, cfg, controller, cpu=True).wall_s for _ in range(repeats)]
-            run_s = min(r.wall_s for r in runs)
-            qpos_end = runs[-1].qpos[-1] if qpos_end is None else qpos_end
+            qpos_end = r0.qpos[-1] if qpos_end is None else qpos_end
+            walls, cpus, pairs, pairs_cpu = [], [], [], []
+            for _ in range(repeats):
+                walls.append(ro.rollout(scn, plan, cfg=cfg, controller=controller, keep_qpos=True).wall_s)
+                cpus.append(_c_rollout(scn, plan, cfg, controller, cpu=True).wall_s)
+                b = bare_mj_step(scn, cfg, qpos_end, n * cfg.substeps, 1)
+                bare_runs.append(b)
+                pairs.append(b["run_s"] / walls[-1])
+                pairs_cpu.append(b["cpu_s"] / cpus[-1])
+            run_s = min(walls)
             c_rows.append({"backend": f"C MuJoCo ({controller} controller)", "worlds": 1,
                            "compile_s": first - r0.wall_s, "run_s": run_s, "cpu_s": min(cpus),
-                           "sim_s_per_wall_s": sim_s / run_s, "world_sim_s_per_wall_s": sim_s / run_s})
-        bare = bare_mj_step(scn, cfg, qpos_end, n * cfg.substeps, max(repeats, 3))
+                           "sim_s_per_wall_s": sim_s / run_s, "world_sim_s_per_wall_s": sim_s / run_s,
+                           "vs_bare_pairs": float(np.median(pairs)),
+                           "vs_bare_cpu_pairs": float(np.median(pairs_cpu))})
+        bare = {"run_s": min(b["run_s"] for b in bare_runs), "cpu_s": min(b["cpu_s"] for b in bare_runs),
+                "contacts_at_start": bare_runs[-1]["contacts_at_start"],
+                "contacts_at_end": bare_runs[-1]["contacts_at_end"]}
         bare_row = {"backend": "bare mj_step", "worlds": 1, "compile_s": 0.0, **bare,
                     "sim_s_per_wall_s": sim_s / bare["run_s"], "world_sim_s_per_wall_s": sim_s / bare["run_s"]}
         for r in c_rows:
@@ -164,13 +177,14 @@ def write_md(res: dict, path: Path) -> None:
          f"({res['sim_steps']} steps of 1 ms, 500 Hz control); {res['machine']}, jax "
          f"{res['jax']} on {res['jax_backend']} ({res['device']}).", "",
          "| back end | worlds | compile [s] | run [s] | sim-s / wall-s (batch) | world-sim-s / wall-s "
-         "| CPU [s] | vs bare mj_step (wall / CPU) |",
-         "|---|---|---|---|---|---|---|---|"]
+         "| CPU [s] | vs bare mj_step (wall / CPU) | median of the pairs (wall / CPU) |",
+         "|---|---|---|---|---|---|---|---|---|"]
     for r in res["rows"]:
         cpu = f"{r['cpu_s']:.3f}" if "cpu_s" in r else "-"
         vs = f"{r['vs_bare']:.2f} / {r['vs_bare_cpu']:.2f}" if "vs_bare" in r else "-"
+        vp = f"{r['vs_bare_pairs']:.2f} / {r['vs_bare_cpu_pairs']:.2f}" if "vs_bare_pairs" in r else "-"
         L.append(f"| {r['backend']} | {r['worlds']} | {r['compile_s']:.1f} | {r['run_s']:.3f} | "
-                 f"{r['sim_s_per_wall_s']:.3g} | {r['world_sim_s_per_wall_s']:.3g} | {cpu} | {vs} |")
+                 f"{r['sim_s_per_wall_s']:.3g} | {r['world_sim_s_per_wall_s']:.3g} | {cpu} | {vs} | {vp} |")
     path.write_text("\n".join(L) + "\n")
 
 

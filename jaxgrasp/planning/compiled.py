@@ -227,6 +227,22 @@ def solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, rob
     return solver_program(opts, cfg, False, args).lower(*args).compile()
 
 
+def stored_solver_args(setup_call, opts: OCPOptions, cfg: SolverConfig) -> tuple | None:
+    """The single-problem solver program's abstract arguments, from the result type of the
+    stored set-up program ``setup_call`` (no trace of the set-up), where the solver program
+    is stored too; else None. A warm process then loads the two programs side by side
+    (the warm ``solve`` of benchmarks/end_to_end.py)."""
+    out = programs.output_shapes(setup_call)
+    if out is None:
+        return None
+    w0, p0, prm, certificate = out
+    dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    place = lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev)  # noqa: E731
+    prm = jax.eval_shape(lambda q: problem.solver_params(q, opts), prm)
+    args = (*jax.tree_util.tree_map(place, (w0, p0, prm, certificate)), cfg)
+    return args if programs.is_stored("solve_ocp", (opts, cfg_key(cfg)), args) else None
+
+
 EXECUTABLES: dict = programs.holds({})
 
 

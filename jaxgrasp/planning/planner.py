@@ -9,6 +9,7 @@ the vmapped solver.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -63,7 +64,17 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()
     guess = compiled.guess_of(scn, opts, guess)
-    setup, t_setup = compiled.executable(compiled.setup_program(opts, False, scn_u), ("setup", compiled.setup_options(opts)), (scn_u,))
+    setup_call = compiled.setup_program(opts, False, scn_u)
+    core_static = ("core", opts, compiled.cfg_key(cfg))
+    # a warm process: the solver program (and ``alongside``) loads on threads beside the set-up
+    early = compiled.stored_solver_args(setup_call, opts, cfg) if guess is None else None
+    pool = ThreadPoolExecutor(2) if early is not None or alongside is not None else None
+    side = pool.submit(alongside) if alongside is not None else None
+    ahead = (pool.submit(compiled.executable, compiled.solver_program(opts, cfg, False, early), core_static, early)
+             if early is not None else None)
+    if pool is not None:
+        pool.shutdown(wait=False)
+    setup, t_setup = compiled.executable(setup_call, ("setup", compiled.setup_options(opts)), (scn_u,))
 
     def start():
         w0, p0, prm, certificate = setup(scn_u)
@@ -73,14 +84,9 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
 
     w0, p0, prm, certificate = start()
     args = (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
-    side = None
-    if alongside is not None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = ThreadPoolExecutor(1)
-        side = pool.submit(alongside)
-        pool.shutdown(wait=False)
-    core, t_core = compiled.executable(compiled.solver_program(opts, cfg, False, args), ("core", opts, compiled.cfg_key(cfg)), args)
+    t_ahead = ahead.result()[1] if ahead is not None else 0.0
+    core, t_core = compiled.executable(compiled.solver_program(opts, cfg, False, args), core_static, args)
+    t_core += t_ahead
     if side is not None:
         side.result()
     times = []

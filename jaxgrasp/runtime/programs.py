@@ -422,7 +422,21 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
     HISTORY.append((name, "loaded" if found else "exported"))
     call = jax.jit(exp.call)
     _LOADED[key] = call
+    _EXPORTED[id(call)] = exp
     return call, found
+
+
+_EXPORTED: dict[int, Any] = {}
+
+
+def output_shapes(call: Callable) -> Any | None:
+    """The result type of a program :func:`exported` returned (a pytree of
+    ``jax.ShapeDtypeStruct``), read from the stored program without a trace; None for any
+    other callable."""
+    exp = _EXPORTED.get(id(call))
+    if exp is None:
+        return None
+    return jax.tree_util.tree_unflatten(exp.out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.out_avals])
 
 
 def _preload_lapack_modules() -> None:
