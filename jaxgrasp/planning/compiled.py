@@ -237,7 +237,7 @@ def stored_solver_args(setup_call, opts: OCPOptions, cfg: SolverConfig) -> tuple
         return None
     w0, p0, prm, certificate = out
     dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
-    place = lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev)  # noqa: E731
+    place = lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev)
     prm = jax.eval_shape(lambda q: problem.solver_params(q, opts), prm)
     args = (*jax.tree_util.tree_map(place, (w0, p0, prm, certificate)), cfg)
     return args if programs.is_stored("solve_ocp", (opts, cfg_key(cfg)), args) else None

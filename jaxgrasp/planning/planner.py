@@ -58,8 +58,10 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     "compile" of a later process is the load of the stored program. The solve time covers
     both programs (and the scaling of ``guess``, which :func:`solve_ocp` describes; a
     "bound" guess is built once, before the timed runs, and its SOCP is not timed).
-    ``alongside``: a function run on a thread while the solver program compiles or loads
-    (finished before the timed runs), e.g. the load of the fine-grid check's program.
+    ``alongside``: a function run on a thread while the set-up and solver programs compile
+    or load (finished before the timed runs), e.g. the load of the fine-grid check's program.
+    Where both programs are stored, the solver program loads on a thread of its own beside
+    the set-up's (its argument types from the stored set-up program).
     """
     scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()

@@ -9,6 +9,11 @@ its first solve; each is paid again in every new process. Two stores remove them
   ``<cache>/programs``), so a second process skips the trace and the lowering too, and
   loads the executable from the compilation cache.
 
+Beside them, :func:`remember` and :func:`recall` keep small computed results as JSON
+(``<cache>/records``, keyed by the package source too), which the caller checks as input
+when it reads one back: the IK branch choice of a scenario
+(:func:`jaxgrasp.model.arms.resolve_ik`).
+
 The cache folder is ``$JAXGRASP_CACHE_DIR`` when set (an empty value disables both
 stores), else ``$XDG_CACHE_HOME/jaxgrasp`` (default ``~/.cache/jaxgrasp``). A program is
 keyed by the source of this package, the JAX version and platform, the static options and

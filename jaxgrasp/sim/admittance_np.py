@@ -153,15 +153,18 @@ class NumpyAdmittance:
         a, d = np.asarray(UR10E_A), np.asarray(UR10E_D)
         ca, sa = np.asarray(_CA), np.asarray(_SA)
         z, o = np.zeros(6), np.ones(6)
-        self.P = np.stack([np.stack([o, z, z, a], -1), np.stack([z, ca, -sa, z], -1)], 1)
-        self.Q = np.stack([np.stack([z, -ca, sa, z], -1), np.stack([o, z, z, a], -1)], 1)
+        P = np.stack([np.stack([o, z, z, a], -1), np.stack([z, ca, -sa, z], -1)], 1)
+        Q = np.stack([np.stack([z, -ca, sa, z], -1), np.stack([o, z, z, a], -1)], 1)
+        self._PQ = np.stack([P.reshape(6, 8), Q.reshape(6, 8)], 1)      # (6, 2, 8): [c, s] @ it
+        self._cs = np.zeros((2, 6, 1, 2))
+        self._c, self._s = self._cs[..., 0, 0], self._cs[..., 0, 1]
         self.A = np.zeros((2, 6, 4, 4))
         self.A[:, :, 2] = np.stack([z, sa, ca, d], -1)
         self.A[:, :, 3, 3] = 1.0
         self.F = np.zeros((2, 7, 4, 4))
         self.F[:, 0] = np.eye(4)
         # views of the buffers, made once (a view costs as much as a small operation)
-        self._A01 = self.A[:, :, :2]
+        self._A01 = self.A.reshape(2, 6, 16)[:, :, None, :8]
         self._chain = [(self.F[:, i], self.A[:, i], self.F[:, i + 1]) for i in range(1, 6)]
         self._F1, self._A0 = self.F[:, 1], self.A[:, 0]
         self._F6 = self.F[:, 6, :3]
@@ -211,8 +214,9 @@ class NumpyAdmittance:
     def link_frames(self, q: np.ndarray) -> np.ndarray:
         """(2, 7, 4, 4) poses of DH frames 0..6 of both arms in their base frames for the
         joints q (2, 6) (kept in a buffer: valid until the next call)."""
-        c, s = np.cos(q)[..., None, None], np.sin(q)[..., None, None]
-        self._A01[...] = c * self.P + s * self.Q
+        np.cos(q, out=self._c)
+        np.sin(q, out=self._s)
+        np.matmul(self._cs, self._PQ, out=self._A01)     # rows 0, 1 of each T_i: c P + s Q
         F = self.F
         self._F1[...] = self._A0
         matmul = np.matmul
