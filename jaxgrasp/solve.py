@@ -1,8 +1,7 @@
 """``python -m jaxgrasp.solve``: one plan, its check and its JSON (:func:`jaxgrasp.cli.solve.main`)."""
 
-import sys
-
+from jaxgrasp.cli.common import exit_process
 from jaxgrasp.cli.solve import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())

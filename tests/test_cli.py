@@ -156,3 +156,25 @@ def test_the_ik_choice_stays_off_the_screen():
         logging.getLogger("jaxgrasp.model.arms").info("3D1: IK left: branch 2")
         logging.getLogger("jaxgrasp.model.arms").warning("a warning")
     assert err.getvalue() == "jaxgrasp.model.arms: a warning\n"
+
+
+def test_exit_process_keeps_the_exit_code_the_output_and_the_atexit_handlers(tmp_path):
+    """``exit_process`` (the end of ``python -m jaxgrasp.solve``) skips only the teardown:
+    the exit code, the buffered output, a finishing thread's work and an atexit handler's
+    file all survive it."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(f"""
+        import atexit, threading, time, sys
+        from jaxgrasp.cli.common import exit_process
+        atexit.register(lambda: open({str(tmp_path / "atexit.txt")!r}, "w").write("ran"))
+        threading.Thread(target=lambda: (time.sleep(0.2), open({str(tmp_path / "thread.txt")!r}, "w").write("done"))).start()
+        sys.stdout.write("buffered, no newline")
+        exit_process(3)
+    """)
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3 and p.stdout == "buffered, no newline", (p.returncode, p.stdout, p.stderr)
+    assert (tmp_path / "atexit.txt").read_text() == "ran"
+    assert (tmp_path / "thread.txt").read_text() == "done"

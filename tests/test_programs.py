@@ -78,7 +78,7 @@ def test_a_world_writable_cache_is_refused_and_the_solve_goes_on(tmp_path):
     shared.chmod(0o777)
     run = _solve_in_new_process("3D2", shared)
     assert run["status"] == "converged"
-    assert run["stats"] == {"loaded": 0, "exported": 0} and run["history"] == []
+    assert run["stats"] == {"loaded": 0, "exported": 0, "recalled": 0} and run["history"] == []
     assert not list(shared.iterdir())     # nothing written there, nothing read
     said = [line for line in run["stderr"].splitlines() if str(shared) in line]
     assert len(said) == 1, run["stderr"][-3000:]

@@ -186,6 +186,30 @@ def _shown(record: logging.LogRecord) -> bool:
     return record.levelno >= logging.WARNING or record.name != "jaxgrasp.model.arms"
 
 
+def exit_process(code: int) -> NoReturn:
+    """End a command-line process with exit status ``code`` without the interpreter's
+    teardown: what a normal exit does that matters first (the other threads finished, the
+    atexit handlers run, the standard streams flushed), then ``os._exit``. Why: freeing the
+    loaded XLA programs and JAX's state at teardown takes a large share of a warm ``python
+    -m jaxgrasp.solve`` (benchmarks/end_to_end.py). A thread still at work after a second
+    (a pool not shut down): the normal exit, which waits for it."""
+    import atexit
+    import threading
+
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    for t in others:
+        t.join(timeout=1.0)
+    if any(t.is_alive() for t in others):
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 def setup_logging() -> None:
     """The package's INFO records (the compile notices) on stderr, once."""
     log = logging.getLogger("jaxgrasp")
