@@ -115,21 +115,23 @@ def test_a_corrupt_stored_program_is_exported_again(monkeypatch, tmp_path):
 
 
 def test_records_come_back_as_stored_and_bad_ones_are_none(monkeypatch, tmp_path):
+    from jaxgrasp.runtime import records
+
     monkeypatch.setenv(programs.CACHE_ENV, str(tmp_path))
-    assert programs.recall("toy", "k") is None
-    programs.remember("toy", "k", {"a": [1, 2.5], "b": "x"})
-    assert programs.recall("toy", "k") == {"a": [1, 2.5], "b": "x"}
-    assert programs.recall("toy", "other key") is None
+    assert records.recall("toy", "k") is None
+    records.remember("toy", "k", {"a": [1, 2.5], "b": "x"})
+    assert records.recall("toy", "k") == {"a": [1, 2.5], "b": "x"}
+    assert records.recall("toy", "other key") is None
     (path,) = (tmp_path / "records").glob("toy-*.json")
     path.write_text("{not json")
-    assert programs.recall("toy", "k") is None
+    assert records.recall("toy", "k") is None
     path.unlink()
     path.symlink_to(tmp_path / "elsewhere.json")     # a link is never followed
     (tmp_path / "elsewhere.json").write_text("{}")
-    assert programs.recall("toy", "k") is None
+    assert records.recall("toy", "k") is None
     monkeypatch.setenv(programs.CACHE_ENV, "")
-    programs.remember("toy", "k", 1)                 # the cache off: nothing stored, nothing recalled
-    assert programs.recall("toy", "k") is None
+    records.remember("toy", "k", 1)                 # the cache off: nothing stored, nothing recalled
+    assert records.recall("toy", "k") is None
 
 
 @pytest.mark.parametrize("static", [("a", 1), ("a", 2)])
@@ -172,3 +174,25 @@ def test_release_compiled_returns_the_memory_mappings_of_compiled_programs():
 
     gc.collect()
     assert mappings() - before < 0.2 * grown
+
+
+def test_lapack_preload_serves_jaxlib_and_leaves_scipy_linalg_importable():
+    """The two Cython modules load without scipy.linalg; jaxlib's LAPACK kernels then work
+    (a solve against NumPy's), and a later ``import scipy.linalg`` is the whole package."""
+    script = textwrap.dedent("""
+        import sys
+        import numpy as np
+        from jaxgrasp.runtime import lapack
+        lapack.preload()
+        assert "scipy.linalg" not in sys.modules and "scipy.linalg.cython_lapack" in sys.modules
+        import jax, jax.numpy as jnp
+        jax.config.update("jax_enable_x64", True)
+        A, b = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]]), np.array([1.0, 2.0, 3.0])
+        assert np.allclose(np.asarray(jnp.linalg.solve(A, b)), np.linalg.solve(A, b), rtol=1e-12)
+        import scipy.linalg
+        assert np.allclose(scipy.linalg.solve(A, b), np.linalg.solve(A, b), rtol=1e-12)
+        print("OK")
+    """)
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                       cwd=Path(__file__).resolve().parents[1])
+    assert p.returncode == 0 and p.stdout.strip() == "OK", p.stderr[-2000:]

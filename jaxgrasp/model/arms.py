@@ -35,7 +35,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from jaxgrasp.model import frames, kinematics, path
 from jaxgrasp.model.scenario import NUMERIC_FIELDS, Scenario, ScenarioError
-from jaxgrasp.runtime import programs
+from jaxgrasp.runtime import programs, records
 from jaxgrasp.model.ik_diagnostics import (  # noqa: F401  (the path checks; their constants under arms too)
     JOINT_LIMIT, JUMP_TOL, SIGMA_MIN_THRESHOLD, _path_problem, _unreachable_reason, _wrap_np, branch_label)
 
@@ -290,9 +290,9 @@ def _key_text(key: tuple) -> str:
 
 def _recalled(key: tuple) -> IKBranches | None:
     """The branch choice an earlier process made for these numbers with this source
-    (:func:`jaxgrasp.runtime.programs.recall`: the path check costs ~0.4 s of a warm
+    (:func:`jaxgrasp.runtime.records.recall`: the path check costs ~0.4 s of a warm
     ``solve``, benchmarks/end_to_end.py), checked as input; None when there is none."""
-    rec = programs.recall("ik_branches", _key_text(key))
+    rec = records.recall("ik_branches", _key_text(key))
     try:
         branch = tuple(int(b) for b in rec["branch"])
         wrap = np.asarray(rec["wrap"], dtype=np.float64)
@@ -322,7 +322,7 @@ def resolve_ik(scn: Scenario, *, n_grid: int = N_GRID) -> Scenario:
         res = choose_ik_branches(scn, n_grid=n_grid)
         log.info("%s: IK %s", scn.name, "; ".join(res.notes))
         if key is not None:
-            programs.remember("ik_branches", _key_text(key), {
+            records.remember("ik_branches", _key_text(key), {
                 "branch": list(res.branch), "wrap": res.wrap.tolist(), "notes": list(res.notes)})
         if key is not None:
             with _IK_MEMO_LOCK:

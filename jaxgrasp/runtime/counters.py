@@ -11,7 +11,7 @@ compilation) writes, at the process's exit, a JSON object to FILE:
 * ``exported``, ``loaded``: jaxgrasp's programs traced and stored, or taken from the store
   of exported programs (:data:`jaxgrasp.runtime.programs.STATS`); ``programs``: their
   names, each with "exported" or "loaded", in order; ``recalled``: results taken from the
-  store of records (:func:`jaxgrasp.runtime.programs.recall`).
+  store of records (:func:`jaxgrasp.runtime.records.recall`).
 """
 
 from __future__ import annotations

@@ -9,10 +9,8 @@ its first solve; each is paid again in every new process. Two stores remove them
   ``<cache>/programs``), so a second process skips the trace and the lowering too, and
   loads the executable from the compilation cache.
 
-Beside them, :func:`remember` and :func:`recall` keep small computed results as JSON
-(``<cache>/records``, keyed by the package source too), which the caller checks as input
-when it reads one back: the IK branch choice of a scenario
-(:func:`jaxgrasp.model.arms.resolve_ik`).
+Beside them, :mod:`jaxgrasp.runtime.records` keeps small computed results as JSON
+(``<cache>/records``), in the same folder under the same checks.
 
 The cache folder is ``$JAXGRASP_CACHE_DIR`` when set (an empty value disables both
 stores), else ``$XDG_CACHE_HOME/jaxgrasp`` (default ``~/.cache/jaxgrasp``). A program is
@@ -46,6 +44,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import jax
+
+from jaxgrasp.runtime import lapack
 
 CACHE_ENV = "JAXGRASP_CACHE_DIR"
 TRUST_ENV = "JAXGRASP_CACHE_TRUST_SHARED"
@@ -382,9 +382,11 @@ def _program_key(name: str, static: Any, args: tuple) -> str:
 
 
 _LOADED: dict[str, Callable] = {}
+_EXPORTED: dict[int, Any] = {}    # id of each call in _LOADED -> its jax.export.Exported
 STATS = {"loaded": 0, "exported": 0, "recalled": 0}
 """Programs this process took from the store ("loaded") or traced and stored ("exported"),
-and results it took from the store of records (:func:`recall`, "recalled")."""
+and results it took from the store of records (:func:`jaxgrasp.runtime.records.recall`,
+"recalled")."""
 HISTORY: list[tuple[str, str]] = []
 """(program name, "loaded" or "exported") of each of them, in order."""
 
@@ -422,7 +424,7 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
                 _write_atomic(path, exp.serialize())
             except (ImportError, TypeError) as exc:  # flatbuffers missing; a static value of another type
                 print(f"jaxgrasp: compiled programs are not stored ({exc})", file=sys.stderr)
-    _preload_lapack_modules()
+    lapack.preload()
     STATS["loaded" if found else "exported"] += 1
     HISTORY.append((name, "loaded" if found else "exported"))
     call = jax.jit(exp.call)
@@ -431,54 +433,12 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
     return call, found
 
 
-_EXPORTED: dict[int, Any] = {}
-
-
 def output_shapes(call: Callable) -> Any | None:
     """The result type of a program :func:`exported` returned (a pytree of
-    ``jax.ShapeDtypeStruct``), read from the stored program without a trace; None for any
-    other callable."""
+    ``jax.ShapeDtypeStruct``), read from the stored program without a trace; else None."""
     exp = _EXPORTED.get(id(call))
-    if exp is None:
-        return None
-    return jax.tree_util.tree_unflatten(exp.out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.out_avals])
-
-
-def _preload_lapack_modules() -> None:
-    """Load the two Cython modules of SciPy whose LAPACK and BLAS routines jaxlib's CPU
-    kernels use, without the ``scipy.linalg`` package around them: the first call of an
-    exported program initialises those kernels by importing ``scipy.linalg.cython_blas``,
-    which imports all of ``scipy.linalg`` (and through it ``numpy.f2py``), ~0.3 s of a warm
-    ``solve`` that uses none of it (benchmarks/end_to_end.py). A later ``import
-    scipy.linalg`` imports the package as usual."""
-    if "scipy.linalg" in sys.modules or "scipy.linalg.cython_lapack" in sys.modules:
-        return
-    import importlib.machinery
-    import importlib.util
-
-    try:
-        spec = importlib.util.find_spec("scipy")
-    except (ImportError, ValueError):
-        return
-    if spec is None or not spec.submodule_search_locations:
-        return
-    folder = Path(next(iter(spec.submodule_search_locations))) / "linalg"
-    for name in ("cython_blas", "cython_lapack"):
-        full = f"scipy.linalg.{name}"
-        paths = [folder / f"{name}{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
-        path = next((q for q in paths if q.is_file()), None)
-        if path is None or full in sys.modules:
-            return
-        mod_spec = importlib.util.spec_from_file_location(full, path)
-        if mod_spec is None or mod_spec.loader is None:
-            return
-        module = importlib.util.module_from_spec(mod_spec)
-        sys.modules[full] = module
-        try:
-            mod_spec.loader.exec_module(module)
-        except ImportError:
-            del sys.modules[full]
-            return
+    return None if exp is None else jax.tree_util.tree_unflatten(
+        exp.out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.out_avals])
 
 
 def is_stored(name: str, static: Any, args: tuple) -> bool:
@@ -522,36 +482,6 @@ def _write_atomic(path: Path, data: bytes | bytearray) -> None:
         os.replace(tmp, path)
     except OSError as exc:
         print(f"jaxgrasp: could not store the compiled program {path.name} ({exc.strerror})", file=sys.stderr)
-
-
-def recall(kind: str, key_text: str) -> Any | None:
-    """The JSON value :func:`remember` stored under (``kind``, ``key_text``) with this
-    package's source, or None (cache off, nothing stored, unreadable). Plain data only: the
-    caller checks it as input (a computed result a later process need not compute again)."""
-    path = _record_path(kind, key_text)
-    if path is None or not path.is_file():
-        return None
-    try:
-        value = json.loads(_read_own(path))
-    except (OSError, ValueError):
-        return None
-    STATS["recalled"] += 1
-    return value
-
-
-def remember(kind: str, key_text: str, value: Any) -> None:
-    """Store the JSON-able ``value`` for :func:`recall` (nothing when the cache is off)."""
-    path = _record_path(kind, key_text)
-    if path is not None:
-        _write_atomic(path, json.dumps(value).encode())
-
-
-def _record_path(kind: str, key_text: str) -> Path | None:
-    root = cache_dir()
-    if root is None or not usable_dir(root) or not usable_dir(root / "records"):
-        return None
-    key = hashlib.sha256(repr((kind, source_hash(), key_text)).encode()).hexdigest()[:32]
-    return root / "records" / f"{kind}-{key}.json"
 
 
 def stored(name: str, fn: Callable, static: Any, args: tuple, types: tuple[type, ...] = (),
