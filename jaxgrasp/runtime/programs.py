@@ -9,6 +9,9 @@ its first solve; each is paid again in every new process. Two stores remove them
   ``<cache>/programs``), so a second process skips the trace and the lowering too, and
   loads the executable from the compilation cache.
 
+Beside them, :mod:`jaxgrasp.runtime.records` keeps small computed results as JSON
+(``<cache>/records``), in the same folder under the same checks.
+
 The cache folder is ``$JAXGRASP_CACHE_DIR`` when set (an empty value disables both
 stores), else ``$XDG_CACHE_HOME/jaxgrasp`` (default ``~/.cache/jaxgrasp``). A program is
 keyed by the source of this package, the JAX version and platform, the static options and
@@ -41,6 +44,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import jax
+
+from jaxgrasp.runtime import lapack
 
 CACHE_ENV = "JAXGRASP_CACHE_DIR"
 TRUST_ENV = "JAXGRASP_CACHE_TRUST_SHARED"
@@ -377,8 +382,11 @@ def _program_key(name: str, static: Any, args: tuple) -> str:
 
 
 _LOADED: dict[str, Callable] = {}
-STATS = {"loaded": 0, "exported": 0}
-"""Programs this process took from the store ("loaded") or traced and stored ("exported")."""
+_EXPORTED: dict[int, Any] = {}    # id of each call in _LOADED -> its jax.export.Exported
+STATS = {"loaded": 0, "exported": 0, "recalled": 0}
+"""Programs this process took from the store ("loaded") or traced and stored ("exported"),
+and results it took from the store of records (:func:`jaxgrasp.runtime.records.recall`,
+"recalled")."""
 HISTORY: list[tuple[str, str]] = []
 """(program name, "loaded" or "exported") of each of them, in order."""
 
@@ -416,11 +424,21 @@ def exported(name: str, fn: Callable, static: Any, args: tuple, announce: Callab
                 _write_atomic(path, exp.serialize())
             except (ImportError, TypeError) as exc:  # flatbuffers missing; a static value of another type
                 print(f"jaxgrasp: compiled programs are not stored ({exc})", file=sys.stderr)
+    lapack.preload()
     STATS["loaded" if found else "exported"] += 1
     HISTORY.append((name, "loaded" if found else "exported"))
     call = jax.jit(exp.call)
     _LOADED[key] = call
+    _EXPORTED[id(call)] = exp
     return call, found
+
+
+def output_shapes(call: Callable) -> Any | None:
+    """The result type of a program :func:`exported` returned (a pytree of
+    ``jax.ShapeDtypeStruct``), read from the stored program without a trace; else None."""
+    exp = _EXPORTED.get(id(call))
+    return None if exp is None else jax.tree_util.tree_unflatten(
+        exp.out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.out_avals])
 
 
 def is_stored(name: str, static: Any, args: tuple) -> bool:
