@@ -295,7 +295,9 @@ def test_penalty_drops_at_the_rounding_floor():
     # the drop, benchmarks/results/solver_throughput_cpu_heldout4096_each_2026-12-24.json): its
     # PBM phase reaches IPOPT's optimum at rho = 1e7, where the rounding of rho * c holds the
     # gradient at ~1e-4; without floor_drop both phases then run to max_outer (5,743 Newton
-    # steps). Lowering the penalty there (the default) ends it in PBM, at IPOPT's optimum.
+    # steps at the default 80; here 20 outer iterations a phase, which still takes over a
+    # thousand steps without converging). Lowering the penalty there (the default) ends it
+    # in PBM, at IPOPT's optimum, in under 200 steps.
     casadi_ref = pytest.importorskip("jaxgrasp.reference")
     from jaxgrasp.model import generate
     from jaxgrasp.planning import planner
@@ -304,7 +306,7 @@ def test_penalty_drops_at_the_rounding_floor():
     scn = generate.random_scenario(0, 21).replace(mu=0.3141462259916775)
     assert generate.split_half(21) == "report"
     opts = OCPOptions(variant="const", formulation="reduced", N=100, constraint_points=4)
-    stalled = jax.block_until_ready(planner.solve_ocp(scn, opts, SolverConfig(floor_drop=False)))
+    stalled = jax.block_until_ready(planner.solve_ocp(scn, opts, SolverConfig(floor_drop=False, max_outer=20)))
     assert stalled.status_enum == Status.MAX_ITERATIONS and int(stalled.inner_iterations) > 1000
     sol = jax.block_until_ready(planner.solve_ocp(scn, opts))
     assert sol.status_enum == Status.CONVERGED, sol.message
