@@ -7,6 +7,7 @@ import sys
 import textwrap
 
 from jaxgrasp.cli import common
+from jaxgrasp.runtime import cluster
 from jaxgrasp.studies.sweep import grammar
 from jaxgrasp.studies.sweep import run as _lib
 
@@ -15,6 +16,7 @@ def _parser() -> argparse.ArgumentParser:
     ap = common.parser("sweep", _lib.__doc__)
     ap.epilog = textwrap.fill("valid keys: " + ", ".join(grammar.valid_keys()), width=88)
     grammar.add_arguments(ap)
+    cluster.add_arguments(ap)
     return ap
 
 
@@ -24,20 +26,34 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     common.setup_logging()
     try:
-        cfg = grammar.parse_args(argv, ap)
-        _lib.check_output_folder(cfg)
-        common.check_folder(cfg.out)
+        args = ap.parse_intermixed_args(argv)
+        cfg = grammar.from_namespace(args)
+        if cluster.wanted(args) and cfg.out is None:
+            raise grammar.SweepError("several processes: give the folder they share (--out DIR)")
+        me = cluster.initialize(args)      # before any JAX computation
+    except common.INPUT_ERRORS as exc:
+        return common.bad_input(exc)
+    try:
+        if me.lead:                        # the others find the folder as the lead prepares it
+            _lib.check_output_folder(cfg)
+            common.check_folder(cfg.out)
         bases = _lib.load_bases(cfg)     # every scenario loads (and reaches its path) before any solve
     except common.INPUT_ERRORS as exc:
+        if me.lead:                        # the others wait for the lead's word: give it
+            me.send("work", {"error": common.one_line(exc)})
         return common.bad_input(exc)
     from jaxgrasp.runtime.extras import MissingExtra
 
     try:
-        res = _lib.sweep(cfg, bases=bases)
-    except MissingExtra as exc:     # solver=casadi without the [reference] extra
+        res = _lib.sweep(cfg, bases=bases, cluster=me)
+    except (MissingExtra, grammar.SweepError) as exc:     # solver=casadi without the [reference] extra; a folder of another sweep
         return common.bad_input(exc)
     except OSError as exc:          # an output folder or file that cannot be written
         return common.cannot_write(exc.filename, exc)
+    if not me.lead:
+        print(f"process {me.process_id} of {me.num_processes}: its share is in {res['out']}/chunks; "
+              "process 0 wrote the results")
+        return common.OK
     n_ok = sum(r["status"] == "converged" for r in res["rows"])
     print(f"{n_ok}/{len(res['rows'])} points converged; results in {res['out']}/")
     for name, m in res["min_mu_bound"].items():

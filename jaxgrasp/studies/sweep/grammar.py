@@ -27,7 +27,7 @@ _KINEMATIC = {"size", "com_offset", "pad_offset"}
 _POSITIVE = {"mu", "mass", "size", "pad_radius", "qdot_max", "jerk_max"}
 _NONNEG = {"pad_offset", "fp_min", "fp_max", "k1", "k2"}
 OPTION_KEYS = ("scenario", "paths", "seed", "variant", "formulation", "N", "node_only", "solver", "execution",
-               "bound", "solver_options")
+               "bound", "solver_options", "chunk")
 PATH_FIELDS = ("position", "euler_xyz")
 DEFAULT_POINTS = 21
 
@@ -90,6 +90,12 @@ class SweepConfig:
     """Output folder (default runs/sweep-YYYYmmdd-HHMMSS)."""
     overwrite: bool = False
     """Write into an ``out`` folder that already holds a sweep's results (else refused)."""
+    resume: bool = False
+    """Continue the sweep whose chunks ``out`` holds: solve only the cases it lacks (the
+    folder's manifest must define the same sweep)."""
+    chunk: int | None = None
+    """Cases per chunk, the unit written to ``out/chunks`` as it is solved (default: a batch
+    back end's call width, else :data:`jaxgrasp.studies.sweep.run.CHUNK_CASES`)."""
 
     @property
     def points(self) -> list[dict[str, float]]:
@@ -149,12 +155,14 @@ class _Parser(argparse.ArgumentParser):
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    """The sweep's arguments on ``ap``: ``KEY=VALUE`` tokens, ``--out DIR``, ``--overwrite``."""
+    """The sweep's arguments on ``ap``: ``KEY=VALUE`` tokens, ``--out DIR``, ``--overwrite``, ``--resume``."""
     ap.add_argument("pairs", nargs="*", metavar="KEY=VALUE", help="a swept key or an option (keys below)")
     ap.add_argument("--out", type=Path, metavar="DIR",
                     help="output folder (default runs/sweep-YYYYmmdd-HHMMSS)")
     ap.add_argument("--overwrite", action="store_true",
                     help="write into a folder that holds another sweep's results")
+    ap.add_argument("--resume", action="store_true",
+                    help="continue the (killed) sweep whose chunks --out DIR holds: solve only the cases it lacks")
 
 
 def parse_args(argv: list[str], ap: argparse.ArgumentParser | None = None) -> SweepConfig:
@@ -164,8 +172,16 @@ def parse_args(argv: list[str], ap: argparse.ArgumentParser | None = None) -> Sw
     if ap is None:
         ap = _Parser(prog="sweep", add_help=False)
         add_arguments(ap)
-    a = ap.parse_intermixed_args(argv)
-    return parse_pairs(a.pairs, out=a.out, overwrite=a.overwrite)
+    return from_namespace(ap.parse_intermixed_args(argv))
+
+
+def from_namespace(a: argparse.Namespace) -> SweepConfig:
+    """The :class:`SweepConfig` of a namespace parsed with :func:`add_arguments`'s arguments."""
+    if a.resume and a.overwrite:
+        raise SweepError("--resume and --overwrite: choose one")
+    if a.resume and a.out is None:
+        raise SweepError("--resume: give the folder of the sweep to continue (--out DIR)")
+    return parse_pairs(a.pairs, out=a.out, overwrite=a.overwrite, resume=a.resume)
 
 
 def _split_pairs(pairs: list[str]) -> tuple[dict[str, tuple[float, ...]], dict[str, str]]:
@@ -264,12 +280,21 @@ def _solver_options(opts: dict[str, str]) -> dict[str, Any]:
     return cfg
 
 
-def parse_pairs(pairs: list[str], out: Path | None = None, overwrite: bool = False) -> SweepConfig:
+def _chunk_option(opts: dict[str, str]) -> dict[str, Any]:
+    if "chunk" not in opts:
+        return {}
+    if not opts["chunk"].isdigit() or int(opts["chunk"]) < 1:
+        raise SweepError(f"chunk={opts['chunk']}: expected a positive integer (cases per chunk)")
+    return {"chunk": int(opts["chunk"])}
+
+
+def parse_pairs(pairs: list[str], out: Path | None = None, overwrite: bool = False, resume: bool = False
+                ) -> SweepConfig:
     """The :class:`SweepConfig` of ``KEY=VALUE`` tokens (:class:`SweepError`, one line, for a
     malformed one), writing to ``out``."""
     values, opts = _split_pairs(pairs)
-    conf = SweepConfig(values=values, out=out, overwrite=overwrite, **_scenario_options(opts),
-                       **_solver_options(opts))
+    conf = SweepConfig(values=values, out=out, overwrite=overwrite, resume=resume, **_scenario_options(opts),
+                       **_solver_options(opts), **_chunk_option(opts))
     if not conf.points:
         raise SweepError("the sweep is empty")
     return conf

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import numpy as np
 
 from jaxgrasp.ocp.plan import METRIC_KEYS
 from jaxgrasp.studies.sweep.grammar import SweepConfig, SweepError
+from jaxgrasp.studies.sweep.store import MANIFEST, write_atomic
 
 ROW_METRICS = METRIC_KEYS
 """The plan metrics of a row (those of the plan JSON)."""
@@ -22,14 +24,15 @@ RESULT_FILES = ("results.json", "results.csv", "summary.md")
 
 def check_output_folder(cfg: SweepConfig) -> None:
     """SweepError when ``cfg.out`` is a file, or a folder holding a sweep's results and
-    ``cfg.overwrite`` is not set: a sweep never overwrites another one silently."""
+    ``cfg.overwrite`` is not set (nor ``cfg.resume``, for a folder of chunks): a sweep never
+    overwrites another one silently."""
     out = cfg.out
     if out is None or not out.exists():
         return
     if not out.is_dir():
         raise SweepError(f"--out {out}: exists and is not a folder")
     held = [f for f in RESULT_FILES if (out / f).exists()]
-    if held and not cfg.overwrite:
+    if held and not cfg.overwrite and not (cfg.resume and (out / MANIFEST).exists()):
         raise SweepError(f"--out {out}: holds another sweep's results ({', '.join(held)}); "
                          "choose another folder or pass --overwrite")
 
@@ -46,10 +49,12 @@ FAILURES_LISTED = 200
 
 
 def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, min_mu_bound: dict | None = None,
-                  solver: dict | None = None, timings=None):
+                  solver: dict | None = None, timings=None, processes: list[dict] | None = None):
     """results.csv, summary.md, the plots and results.json of the sweep's rows into ``out``;
     ``solver``: what solved them (the back end's ``describe()``); ``timings``: a callable
-    giving results.json's ``timings`` (called last, so the reports' own seconds are in it)."""
+    giving results.json's ``timings`` (called last, so the reports' own seconds are in it);
+    ``processes``: the record of every process that solved chunks of it (host, pid, devices,
+    chunks, timings; :func:`jaxgrasp.studies.sweep.store.processes`)."""
     import time
 
     t0 = time.perf_counter()
@@ -58,11 +63,12 @@ def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, m
     cols = ["scenario", "variant", *keys, "solver", "status"] + list(ROW_METRICS)
     extra = sorted({k for r in rows for k in r if k not in cols and k != "message"})
     cols += extra + ["message"]
-    with open(out / "results.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=cols)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in cols})
+    fh = io.StringIO(newline="")
+    w = csv.DictWriter(fh, fieldnames=cols)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in cols})
+    write_atomic(out / "results.csv", fh.getvalue().encode())     # whole or absent, whenever read
     lines = [f"# Sweep over {', '.join(keys)}", "", f"solver {cfg.solver}, formulation {cfg.formulation}, N = {cfg.N}, "
              f"{'node-only' if cfg.node_only else '4 constraint points per interval'}", ""]
     many = len(rows) > SUMMARY_ROWS_MAX
@@ -79,15 +85,17 @@ def write_results(out: Path, cfg: SweepConfig, rows: list[dict], min_mu: dict, m
         lines += _failure_lines(keys, rows)
     lines += ["## Plots", ""] + [f"- {key}: [sweep_{key.replace('.', '_')}.png](sweep_{key.replace('.', '_')}.png)"
                                  for key in cfg.values] + [""]
-    (out / "summary.md").write_text("\n".join(lines))
+    write_atomic(out / "summary.md", "\n".join(lines).encode())
     _plots(out, cfg, rows, min_mu)
     from jaxgrasp.runtime.provenance import provenance
 
     record = {"config": {**dataclasses.asdict(cfg), "out": str(out)}, "jaxgrasp": provenance(), "solver": solver,
               "rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound}
+    if processes is not None:
+        record["processes"] = processes
     if timings is not None:
         record["timings"] = timings(time.perf_counter() - t0)
-    (out / "results.json").write_text(json.dumps(record, indent=1, default=str))
+    write_atomic(out / "results.json", json.dumps(record, indent=1, default=str).encode())
 
 
 def _min_mu_lines(scn: str, variant: str, min_mu: dict, min_mu_bound: dict) -> list[str]:

@@ -72,10 +72,12 @@ from typing import Any
 import numpy as np
 
 from jaxgrasp.model import arms
+from jaxgrasp.runtime.cluster import SINGLE, Cluster
 from jaxgrasp.ocp.plan import Plan
 from jaxgrasp.model.scenario import Scenario, ScenarioError, bundled_path, load_scenario
 from jaxgrasp.studies.sweep.backends import execution_mode, make_backend, min_feasible_mu, sweep_options
 from jaxgrasp.studies.sweep.report import RESULT_FILES, ROW_METRICS, check_output_folder, write_results
+from jaxgrasp.studies.sweep import store
 from jaxgrasp.studies.sweep.timings import SweepClock
 from jaxgrasp.studies.sweep.grammar import (DEFAULT_POINTS, FIELD_SHAPES, OPTION_KEYS, PATH_FIELDS, SweepConfig, SweepError,
                                  apply_point, parse_args, parse_values, valid_keys)
@@ -169,56 +171,150 @@ def _load_bases(cfg: SweepConfig) -> dict[str, Scenario]:
     return bases
 
 
-def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str, Scenario] | None = None
-          ) -> dict[str, Any]:
+CHUNK_CASES = 64
+"""Cases per chunk of a back end that solves one problem at a time (CasADi, single JAX solves):
+a killed sweep loses at most this many solves per process; a batch back end's chunk is its
+call width."""
+
+
+def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str, Scenario] | None = None,
+          cluster: Cluster = SINGLE) -> dict[str, Any]:
     """Run the sweep; returns {"rows": [...], "min_mu": {...}, "out": folder, "timings": {...}}.
 
-    ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: all local
-    devices — the CPU here, every GPU of a GPU machine). ``bases``: the scenarios, when the
-    caller has loaded them already (:func:`load_bases`). Each variant's points of every
-    scenario go to the back end at once (one batch, or one chunked stream of batches).
+    ``devices``: the JAX devices a ``solver=jax`` sweep is sharded over (default: this
+    process's devices: the CPU here, every GPU of a GPU machine). ``bases``: the scenarios, when the
+    caller has loaded them already (:func:`load_bases`). The cases go to the back end in chunks
+    (one batch each, or one chunked stream of batches), each written to ``out/chunks`` as it is
+    solved (:mod:`jaxgrasp.studies.sweep.store`); ``cfg.resume`` solves only the cases missing there.
+    ``cluster``: this process's place among several (:func:`jaxgrasp.runtime.cluster.initialize`):
+    each solves its share of the chunks; process 0 then gathers the rows and writes the results
+    (the other processes return no rows).
     """
     clock = SweepClock(loaded_before_s=_LOADED["s"] if bases is not None else 0.0)
-    check_output_folder(cfg)
+    if cluster.num_processes > 1 and cfg.out is None:
+        raise SweepError("several processes: give the folder they share (--out DIR)")
+    if cluster.lead:
+        check_output_folder(cfg)
     if bases is None:
         with clock.span("load_scenarios_s"):
             bases = load_bases(cfg)
     out = cfg.out or Path("runs") / datetime.datetime.now().strftime("sweep-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    points = cfg.points
-    backend = make_backend(cfg, devices=devices, n_points=len(points) * len(bases))
-    prog = _Progress(len(points) * len(bases) * len(cfg.variants)) if progress else None
-    rows, min_mu, min_mu_bound = [], {}, {}
+    if cfg.solver == "jax" and devices is None:
+        import jax
+
+        devices = jax.local_devices()
+    manifest, todo = _share_work(out, cfg, bases, cluster)
+    backend = make_backend(cfg, devices=devices, n_points=len(cfg.points) * len(bases))
+    size = cfg.chunk or (backend.width if getattr(backend, "width", 1) > 1 else CHUNK_CASES)
+    cases = store.case_order(cfg, bases)
+    mine = _my_chunks(todo, cases, size, cluster)
     mu_only = "mu" in cfg.values and len(cfg.values) == 1
     # on a spare thread while the first solve compiles the solver program: the convex
     # bound's minimal mu of every path and the fine-grid check's programs
     spare = ThreadPoolExecutor(1)
     bound_mu = {name: spare.submit(_timed, clock, "certificates_bounds_s", _bound_min_mu, base)
-                for name, base in bases.items()} if mu_only else {}
+                for name, base in bases.items()} if mu_only and cluster.lead else {}
     from jaxgrasp.ocp import verify
 
-    for variant in cfg.variants:
+    for variant in dict.fromkeys(cases[c[0]][0] for c in mine):
         spare.submit(_timed, clock, "fine_grid_check_s", verify.warm_up, list(bases.values()),
                      sweep_options(cfg, variant))
-    for variant in cfg.variants:
-        rows += _grid(cfg, backend, bases, variant, prog, clock)
-        if mu_only:
+    _solve_share(out, cfg, backend, bases, manifest, [[(i, *cases[i]) for i in c] for c in mine], cluster, clock,
+                 len(todo), progress)
+    cluster.barrier("solved")
+    res: dict[str, Any] = {"rows": [], "min_mu": {}, "min_mu_bound": {}, "out": out}
+    if cluster.lead:
+        res.update(_gather(out, cfg, backend, bases, manifest, bound_mu, clock))
+    spare.shutdown(wait=True)
+    cluster.barrier("finished")
+    return {**res, "timings": clock.record()}
+
+
+def _share_work(out: Path, cfg: SweepConfig, bases: dict[str, Scenario], cluster: Cluster) -> tuple[dict, list[int]]:
+    """(manifest, the case indices still to solve): the lead process prepares the folder
+    (:func:`store.prepare`) and finds what is missing, then tells the others."""
+    if not cluster.lead:
+        msg = cluster.receive("work")
+        if "error" in msg:
+            raise SweepError(f"process 0: {msg['error']}")
+        if msg["manifest"]["hash"] != store.definition_hash(cfg, bases):
+            raise SweepError(f"process {cluster.process_id}: its sweep is not process 0's (the same arguments "
+                             "and scenario files on every process)")
+        return msg["manifest"], store.from_ranges(msg["todo"])
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        manifest = store.prepare(out, cfg, bases)
+        todo = store.missing(out, manifest)
+    except (SweepError, OSError) as exc:
+        cluster.send("work", {"error": str(exc)})
+        raise
+    cluster.send("work", {"manifest": manifest, "todo": store.as_ranges(todo)})
+    if len(todo) < manifest["cases"]:
+        print(f"jaxgrasp.studies.sweep: {out}: {manifest['cases'] - len(todo)} of {manifest['cases']} cases done "
+              f"already; solving the other {len(todo)}", file=sys.stderr)
+    return manifest, todo
+
+
+def _my_chunks(todo: list[int], cases: list[tuple[str, str, int]], size: int, cluster: Cluster) -> list[list[int]]:
+    """This process's chunks of the cases to solve: each variant's cases cut into chunks of
+    ``size`` (smaller where the processes would otherwise go without), dealt round the processes."""
+    groups: dict[str, list[int]] = {}
+    for i in todo:
+        groups.setdefault(cases[i][0], []).append(i)
+    chunks = []
+    for idx in groups.values():
+        k = max(1, min(size, -(-len(idx) // cluster.num_processes)))
+        chunks += [idx[j:j + k] for j in range(0, len(idx), k)]
+    return chunks[cluster.process_id::cluster.num_processes]
+
+
+def _solve_share(out: Path, cfg: SweepConfig, backend, bases, manifest: dict, chunks: list[list[tuple]],
+                 cluster: Cluster, clock: SweepClock, n_todo: int, progress: bool) -> None:
+    """Solve this process's chunks, each written to the folder as soon as it is solved, and
+    this process's record (host, devices, chunks, timings) beside them."""
+    from jaxgrasp.runtime.provenance import provenance
+
+    started = datetime.datetime.now(datetime.UTC)
+    me = cluster.describe()
+    name = f"{started:%Y%m%dT%H%M%S%f}-p{cluster.process_id:04d}-{me['pid']}"
+    record = {**me, "started": started.isoformat(), "jaxgrasp": provenance(), "solver": backend.describe(),
+              "cases_to_solve": n_todo, "chunks": [], "status": "running"}
+    store.write_process(out, name, record)
+    prog = _Progress(sum(len(c) for c in chunks)) if progress and chunks else None
+    for k, chunk in enumerate(chunks):
+        rows = _solve_cases(cfg, backend, bases, [c[1:] for c in chunk], prog, clock)
+        path = store.write_chunk(out, manifest, [c[0] for c in chunk], rows,
+                                 {"process": name, "process_id": cluster.process_id}, k)
+        record["chunks"].append(path.name)
+    record.update(status="done", finished=datetime.datetime.now(datetime.UTC).isoformat(),
+                  timings=clock.record())
+    store.write_process(out, name, record)
+
+
+def _gather(out: Path, cfg: SweepConfig, backend, bases, manifest: dict, bound_mu: dict, clock: SweepClock) -> dict:
+    """The lead's part once every process is done: the rows of every chunk in results order,
+    the minimal-mu search and the result files."""
+    rows, n = store.read_rows(out, manifest, store.row_order(cfg, bases))
+    if len(rows) != n:
+        raise SweepError(f"{out}: {n - len(rows)} of {n} cases missing after every process finished "
+                         "(run it again with --resume)")
+    min_mu, min_mu_bound = {}, {}
+    if bound_mu:
+        for variant in cfg.variants:
             for name, base in bases.items():
                 if name not in min_mu_bound:
                     min_mu_bound[name] = bound_mu[name].result()
                 with clock.span("min_mu_search_s"):
                     _min_mu(backend, name, base, variant, rows, min_mu, min_mu_bound[name])
-    spare.shutdown(wait=True)
     clock.add("certificates_bounds_s", getattr(backend, "certificates_s", 0.0))
-    order = {name: i for i, name in enumerate(bases)}
-    rows.sort(key=lambda r: order[r["scenario"]])      # by scenario, then variant (a stable sort)
 
     def timings(reports_s):
         clock.add("reports_s", reports_s)
         return clock.record()
 
-    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe(), timings=timings)
-    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound, "out": out, "timings": clock.record()}
+    write_results(out, cfg, rows, min_mu, min_mu_bound, backend.describe(), timings=timings,
+                  processes=store.processes(out))
+    return {"rows": rows, "min_mu": min_mu, "min_mu_bound": min_mu_bound}
 
 
 def _timed(clock: SweepClock, key: str, fn, *args):
@@ -227,16 +323,19 @@ def _timed(clock: SweepClock, key: str, fn, *args):
         return fn(*args)
 
 
-def _grid(cfg: SweepConfig, backend, bases: dict[str, Scenario], variant: str, prog, clock: SweepClock) -> list[dict]:
-    """The rows of one variant's grid over every base scenario: solved, then checked on the fine grid."""
-    cases = []      # (base name, point, scenario or the ScenarioError of an invalid point)
-    for name, base in bases.items():
-        for pt in cfg.points:
-            try:
-                cases.append((name, pt, apply_point(base, pt)))
-            except ScenarioError as exc:
-                cases.append((name, pt, exc))
-    ok_scns = [c[2] for c in cases if isinstance(c[2], Scenario)]
+def _solve_cases(cfg: SweepConfig, backend, bases: dict[str, Scenario], cases: list[tuple[str, str, int]], prog,
+                 clock: SweepClock) -> list[dict]:
+    """The rows of one chunk's cases (variant, scenario name, point index; one variant):
+    solved, then checked on the fine grid."""
+    variant = cases[0][0]
+    points = cfg.points
+    built = []      # (base name, point, scenario or the ScenarioError of an invalid point)
+    for _, name, p in cases:
+        try:
+            built.append((name, points[p], apply_point(bases[name], points[p])))
+        except ScenarioError as exc:
+            built.append((name, points[p], exc))
+    ok_scns = [c[2] for c in built if isinstance(c[2], Scenario)]
     step = prog.step if prog else None
     with clock.span("solve_s"):
         results = backend.solve_many(ok_scns, variant, on_result=step) if ok_scns else []
@@ -244,7 +343,7 @@ def _grid(cfg: SweepConfig, backend, bases: dict[str, Scenario], variant: str, p
         checks = iter(_verify_converged(ok_scns, results, sweep_options(cfg, variant)))
     results = iter(results)
     rows = []
-    for name, pt, s in cases:
+    for name, pt, s in built:
         row = {"scenario": name, "variant": variant, "solver": cfg.solver, **pt}
         if not isinstance(s, Scenario):
             row.update(status="invalid", message=str(s))
