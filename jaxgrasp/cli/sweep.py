@@ -8,11 +8,15 @@ import textwrap
 
 from jaxgrasp.cli import common
 from jaxgrasp.runtime import cluster
-from jaxgrasp.studies.sweep import grammar
-from jaxgrasp.studies.sweep import run as _lib
+
+# the sweep's modules are imported in the functions: a process of several must start JAX's
+# distributed runtime before any JAX array exists, and the model makes some on import
 
 
 def _parser() -> argparse.ArgumentParser:
+    from jaxgrasp.studies.sweep import grammar
+    from jaxgrasp.studies.sweep import run as _lib
+
     ap = common.parser("sweep", _lib.__doc__)
     ap.epilog = textwrap.fill("valid keys: " + ", ".join(grammar.valid_keys()), width=88)
     grammar.add_arguments(ap)
@@ -22,18 +26,20 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """The command line of :mod:`jaxgrasp.studies.sweep.run`; returns the exit code."""
-    ap = _parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     common.setup_logging()
     try:
-        args = ap.parse_intermixed_args(argv)
-        cfg = grammar.from_namespace(args)
-        if cluster.wanted(args) and cfg.out is None:
-            raise grammar.SweepError("several processes: give the folder they share (--out DIR)")
-        me = cluster.initialize(args)      # before any JAX computation
-    except common.INPUT_ERRORS as exc:
+        me = cluster.initialize(cluster.parse_known(argv))      # before any JAX array
+    except cluster.ClusterError as exc:
         return common.bad_input(exc)
+    from jaxgrasp.studies.sweep import grammar
+    from jaxgrasp.studies.sweep import run as _lib
+
+    ap = _parser()
     try:
+        cfg = grammar.from_namespace(ap.parse_intermixed_args(argv))
+        if me.num_processes > 1 and cfg.out is None:
+            raise grammar.SweepError("several processes: give the folder they share (--out DIR)")
         if me.lead:                        # the others find the folder as the lead prepares it
             _lib.check_output_folder(cfg)
             common.check_folder(cfg.out)
@@ -46,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         res = _lib.sweep(cfg, bases=bases, cluster=me)
-    except (MissingExtra, grammar.SweepError) as exc:     # solver=casadi without the [reference] extra; a folder of another sweep
+    except (MissingExtra, grammar.SweepError) as exc:   # no [reference] extra for solver=casadi; another sweep's folder
         return common.bad_input(exc)
     except OSError as exc:          # an output folder or file that cannot be written
         return common.cannot_write(exc.filename, exc)

@@ -70,7 +70,7 @@ def solve_ocp_sharded(scns: Scenario, opts: OCPOptions = OCPOptions(), cfg: Solv
     repeating its last problem; the pads are dropped from the result. With one device this
     is :func:`solve_ocp_batch`. ``slots``: per device, as in :func:`solve_ocp_batch`.
     """
-    devices = tuple(jax.devices() if devices is None else devices)
+    devices = tuple(jax.local_devices() if devices is None else devices)
     if len(devices) == 1:
         with jax.default_device(devices[0]):
             return solve_ocp_batch(jax.device_put(scns, devices[0]), opts, cfg, slots)
@@ -108,7 +108,7 @@ def solve_ocp_many(scns: list[Scenario], opts: OCPOptions = OCPOptions(), cfg: S
     ``slots``: solve that many at a time per device (:func:`solve_ocp_batch`).
     Returns one unbatched :class:`Solution` per scenario, in order, with host (numpy) arrays.
     """
-    devices = tuple(jax.devices() if devices is None else devices)
+    devices = tuple(jax.local_devices() if devices is None else devices)
     scns = [arms.ensure_ik(s) for s in scns]
     groups: dict[Any, list[int]] = {}
     for i, scn in enumerate(scns):

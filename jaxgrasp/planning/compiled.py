@@ -220,7 +220,7 @@ def solver_program_ahead(scn: Scenario, opts: OCPOptions, cfg: SolverConfig, rob
         return w0, p0, problem.solver_params(with_robust(prm, opts, rs), opts), certificate
 
     # placed as the set-up's outputs will be (committed to the default device)
-    dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    dev = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
     abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=dev),
                                       jax.eval_shape(shapes, scn, robust))
     args = (*abstract, cfg)

@@ -14,6 +14,7 @@ import dataclasses
 import json
 import os
 import socket
+import time
 from typing import Any
 
 BARRIER_TIMEOUT_S = 7 * 24 * 3600
@@ -58,6 +59,25 @@ class Cluster:
         """The value another process published under ``name``, waiting for it."""
         return json.loads(_client(name).blocking_key_value_get(f"jaxgrasp:{name}", int(timeout_s * 1000)))
 
+    def arrive(self, name: str, error: str | None = None) -> None:
+        """Tell the lead that this process reached ``name``, and how (``error``: why it failed)."""
+        if self.num_processes > 1:
+            _client(name).key_value_set(f"jaxgrasp:{name}/{self.process_id}", json.dumps({"error": error}))
+
+    def wait_all(self, name: str, poll_s: float = 0.2) -> dict[int, str]:
+        """The lead's wait until every process has :meth:`arrive` d at ``name``: {process: why}
+        of those that failed (a process killed outright is noticed by the runtime's heartbeats,
+        which end every process)."""
+        if self.num_processes == 1:
+            return {}
+        client = _client(name)
+        while True:
+            got = dict(client.key_value_dir_get(f"jaxgrasp:{name}/"))
+            if len(got) >= self.num_processes:
+                errors = {int(k.rsplit("/", 1)[1]): json.loads(v)["error"] for k, v in got.items()}
+                return {k: v for k, v in sorted(errors.items()) if v is not None}
+            time.sleep(poll_s)
+
 
 def _client(name: str):
     """The distributed runtime's client (:class:`ClusterError` before :func:`initialize`)."""
@@ -82,6 +102,20 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--coordinator", metavar="HOST:PORT", help="the coordinator's address (process 0's host)")
     g.add_argument("--num-processes", type=int, metavar="P", help="processes in all")
     g.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0 .. P-1")
+
+
+class _Flags(argparse.ArgumentParser):
+    def error(self, message: str):
+        raise ClusterError(message)
+
+
+def parse_known(argv: list[str]) -> argparse.Namespace:
+    """The distributed flags of a command line, the rest left alone: what :func:`initialize`
+    needs before the command's own modules are imported (some make JAX arrays on import,
+    which starts the back end, after which the runtime can no longer be initialised)."""
+    ap = _Flags(add_help=False)
+    add_arguments(ap)
+    return ap.parse_known_args(argv)[0]
 
 
 def _explicit(args: argparse.Namespace) -> tuple[str, int, int] | None:
@@ -131,4 +165,5 @@ def initialize(args: argparse.Namespace) -> Cluster:
                    coordinator=st.coordinator_address)
 
 
-__all__ = ["BARRIER_TIMEOUT_S", "SINGLE", "Cluster", "ClusterError", "add_arguments", "initialize", "wanted"]
+__all__ = ["BARRIER_TIMEOUT_S", "SINGLE", "Cluster", "ClusterError", "add_arguments", "initialize", "parse_known",
+           "wanted"]

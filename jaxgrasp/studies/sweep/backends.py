@@ -153,7 +153,7 @@ class _JaxBackend:
         import jax
 
         self.cfg = cfg
-        self.devices = tuple(jax.devices() if devices is None else devices)
+        self.devices = tuple(jax.local_devices() if devices is None else devices)
         nd = len(self.devices)
         if chunk is None:
             chunk = GPU_CHUNK if _on_gpu(self.devices) else CPU_CHUNK
@@ -193,7 +193,7 @@ def execution_mode(cfg: SweepConfig, devices=None) -> str:
         return cfg.execution
     import jax
 
-    devs = tuple(jax.devices() if devices is None else devices)
+    devs = tuple(jax.local_devices() if devices is None else devices)
     return "single" if all(d.platform == "cpu" for d in devs) and len(devs) == 1 else "batch"
 
 

@@ -219,14 +219,30 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     for variant in dict.fromkeys(cases[c[0]][0] for c in mine):
         spare.submit(_timed, clock, "fine_grid_check_s", verify.warm_up, list(bases.values()),
                      sweep_options(cfg, variant))
-    _solve_share(out, cfg, backend, bases, manifest, [[(i, *cases[i]) for i in c] for c in mine], cluster, clock,
-                 len(todo), progress)
-    cluster.barrier("solved")
+    try:
+        _solve_share(out, cfg, backend, bases, manifest, [[(i, *cases[i]) for i in c] for c in mine], cluster,
+                     clock, len(todo), progress)
+    except BaseException as exc:
+        cluster.arrive("solved", error=f"{type(exc).__name__}: {exc}")
+        raise
+    cluster.arrive("solved")
     res: dict[str, Any] = {"rows": [], "min_mu": {}, "min_mu_bound": {}, "out": out}
     if cluster.lead:
-        res.update(_gather(out, cfg, backend, bases, manifest, bound_mu, clock))
+        try:
+            failed = cluster.wait_all("solved")
+            if failed:
+                raise SweepError("; ".join(f"process {i} failed ({' '.join(e.split())[:300]})" for i, e in failed.items())
+                                 + f": the chunks written are kept in {out}, run it again with --resume")
+            res.update(_gather(out, cfg, backend, bases, manifest, bound_mu, clock))
+        except BaseException as exc:
+            cluster.send("gathered", {"error": str(exc)})
+            raise
+        cluster.send("gathered", {})
+    else:
+        msg = cluster.receive("gathered")
+        if "error" in msg:
+            raise SweepError(f"process 0: {msg['error']}")
     spare.shutdown(wait=True)
-    cluster.barrier("finished")
     return {**res, "timings": clock.record()}
 
 
@@ -281,10 +297,10 @@ def _solve_share(out: Path, cfg: SweepConfig, backend, bases, manifest: dict, ch
               "cases_to_solve": n_todo, "chunks": [], "status": "running"}
     store.write_process(out, name, record)
     prog = _Progress(sum(len(c) for c in chunks)) if progress and chunks else None
-    for k, chunk in enumerate(chunks):
+    for chunk in chunks:
         rows = _solve_cases(cfg, backend, bases, [c[1:] for c in chunk], prog, clock)
         path = store.write_chunk(out, manifest, [c[0] for c in chunk], rows,
-                                 {"process": name, "process_id": cluster.process_id}, k)
+                                 {"process": name, "process_id": cluster.process_id})
         record["chunks"].append(path.name)
     record.update(status="done", finished=datetime.datetime.now(datetime.UTC).isoformat(),
                   timings=clock.record())

@@ -25,11 +25,12 @@ import re
 import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jaxgrasp.studies.sweep.grammar import SweepConfig, SweepError
+if TYPE_CHECKING:
+    from jaxgrasp.studies.sweep.grammar import SweepConfig
 
 MANIFEST = "manifest.json"
 CHUNKS = "chunks"
@@ -40,15 +41,24 @@ DEFINITION_FIELDS = ("values", "scenarios", "paths", "seed", "variants", "formul
                      "execution", "solver_options", "bound")
 """The :class:`SweepConfig` fields that make a sweep's results (not: the folder, the chunk size)."""
 
-HOOK: Callable[[str, int], None] | None = None
-"""Called as ``HOOK(phase, k)`` around the k-th chunk this process writes (phases ``begin``,
-``mid``: half of it written, ``written``: before the rename, ``renamed``): the crash tests
-stop a sweep there."""
+HOOK: Callable[[str, Path], None] | None = None
+"""Called as ``HOOK(phase, path)`` as a file of the folder is written (phases ``mid``: half of
+it written to the temporary file, ``written``: before the rename; for a chunk also ``begin``
+and ``renamed``): the crash tests stop a sweep there."""
 
 
-def _hook(phase: str, k: int) -> None:
+def _error(message: str) -> Exception:
+    """A :class:`~jaxgrasp.studies.sweep.grammar.SweepError` (imported here: this module is
+    imported before a process of several starts JAX's runtime, and the grammar's model makes
+    JAX arrays on import)."""
+    from jaxgrasp.studies.sweep.grammar import SweepError
+
+    return SweepError(message)
+
+
+def _hook(phase: str, path: Path) -> None:
     if HOOK is not None:
-        HOOK(phase, k)
+        HOOK(phase, path)
 
 
 def _canonical(obj: Any) -> bytes:
@@ -94,18 +104,18 @@ def row_order(cfg: SweepConfig, bases: dict) -> np.ndarray:
                     dtype=np.int64)
 
 
-def write_atomic(path: Path, data: bytes, k: int = -1) -> None:
+def write_atomic(path: Path, data: bytes) -> None:
     """``data`` to ``path`` by a temporary file in its folder, flushed to disk and renamed."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     half = len(data) // 2
     with open(tmp, "wb") as fh:
         fh.write(data[:half])
         fh.flush()
-        _hook("mid", k)
+        _hook("mid", path)
         fh.write(data[half:])
         fh.flush()
         os.fsync(fh.fileno())
-    _hook("written", k)
+    _hook("written", path)
     os.replace(tmp, path)
 
 
@@ -134,7 +144,7 @@ def read_manifest(out: Path) -> dict | None:
         if m.get("format") != FORMAT or not isinstance(m.get("hash"), str):
             raise ValueError("not a sweep manifest")
     except (OSError, ValueError, AttributeError) as exc:
-        raise SweepError(f"{p}: unreadable sweep manifest ({exc})") from None
+        raise _error(f"{p}: unreadable sweep manifest ({exc})") from None
     return m
 
 
@@ -157,12 +167,12 @@ def prepare(out: Path, cfg: SweepConfig, bases: dict) -> dict[str, Any]:
     have = read_manifest(out) if out.exists() else None
     if have is not None and cfg.resume:
         if have["hash"] != want["hash"]:
-            raise SweepError(f"--resume {out}: the folder holds another sweep ({_differences(have['definition'], want['definition'])})")
+            raise _error(f"--resume {out}: the folder holds another sweep ({_differences(have['definition'], want['definition'])})")
         _drop_bad(out, want)
         return have
     if have is not None and not cfg.overwrite:
         done = sum(len(ix) for ix in scan(out, have)[0].values())
-        raise SweepError(f"--out {out}: holds an unfinished sweep ({done} of {have['cases']} cases done); "
+        raise _error(f"--out {out}: holds an unfinished sweep ({done} of {have['cases']} cases done); "
                          "pass --resume to continue it or --overwrite to start anew")
     if have is not None or cfg.overwrite:
         _clear(out)
@@ -262,15 +272,15 @@ def from_ranges(runs: Iterable[Iterable[int]]) -> list[int]:
     return [i for a, b in runs for i in range(a, b + 1)]
 
 
-def write_chunk(out: Path, manifest: dict, indices: list[int], rows: list[dict], producer: dict, k: int = -1) -> Path:
-    """The rows of ``indices`` as one chunk (atomic; ``k``: this process's chunk count, for :data:`HOOK`)."""
-    _hook("begin", k)
+def write_chunk(out: Path, manifest: dict, indices: list[int], rows: list[dict], producer: dict) -> Path:
+    """The rows of ``indices`` as one chunk (atomic)."""
+    path = out / CHUNKS / f"{indices[0]:08d}.json"
+    _hook("begin", path)
     body = {"format": FORMAT, "manifest": manifest["hash"], "indices": [int(i) for i in indices],
             "producer": producer, "rows": rows}
     body = json.loads(_canonical(body))         # the rows as a reader parses them (numpy scalars as numbers)
-    path = out / CHUNKS / f"{indices[0]:08d}.json"
-    write_atomic(path, _canonical({**body, "sha256": hashlib.sha256(_canonical(body)).hexdigest()}), k)
-    _hook("renamed", k)
+    write_atomic(path, _canonical({**body, "sha256": hashlib.sha256(_canonical(body)).hexdigest()}))
+    _hook("renamed", path)
     return path
 
 
@@ -295,7 +305,7 @@ def read_rows(out: Path, manifest: dict | None = None, order: np.ndarray | None 
     (:func:`row_order`; the cases not solved yet left out): a sweep's results while it runs."""
     manifest = manifest or read_manifest(out)
     if manifest is None:
-        raise SweepError(f"{out}: no {MANIFEST} (not a sweep folder)")
+        raise _error(f"{out}: no {MANIFEST} (not a sweep folder)")
     by_index: dict[int, dict] = {}
     for f in scan(out, manifest)[0]:
         ix, rows = _load_chunk(f, manifest)
