@@ -293,7 +293,7 @@ def _solve_share(out: Path, cfg: SweepConfig, backend, bases, manifest: dict, ch
     started = datetime.datetime.now(datetime.UTC)
     me = cluster.describe()
     name = f"{started:%Y%m%dT%H%M%S%f}-p{cluster.process_id:04d}-{me['pid']}"
-    record = {**me, "started": started.isoformat(), "jaxgrasp": provenance(), "solver": backend.describe(),
+    record = {"record": name, **me, "started": started.isoformat(), "jaxgrasp": provenance(), "solver": backend.describe(),
               "cases_to_solve": n_todo, "chunks": [], "status": "running"}
     store.write_process(out, name, record)
     prog = _Progress(sum(len(c) for c in chunks)) if progress and chunks else None
@@ -302,6 +302,7 @@ def _solve_share(out: Path, cfg: SweepConfig, backend, bases, manifest: dict, ch
         path = store.write_chunk(out, manifest, [c[0] for c in chunk], rows,
                                  {"process": name, "process_id": cluster.process_id})
         record["chunks"].append(path.name)
+        store.write_process(out, name, record)      # a killed process's record names its chunks too
     record.update(status="done", finished=datetime.datetime.now(datetime.UTC).isoformat(),
                   timings=clock.record())
     store.write_process(out, name, record)

@@ -200,6 +200,9 @@ def _drop_bad(out: Path, manifest: dict) -> None:
     for d in (out / CHUNKS, out / PROCESSES):
         for f in d.glob(".*.tmp"):
             f.unlink()
+    for name in (MANIFEST, "results.csv", "results.json", "summary.md"):
+        for f in out.glob(f".{name}.*.tmp"):
+            f.unlink()
     for f, why in scan(out, manifest)[1].items():
         print(f"jaxgrasp.studies.sweep: {f}: {why}; its cases are solved again", file=sys.stderr)
         f.unlink()
