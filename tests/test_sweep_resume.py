@@ -7,70 +7,16 @@ The kills are deterministic: the sweep runs in a subprocess whose :data:`store.H
 SIGKILL to its own process at a named write (no race on wall time).
 """
 
-import csv
 import json
 import math
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
 
 import pytest
+from sweep_runs import read_csv, run_sweep, same_results
 
 from jaxgrasp.model.scenario import bundled_path, load_scenario
 from jaxgrasp.runtime import cluster
 from jaxgrasp.studies.sweep import store
 from jaxgrasp.studies.sweep.grammar import SweepError, parse_args
-
-ROOT = Path(__file__).resolve().parents[1]
-
-KILLER = textwrap.dedent("""
-    # the sweep's command line, SIGKILLed at the write named by KILL_PHASE and KILL_AT
-    # (chunk:K, the K-th chunk this process writes, or a file name such as results.csv)
-    import os, signal, sys
-    from jaxgrasp.studies.sweep import store
-    phase, target = os.environ.get("KILL_PHASE", ""), os.environ.get("KILL_AT", "")
-    count = {"n": -1}
-    def hook(ph, path):
-        chunk = path.parent.name == "chunks"
-        if chunk and ph == "begin":
-            count["n"] += 1
-        if ph == phase and (f"chunk:{count['n']}" if chunk else path.name) == target:
-            os.kill(os.getpid(), signal.SIGKILL)
-    store.HOOK = hook
-    from jaxgrasp.cli.sweep import main
-    sys.exit(main(sys.argv[1:]))
-""")
-
-
-def run_sweep(args: list[str], kill: tuple[str, str] | None = None, timeout: float = 600,
-              **popen) -> subprocess.CompletedProcess:
-    """``python -m jaxgrasp.sweep ARGS`` in a subprocess, SIGKILLed at ``kill`` = (phase, at)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_PLATFORMS="cpu")
-    env.pop("KILL_PHASE", None)
-    if kill is not None:
-        env.update(KILL_PHASE=kill[0], KILL_AT=kill[1])
-    return subprocess.run([sys.executable, "-c", KILLER, *args], env=env, capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, **popen)
-
-
-def read_csv(path: Path) -> list[dict]:
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
-def same_results(a: list[dict], b: list[dict], rtol: float = 1e-6) -> None:
-    """The rows of two results.csv agree: the columns in order, the points, the statuses, and
-    t_e and the objective to solver tolerance."""
-    assert list(a[0]) == list(b[0])
-    assert [(r["scenario"], r["variant"], r["mu"]) for r in a] == [(r["scenario"], r["variant"], r["mu"]) for r in b]
-    assert [r["status"] for r in a] == [r["status"] for r in b]
-    for ra, rb in zip(a, b):
-        for k in ("t_e", "objective", "f_p_max"):
-            if ra[k] or rb[k]:
-                assert math.isclose(float(ra[k]), float(rb[k]), rel_tol=rtol), (k, ra[k], rb[k])
-
 
 # ---------------------------------------------------------------------------------------
 # the chunks themselves (no solve)
