@@ -2,7 +2,8 @@
 
     python benchmarks/solver_throughput.py [--scenario 3D1] [--variant const] [--N 20]
         [--points 1] [--batches 64,1024,4096] [--mu 0.4:0.7] [--ipopt K] [--devices D]
-        [--cfg "model_passes=1;linear_solver=cyclic-unrolled"] [--out FILE.json]
+        [--cfg "model_passes=1;linear_solver=cyclic-unrolled"] [--ipopt-processes [P]]
+        [--ipopt-per-process M] [--out FILE.json]
 
 B problems that differ in mu (evenly spaced in the --mu range) are solved by one vmapped,
 jit-compiled call (:func:`jaxgrasp.planning.batch.solve_ocp_batch`); ``compile_s`` (a first call
@@ -31,6 +32,14 @@ of the loop, build excluded). The
 result goes to the JSON's ``"ipopt"`` entry and every JAX row gets ``ipopt_solves_per_s``
 and ``ratio_vs_ipopt`` = JAX-batch solves/s / IPOPT-looped solves/s, both measured on the
 same host. Without casadi the rows say ``"ipopt": null`` and the reason.
+
+``--ipopt-processes [P]`` (P: every core of this host when left out; needs ``--ipopt`` or sets
+it to 8): IPOPT also in P processes at once, each solving M = ``--ipopt-per-process`` problems
+of the same kind one after another (one NLP built per process and path, builds excluded;
+``benchmarks/ipopt_pool.py``): what a user with P cores runs, and what jaxipm compares with.
+The JSON's ``"ipopt_processes"`` holds that pool's rate and every row gets
+``ratio_vs_ipopt_processes`` beside ``ratio_vs_ipopt`` (one core); ``machine`` names the
+devices (``jax_device_kinds``: the GPU's model).
 """
 
 from __future__ import annotations
@@ -64,7 +73,8 @@ def cpu_model() -> str:
 
 def machine() -> dict:
     return {"platform": platform.platform(), "cpu_model": cpu_model(), "cpus": os.cpu_count(), "jax": jax.__version__,
-            "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()]}
+            "jax_backend": jax.default_backend(), "jax_devices": [str(d) for d in jax.devices()],
+            "jax_device_kinds": [d.device_kind for d in jax.devices()]}
 
 
 def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
@@ -83,9 +93,9 @@ def ipopt_looped(scn, opts: OCPOptions, mus) -> dict:
                 t_e_converged=[float(r["t_e"]) for r in rows if r["status"] == "converged"][:: max(1, K // 8)])
 
 
-def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row) -> None:
-    """Add the devices' peak memory (the JAX allocator's, None on a CPU) and the ratio to
-    IPOPT, print the row and keep it."""
+def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row, ipopt_par: dict | None = None) -> None:
+    """Add the devices' peak memory (the JAX allocator's, None on a CPU) and the ratios to
+    IPOPT (looped on one core; in P processes), print the row and keep it."""
     peaks = [(d.memory_stats() or {}).get("peak_bytes_in_use") for d in devs]
     if all(pk is not None for pk in peaks):
         row["device_peak_bytes_in_use"] = int(peaks[0])
@@ -93,6 +103,9 @@ def _finish_row(row: dict, devs, ipopt: dict | None, rows: list, on_row) -> None
         row["peak_bytes_per_problem"] = int(peaks[0]) / row["batch"]
     if ipopt:
         row.update(ipopt_solves_per_s=ipopt["solves_per_s"], ratio_vs_ipopt=row["solves_per_s"] / ipopt["solves_per_s"])
+    if ipopt_par:
+        row.update(ipopt_processes=ipopt_par["processes"], ipopt_processes_solves_per_s=ipopt_par["solves_per_s"],
+                   ratio_vs_ipopt_processes=row["solves_per_s"] / ipopt_par["solves_per_s"])
     print(json.dumps(row), flush=True)
     rows.append(row)
     if on_row is not None:
@@ -142,7 +155,8 @@ def ipopt_each(scns: list, opts: OCPOptions) -> dict:
 
 def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float, seed: int,
                  on_row=None, ipopt: dict | None = None, devices: int = 0,
-                 cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0, each: bool = False) -> list[dict]:
+                 cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0, each: bool = False,
+                 ipopt_par: dict | None = None) -> list[dict]:
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
     devs = jax.devices()[:devices] if devices > 0 else jax.devices()[:1]
     slots = slots or None
@@ -180,13 +194,13 @@ def run_held_out(paths: list, variant: str, N: int, points: int, batches, mu_lo:
             k = len(ipopt["objectives"])
             jo = np.array([float(x.objective) for x in sols[:k]])
             row["objective_rel_diff_vs_ipopt_max"] = float(np.nanmax(np.abs(jo / np.array(ipopt["objectives"]) - 1)))
-        _finish_row(row, devs, ipopt, rows, on_row)
+        _finish_row(row, devs, ipopt, rows, on_row, ipopt_par)
     return rows
 
 
 def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float, mu_hi: float,
         on_row=None, ipopt: dict | None = None, devices: int = 0,
-        cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0) -> list[dict]:
+        cfg: planner.SolverConfig = planner.SolverConfig(), slots: int = 0, ipopt_par: dict | None = None) -> list[dict]:
     slots = slots or None
     scn = arms.resolve_ik(load_scenario(bundled_path(scenario)))
     opts = OCPOptions(variant=variant, N=N, constraint_points=points)
@@ -216,8 +230,28 @@ def run(scenario: str, variant: str, N: int, points: int, batches, mu_lo: float,
                    statuses=dict(st), mean_outer=float(np.mean(np.asarray(sol.outer_iterations))),
                    mean_inner=float(np.mean(np.asarray(sol.inner_iterations))),
                    t_e_converged=[float(x) for x in np.asarray(sol.t_e)[conv][:: max(1, conv.sum() // 8)]])
-        _finish_row(row, devs, ipopt, rows, on_row)
+        _finish_row(row, devs, ipopt, rows, on_row, ipopt_par)
     return rows
+
+
+def host_cores() -> int:
+    """The cores this process may run on (the affinity mask's, else the host's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _ipopt_processes(a, paths: list, batches: list[int], lo: float, hi: float) -> dict:
+    """IPOPT in P processes (:mod:`ipopt_pool`) on P * M problems of the batch's kind: the mu
+    batch's scenario at mu evenly spaced in the range, or the held-out batch's first problems."""
+    import ipopt_pool
+
+    P = a.ipopt_processes or host_cores()
+    K = P * a.ipopt_per_process
+    if paths:
+        mus = np.random.default_rng([a.seed, max(batches)]).uniform(lo, hi, max(max(batches), K))[:K]
+        specs = ipopt_pool.held_out_specs(len(paths), a.seed, a.half, mus)   # held_out_batch's first K
+    else:
+        specs = ipopt_pool.mu_specs(a.scenario, np.linspace(lo, hi, K))
+    return ipopt_pool.ipopt_processes(specs, (a.variant, "reduced", a.N, a.points), P)
 
 
 def main(argv=None):
@@ -247,6 +281,11 @@ def main(argv=None):
     ap.add_argument("--each", action="store_true",
                     help="with --paths: solve the problems one by one, a thread per core (jaxgrasp.planning.batch.solve_each), "
                          "instead of as one batch")
+    ap.add_argument("--ipopt-processes", type=int, nargs="?", const=0, default=None, metavar="P",
+                    help="also IPOPT in P processes, each looping over its share (as jaxipm compares; "
+                         "default P: every core of this host), and the ratio to it; needs casadi")
+    ap.add_argument("--ipopt-per-process", type=int, default=2, metavar="M",
+                    help="problems per IPOPT process with --ipopt-processes (default 2)")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/solver_throughput.json"))
     a = ap.parse_args(argv)
     lo, hi = (float(v) for v in a.mu.split(":"))
@@ -264,6 +303,8 @@ def main(argv=None):
         print(json.dumps({"generated_paths": len(paths), "seconds": time.perf_counter() - t0,
                           "control_points": sorted({p.n_ctrl for p in paths})}), flush=True)
     ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
+    if a.ipopt_processes is not None and a.ipopt == 0:
+        a.ipopt = 8          # the one-core baseline beside the processes'
     if a.ipopt > 0:
         try:
             import casadi
@@ -277,10 +318,14 @@ def main(argv=None):
             else:
                 ipopt = ipopt_looped(arms.resolve_ik(load_scenario(bundled_path(a.scenario))), opts, np.linspace(lo, hi, a.ipopt))
             print(json.dumps({"ipopt": ipopt}), flush=True)
+    ipopt_par = None
+    if ipopt is not None and a.ipopt_processes is not None:
+        ipopt_par = _ipopt_processes(a, paths, batches, lo, hi)
+        print(json.dumps({"ipopt_processes": ipopt_par}), flush=True)
 
     def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured
         a.out.write_text(json.dumps({"machine": machine(), "ipopt": ipopt, "ipopt_note": ipopt_note,
-                                     "rows": rows}, indent=1))
+                                     "ipopt_processes": ipopt_par, "rows": rows}, indent=1))
 
     save([])
     rows: list = []
@@ -290,10 +335,11 @@ def main(argv=None):
         keep = lambda new, done=done: save(done + new)  # noqa: E731
         if paths:
             rows = done + run_held_out(paths, a.variant, a.N, a.points, batches, lo, hi, a.seed, on_row=keep,
-                                       ipopt=ipopt, devices=a.devices, cfg=cfg, slots=a.slots, each=a.each)
+                                       ipopt=ipopt, devices=a.devices, cfg=cfg, slots=a.slots, each=a.each,
+                                       ipopt_par=ipopt_par)
         else:
             rows = done + run(a.scenario, a.variant, a.N, a.points, batches, lo, hi, on_row=keep, ipopt=ipopt,
-                              devices=a.devices, cfg=cfg, slots=a.slots)
+                              devices=a.devices, cfg=cfg, slots=a.slots, ipopt_par=ipopt_par)
         save(rows)
     print("written", a.out)
 
