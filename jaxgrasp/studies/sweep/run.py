@@ -1,6 +1,7 @@
 """Robustness sweeps: how the optimal plan changes with friction, mass, offsets, limits, paths.
 
-    python -m jaxgrasp.sweep [KEY=VALUE ...] [--out DIR] [--overwrite]
+    python -m jaxgrasp.sweep [KEY=VALUE ...] [--out DIR] [--overwrite | --resume]
+        [--distributed | --coordinator HOST:PORT --num-processes P --process-id I]
 
 A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, or a list
 ``a,b,c``. Several ranged keys form their cartesian product. KEYs:
@@ -28,7 +29,8 @@ A VALUE is a number (``mu=0.5``), a range ``lo:hi`` (21 points) or ``lo:hi:n``, 
   ``solver_options=model_passes=1``), ``bound=yes`` (also the convex
   lower bound at every converged point and the plan's gap to it, (t_e - t_bound) / t_bound
   and likewise for J: in the results, summary.md and, dashed, the t_e plot; one SOCP per
-  point, so off by default).
+  point, so off by default), ``chunk=K`` (cases per chunk written as solved; default the
+  batch width, else 64).
 
 Examples::
 
@@ -55,6 +57,22 @@ Infeasible or non-converged points are recorded with their status; the sweep goe
 Every scenario is loaded and checked before the first solve (exit 2 with the loader's
 one-line error), and a DIR that holds another sweep's results is refused unless
 ``--overwrite`` is given.
+
+Crash-safe: the rows are written as they are solved, ``chunks/NNNNNNNN.json`` of DIR (whole
+or absent: a temporary file renamed; checksummed), beside ``manifest.json`` (the sweep's
+definition and its hash) and ``processes/`` (each process's host, pid, devices, chunks and
+timings); the result files are assembled from the chunks at the end.
+``--resume`` continues a killed sweep in DIR: only the cases no whole chunk holds are
+solved (a chunk cut short or damaged is solved again); a DIR of another sweep's definition is
+refused, naming the difference.
+
+Several processes (several GPUs, several hosts): ``--distributed`` starts JAX's distributed
+runtime with the cluster it detects (SLURM, Open MPI), or ``--coordinator HOST:PORT
+--num-processes P --process-id I`` gives it explicitly (process 0 on HOST). Each process runs
+the same command with the same ``--out`` (a folder all of them reach) and solves its share of
+the chunks on its own devices; process 0 writes the results, naming every process in
+results.json's ``processes``. A process that dies ends the run; ``--resume`` then solves its
+share again.
 """
 
 
