@@ -211,8 +211,6 @@ def sweep(cfg: SweepConfig, progress: bool = True, devices=None, bases: dict[str
     clock = SweepClock(loaded_before_s=_LOADED["s"] if bases is not None else 0.0)
     if cluster.num_processes > 1 and cfg.out is None:
         raise SweepError("several processes: give the folder they share (--out DIR)")
-    if cluster.lead:
-        check_output_folder(cfg)
     if bases is None:
         with clock.span("load_scenarios_s"):
             bases = load_bases(cfg)
@@ -276,6 +274,7 @@ def _share_work(out: Path, cfg: SweepConfig, bases: dict[str, Scenario], cluster
                              "and scenario files on every process)")
         return msg["manifest"], store.from_ranges(msg["todo"])
     try:
+        check_output_folder(cfg)
         out.mkdir(parents=True, exist_ok=True)
         manifest = store.prepare(out, cfg, bases)
         todo = store.missing(out, manifest)

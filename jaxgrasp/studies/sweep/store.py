@@ -230,15 +230,19 @@ def _load_chunk(f: Path, manifest: dict) -> tuple[list[int], list[dict]]:
     return ix, rows
 
 
+def _chunk_files(out: Path) -> list[Path]:
+    """The folder's chunk files (by name: by first case), temporary files left out."""
+    d = out / CHUNKS
+    return sorted(f for f in d.glob("*.json") if _CHUNK_NAME.match(f.name)) if d.is_dir() else []
+
+
 def scan(out: Path, manifest: dict) -> tuple[dict[Path, list[int]], dict[Path, str]]:
     """({chunk: its case indices} of the whole chunks, {chunk: why} of the others): a chunk
     cut short, altered, of another sweep or repeating cases of an earlier chunk is rejected."""
     good: dict[Path, list[int]] = {}
     bad: dict[Path, str] = {}
     seen: set[int] = set()
-    for f in sorted((out / CHUNKS).glob("*.json")) if (out / CHUNKS).is_dir() else []:
-        if not _CHUNK_NAME.match(f.name):
-            continue
+    for f in _chunk_files(out):
         try:
             ix = _load_chunk(f, manifest)[0]
         except ValueError as exc:
@@ -310,9 +314,13 @@ def read_rows(out: Path, manifest: dict | None = None, order: np.ndarray | None 
     if manifest is None:
         raise _error(f"{out}: no {MANIFEST} (not a sweep folder)")
     by_index: dict[int, dict] = {}
-    for f in scan(out, manifest)[0]:
-        ix, rows = _load_chunk(f, manifest)
-        by_index.update(zip(ix, rows))
+    for f in _chunk_files(out):         # one pass: what scan() accepts, each file read once
+        try:
+            ix, rows = _load_chunk(f, manifest)
+        except ValueError:
+            continue
+        if not by_index.keys() & set(ix):
+            by_index.update(zip(ix, rows))
     keys = order if order is not None else sorted(by_index)
     return [by_index[int(i)] for i in keys if int(i) in by_index], manifest["cases"]
 
