@@ -254,6 +254,31 @@ def _ipopt_processes(a, paths: list, batches: list[int], lo: float, hi: float) -
     return ipopt_pool.ipopt_processes(specs, (a.variant, "reduced", a.N, a.points), P)
 
 
+def _ipopt_baselines(a, paths: list, batches: list[int], lo: float, hi: float) -> tuple:
+    """(IPOPT looped on one core, a note, IPOPT in P processes or None), as the flags ask."""
+    ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
+    if a.ipopt_processes is not None and a.ipopt == 0:
+        a.ipopt = 8          # the one-core baseline beside the processes'
+    if a.ipopt > 0:
+        try:
+            import casadi
+            ipopt_note = f"casadi {casadi.__version__}, IPOPT looped on this host's CPU"
+        except ImportError as e:
+            ipopt_note = f"casadi does not import here: {e}"
+        else:
+            opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
+            if paths:
+                ipopt = ipopt_each(held_out_batch(paths, max(batches), lo, hi, a.seed)[:a.ipopt], opts)
+            else:
+                ipopt = ipopt_looped(arms.resolve_ik(load_scenario(bundled_path(a.scenario))), opts, np.linspace(lo, hi, a.ipopt))
+            print(json.dumps({"ipopt": ipopt}), flush=True)
+    ipopt_par = None
+    if ipopt is not None and a.ipopt_processes is not None:
+        ipopt_par = _ipopt_processes(a, paths, batches, lo, hi)
+        print(json.dumps({"ipopt_processes": ipopt_par}), flush=True)
+    return ipopt, ipopt_note, ipopt_par
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="3D1")
@@ -302,26 +327,7 @@ def main(argv=None):
         paths = held_out(int(k), a.seed, a.half)
         print(json.dumps({"generated_paths": len(paths), "seconds": time.perf_counter() - t0,
                           "control_points": sorted({p.n_ctrl for p in paths})}), flush=True)
-    ipopt, ipopt_note = None, "not asked for (--ipopt 0)"
-    if a.ipopt_processes is not None and a.ipopt == 0:
-        a.ipopt = 8          # the one-core baseline beside the processes'
-    if a.ipopt > 0:
-        try:
-            import casadi
-            ipopt_note = f"casadi {casadi.__version__}, IPOPT looped on this host's CPU"
-        except ImportError as e:
-            ipopt_note = f"casadi does not import here: {e}"
-        else:
-            opts = OCPOptions(variant=a.variant, N=a.N, constraint_points=a.points)
-            if paths:
-                ipopt = ipopt_each(held_out_batch(paths, max(batches), lo, hi, a.seed)[:a.ipopt], opts)
-            else:
-                ipopt = ipopt_looped(arms.resolve_ik(load_scenario(bundled_path(a.scenario))), opts, np.linspace(lo, hi, a.ipopt))
-            print(json.dumps({"ipopt": ipopt}), flush=True)
-    ipopt_par = None
-    if ipopt is not None and a.ipopt_processes is not None:
-        ipopt_par = _ipopt_processes(a, paths, batches, lo, hi)
-        print(json.dumps({"ipopt_processes": ipopt_par}), flush=True)
+    ipopt, ipopt_note, ipopt_par = _ipopt_baselines(a, paths, batches, lo, hi)
 
     def save(rows):  # after every batch: a run stopped by a time limit keeps what it measured
         a.out.write_text(json.dumps({"machine": machine(), "ipopt": ipopt, "ipopt_note": ipopt_note,
