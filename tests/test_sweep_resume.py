@@ -107,8 +107,9 @@ def test_a_folder_of_another_or_unfinished_sweep_is_refused(folder):
     # the chunk size is no part of the definition; --overwrite starts anew
     again = parse_args(["scenario=3D1", "mu=0.3,0.4,0.5", "N=10", "chunk=7", "--resume", "--out", out])
     assert store.prepare(cfg.out, again, bases)["hash"] == manifest["hash"]
+    (cfg.out / "results.csv").write_text("scenario\n")
     store.prepare(cfg.out, parse_args(["scenario=3D1", "mu=0.3,0.4,0.5", "N=10", "--overwrite", "--out", out]), bases)
-    assert store.missing(cfg.out, manifest) == [0, 1, 2]
+    assert store.missing(cfg.out, manifest) == [0, 1, 2] and not (cfg.out / "results.csv").exists()
     for args, match in ((["mu=0.5", "--resume"], "--out DIR"), (["mu=0.5", "--resume", "--overwrite", "--out", out],
                                                                "choose one"), (["mu=0.5", "chunk=0"], "positive")):
         with pytest.raises(SweepError, match=match):

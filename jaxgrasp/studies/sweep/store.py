@@ -183,14 +183,16 @@ def prepare(out: Path, cfg: SweepConfig, bases: dict) -> dict[str, Any]:
 
 
 def _clear(out: Path) -> None:
-    """Remove an earlier sweep's manifest, chunks and process records (only those files)."""
+    """Remove an earlier sweep's manifest, chunks, process records and result files (only
+    those: a new sweep's manifest never sits beside another sweep's results)."""
     for sub in (CHUNKS, PROCESSES):
         d = out / sub
         if d.is_dir():
             for f in d.iterdir():
                 if f.is_file() and f.suffix in (".json", ".tmp"):
                     f.unlink()
-    (out / MANIFEST).unlink(missing_ok=True)
+    for name in (MANIFEST, "results.csv", "results.json", "summary.md"):
+        (out / name).unlink(missing_ok=True)
 
 
 def _drop_bad(out: Path, manifest: dict) -> None:
