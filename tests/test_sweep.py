@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jaxgrasp.model.scenario import GRAVITY
+from jaxgrasp.ocp.certify import TOLERANCE
 from jaxgrasp.cli.sweep import main
 from jaxgrasp.studies.sweep.run import SweepError, load_bases, parse_args, parse_values, sweep, valid_keys
 
@@ -24,6 +25,9 @@ def test_cartesian_product_and_options():
     assert cfg.points[0] == {"mu": 0.4, "mass": 1.0, "com_offset.0": 0.01}
     assert cfg.scenarios == ("3D1", "6D2") and cfg.variants == ("const", "vary")
     assert cfg.N == 40 and cfg.node_only and cfg.solver == "jax" and str(cfg.out) == "x"
+    assert cfg.certify and not parse_args(["mu=0.4", "certify=no"]).certify
+    with pytest.raises(SweepError, match="certify=maybe"):
+        parse_args(["mu=0.4", "certify=maybe"])
 
 
 @pytest.mark.parametrize("args,match", [
@@ -74,6 +78,14 @@ def test_sweep_crossing_infeasibility_finds_minimal_mu(small_sweep):
     rows = {r["mu"]: r for r in res["rows"]}
     assert rows[0.15]["status"] == "infeasible"
     assert rows[0.3]["status"] == "converged" and rows[0.3]["t_e"] > 0
+    # the certified margin columns: IPOPT's N = 10 plan, certified by the same code as the JAX plans
+    cert = [k for k in rows[0.3] if k.startswith("cert_margin_")]
+    assert sorted(cert) == sorted(f"cert_margin_{f}" for f in
+                                  ("normal_force", "friction_cone", "torsion", "fp_bounds", "joint_speed"))
+    assert rows[0.3]["certified"] == all(rows[0.3][k] >= -TOLERANCE[k[len("cert_margin_"):]] for k in cert)
+    # the bound is above what the fine grid sampled
+    for f in ("friction_cone", "joint_speed"):
+        assert rows[0.3][f"viol_{f}"] <= max(0.0, -rows[0.3][f"cert_margin_{f}"]) + 1e-9, f
     m = res["min_mu"]["3D1/const"]
     # the path is upright: holding the box at rest needs f_p = m g / (2 safety mu) <= fp_max
     mu_static = 2.022 * GRAVITY / (2 * 0.9 * 50.0)
@@ -324,3 +336,12 @@ def test_progress_bar_redraws_a_few_times_per_second(tty):
     assert bar.drawn <= (2.0 / 0.25 + 1 if tty else 1)
     assert "4000/4000 points, 400 infeasible/failed" in stream.text
     assert stream.text.count("\n") == (1 if tty else bar.drawn)
+
+
+@pytest.mark.slow
+def test_sweep_without_certificates_has_no_margin_columns(tmp_path):
+    res = sweep(parse_args(["scenario=3D1", "mu=0.3", "N=10", "solver=casadi", "certify=no", "--out", str(tmp_path)]),
+                progress=False)
+    row = res["rows"][0]
+    assert row["status"] == "converged" and "viol_friction_cone" in row
+    assert "certified" not in row and not [k for k in row if k.startswith("cert_margin_")]

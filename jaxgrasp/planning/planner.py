@@ -9,6 +9,7 @@ the vmapped solver.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -57,13 +58,25 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
     "compile" of a later process is the load of the stored program. The solve time covers
     both programs (and the scaling of ``guess``, which :func:`solve_ocp` describes; a
     "bound" guess is built once, before the timed runs, and its SOCP is not timed).
-    ``alongside``: a function run on a thread while the solver program compiles or loads
-    (finished before the timed runs), e.g. the load of the fine-grid check's program.
+    ``alongside``: a function run on a thread while the set-up and solver programs compile
+    or load (finished before the timed runs), e.g. the load of the fine-grid check's program.
+    Where both programs are stored, the solver program loads on a thread of its own beside
+    the set-up's (its argument types from the stored set-up program).
     """
     scn = arms.ensure_ik(scn)
     scn_u = scn.unlabelled()
     guess = compiled.guess_of(scn, opts, guess)
-    setup, t_setup = compiled.executable(compiled.setup_program(opts, False, scn_u), ("setup", compiled.setup_options(opts)), (scn_u,))
+    setup_call = compiled.setup_program(opts, False, scn_u)
+    core_static = ("core", opts, compiled.cfg_key(cfg))
+    # a warm process: the solver program (and ``alongside``) loads on threads beside the set-up
+    early = compiled.stored_solver_args(setup_call, opts, cfg) if guess is None else None
+    pool = ThreadPoolExecutor(2) if early is not None or alongside is not None else None
+    side = pool.submit(alongside) if alongside is not None else None
+    ahead = (pool.submit(compiled.executable, compiled.solver_program(opts, cfg, False, early), core_static, early)
+             if early is not None else None)
+    if pool is not None:
+        pool.shutdown(wait=False)
+    setup, t_setup = compiled.executable(setup_call, ("setup", compiled.setup_options(opts)), (scn_u,))
 
     def start():
         w0, p0, prm, certificate = setup(scn_u)
@@ -73,14 +86,9 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
 
     w0, p0, prm, certificate = start()
     args = (w0, p0, problem.solver_params(prm, opts), certificate, cfg)
-    side = None
-    if alongside is not None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = ThreadPoolExecutor(1)
-        side = pool.submit(alongside)
-        pool.shutdown(wait=False)
-    core, t_core = compiled.executable(compiled.solver_program(opts, cfg, False, args), ("core", opts, compiled.cfg_key(cfg)), args)
+    t_ahead = ahead.result()[1] if ahead is not None else 0.0
+    core, t_core = compiled.executable(compiled.solver_program(opts, cfg, False, args), core_static, args)
+    t_core += t_ahead
     if side is not None:
         side.result()
     times = []
@@ -94,13 +102,18 @@ def timed_solve(scn: Scenario, opts: OCPOptions = OCPOptions(), cfg: SolverConfi
 
 
 def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, constraint_points: int = 4,
-         formulation: str = "reduced", config: SolverConfig = SolverConfig(), verify: bool = True) -> Solution:
-    """Plan one motion with the JAX solver and re-check it on the fine grid.
+         formulation: str = "reduced", config: SolverConfig = SolverConfig(), verify: bool = True,
+         certify: bool = True) -> Solution:
+    """Plan one motion with the JAX solver, re-check it on the fine grid and certify it.
 
     ``scenario``: a :class:`Scenario`, a bundled name ("3D1", "3D2", "6D1", "6D2") or a
     TOML path. Returns the :class:`Solution`; with ``verify`` its ``verification`` (the
-    worst violation of each constraint group over 4001 instants) is already computed, and
-    ``sol.verified`` says whether the plan converged and passed that check.
+    worst violation of each constraint group over 4001 instants, and the certificate: bounds
+    over the whole motion) is already computed, ``sol.verified`` says whether the plan
+    converged and passed that check and ``sol.certified`` whether its certificate holds.
+    ``certify`` (with ``verify`` and more than one constraint point per interval): a plan whose certificate
+    fails is re-solved with backed-off rows until it holds
+    (:func:`jaxgrasp.planning.certified.tighten`); node-only plans are returned as solved.
 
     >>> sol = jaxgrasp.plan("3D1", "vary")
     >>> float(sol.t_e), sol.status_enum.label, sol.verification.worst()
@@ -112,6 +125,10 @@ def plan(scenario: Scenario | str, variant: str = "const", *, N: int = 100, cons
         raise TypeError(f"plan: scenario must be a Scenario, a bundled name or a path, not {type(scn).__name__}")
     opts = OCPOptions(variant=variant, formulation=formulation, N=N, constraint_points=constraint_points)
     sol = jax.block_until_ready(solve_ocp(scn, opts, config))
+    if verify and certify and constraint_points > 1 and sol.converged:
+        from jaxgrasp.planning.certified import tighten
+
+        sol, _ = tighten(sol, config)
     if verify:
         sol.verification  # noqa: B018 (computed now, kept on the object)
     return sol

@@ -38,7 +38,7 @@ PROCESSES = "processes"
 FORMAT = "jaxgrasp-sweep/1"
 _CHUNK_NAME = re.compile(r"^(\d{8})\.json$")
 DEFINITION_FIELDS = ("values", "scenarios", "paths", "seed", "variants", "formulation", "N", "node_only", "solver",
-                     "execution", "solver_options", "bound")
+                     "execution", "solver_options", "bound", "certify")
 """The :class:`SweepConfig` fields that make a sweep's results (not: the folder, the chunk size)."""
 
 HOOK: Callable[[str, Path], None] | None = None
