@@ -1,6 +1,6 @@
 """Where a vmapped MJX rollout's time goes, and what the constraint solver's settings buy.
 
-    python benchmarks/mjx_profile.py [--scenario 3D1] [--batch 4096] [--seconds 1.0]
+    python -m benchmarks.mjx_profile [--scenario 3D1] [--batch 4096] [--seconds 1.0]
         [--solver 100:50:1e-10,10:10:1e-8,4:8:1e-6] [--out benchmarks/results/mjx_profile.json]
 
 For each constraint-solver setting ``iterations:ls_iterations:tolerance`` (the first is the
@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -34,21 +32,15 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgrasp  # noqa: F401  (float64)
+from benchmarks.rollout_speed import machine
 from jaxgrasp import sim as ro
 from jaxgrasp.model import arms
 from jaxgrasp.model.scenario import bundled_path, load_scenario
-from jaxgrasp.sim import backend_mjx
+from jaxgrasp.sim import backend_mjx, scene
 
 HERE = Path(__file__).resolve().parent
 COMPARED = ("slip_max_mm", "track_err_max_mm", "eps_l_max", "eps_r_max", "fN_err_max_l")
 """The metrics compared with the reference setting's (all finite on the static squeeze)."""
-
-
-def _machine() -> dict:
-    dev = jax.devices()[0]
-    return {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
-            "jax_backend": jax.default_backend(), "device": getattr(dev, "device_kind", str(dev)),
-            "jax": jax.__version__}
 
 
 def _timed(f, args):
@@ -64,7 +56,6 @@ def _physics_only(scn, cfg, n_sim: int, B: int):
     """f(mu (B,)) -> final qpos (B, nq): ``n_sim`` bare ``mjx.step`` calls per world."""
     mjx = backend_mjx._mjx()
     model, _, mx0, dx0 = backend_mjx.mjx_setup(scn, cfg)
-    from jaxgrasp.sim import scene
 
     def one(mu):
         fields = scene.box_param_fields(model, scn, mu, float(scn.mass), scn.com_offset, cfg.scene, xp=jnp)
@@ -81,7 +72,7 @@ def run(name: str, B: int, seconds: float, settings: list[tuple[int, int, float]
     keeps what it measured)."""
     scn = arms.resolve_ik(load_scenario(bundled_path(name)))
     plan = ro.static_plan(24.0, 0.2)
-    out: dict = {"scenario": name, "worlds": B, **_machine(), "rows": []}
+    out: dict = {"scenario": name, "worlds": B, **machine(), "rows": []}
     mus = jnp.linspace(0.3, 0.7, B)
     ref_met = None
     for it, ls, tol in settings:

@@ -49,7 +49,7 @@ from jaxgrasp.sim.start import placed_cell
 HERE = Path(__file__).resolve().parent
 
 
-def _machine() -> dict:
+def machine() -> dict:
     dev = jax.devices()[0]
     return {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
             "jax_backend": jax.default_backend(), "device": getattr(dev, "device_kind", str(dev)),
@@ -96,7 +96,7 @@ def bench(name: str, seconds: float, batches: list[int], skip_c: bool = False,
     n = cfg.n_steps(float(plan.t_e))
     sim_s = n * cfg.dt
     out: dict = {"scenario": name, "control_steps": n, "sim_steps": n * cfg.substeps,
-                 "simulated_s": sim_s, **_machine(), "rows": []}
+                 "simulated_s": sim_s, **machine(), "rows": []}
 
     if not skip_c:
         # C MuJoCo: the first call compiles the jitted parts; then each repeat runs the rollout
